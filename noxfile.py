@@ -1,0 +1,31 @@
+"""nox sessions: tests, lint, bench, tables, figures."""
+
+import nox
+
+nox.options.sessions = ["lint", "tests"]
+nox.options.reuse_existing_virtualenvs = True
+
+
+@nox.session
+def tests(session):
+    """The default test suite (what CI runs)."""
+    session.install(".[test]")
+    session.run("pytest", *session.posargs)
+
+
+@nox.session
+def lint(session):
+    """ruff lint and format check."""
+    session.install("ruff")
+    session.run("ruff", "check", ".")
+    session.run("ruff", "format", "--check", ".")
+
+
+@nox.session
+def bench(session):
+    """The pytest-benchmark suite; JSON to results/bench.json, summary in results/performance.md."""
+    session.install(".[bench]")
+    session.run(
+        "pytest", "benchmarks", "--benchmark-only", "--benchmark-json=results/bench.json",
+        *session.posargs,
+    )  # fmt: skip

@@ -1,0 +1,369 @@
+"""The paper's Beta-function planner (Section 2.2) as a one-parameter root finder on q_max.
+
+The base follows eq. (15), ``q_b(t) = q_max P(t/T)`` with
+``P(s) = 25 sqrt(5) s^2 (s - 1)^2 (2 s - 1)``, and ``u = q_b''``. Because the
+fiber acceleration ``h(q_b, q_b', u)`` does not depend on ``q_f`` or ``q_f'``
+(the PDF property), the fiber's final state is a plain integral::
+
+    q_f(T)  = int_0^T (T - t) h(t; q_max) dt,      q_f'(T) = int_0^T h(t; q_max) dt
+
+so the boundary value problem (17) + (22) collapses to one scalar equation
+``q_f(T; q_max) = q_des``. It is evaluated by Gauss-Legendre quadrature (exact
+to rounding for these analytic integrands), differentiated by CasADi's AD and
+solved by a safeguarded Newton iteration started from the linearised model's
+closed-form answer.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import time
+from dataclasses import dataclass
+
+import casadi as ca
+import numpy as np
+from numpy.polynomial import polynomial as npoly
+
+from .models import PDFModel
+from .plan import Plan, check_final_state, checker, validate_problem
+
+__all__ = ["plan_beta", "BETA_SHAPE", "beta_cost"]
+
+#: Coefficients (ascending powers of s = t/T) of the Beta shape P(s) of eq. (15); min P = -1.
+BETA_SHAPE = npoly.polymul(npoly.polymul([0, 0, 1], [1, -2, 1]), [-1, 2]) * 25 * math.sqrt(5)
+_D1 = npoly.polyder(BETA_SHAPE)
+_D2 = npoly.polyder(BETA_SHAPE, 2)
+#: int_0^1 P''(s)^2 ds = 12500/7, so J = q_max^2 * 6250 / (7 T^3) in closed form.
+_C_U2 = float(npoly.polyval(1.0, npoly.polyint(npoly.polymul(_D2, _D2))))
+
+
+#: Default working range near a singular base angle: |q_b| <= SINGULAR_MARGIN * qb_singular.
+#: For the cart-pole that is 1.492 rad, where 1/cos(theta) = 12.7 already amplifies the
+#: required force more than tenfold; an explicit ``qb_bound`` may go closer.
+SINGULAR_MARGIN = 0.95
+
+
+def beta_cost(q_max: float, T: float) -> float:
+    """Closed-form cost ``1/2 int_0^T u^2 dt`` of the Beta plan [(rad/s^2)^2 s]."""
+    return 0.5 * q_max**2 * _C_U2 / T**3
+
+
+def _u_beta(s: ca.SX, p: ca.SX) -> ca.SX:
+    """u(s) of the Beta plan; p = (q_max, T)."""
+    return p[0] * ca.polyval(ca.DM(_D2[::-1]), s) / p[1] ** 2
+
+
+@dataclass(frozen=True)
+class _BetaTrajectory:
+    model: PDFModel
+    q_max: float
+    T: float
+    nodes: int
+
+    def sample(self, t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        s = t / self.T
+        qb = self.q_max * npoly.polyval(s, BETA_SHAPE)
+        dqb = self.q_max * npoly.polyval(s, _D1) / self.T
+        u = self.q_max * npoly.polyval(s, _D2) / self.T**2
+        fn = _fiber_at(self.model, self.nodes)
+        qf, dqf = fn.map(t.size)(self.q_max, self.T, t.reshape(1, -1))
+        x = np.column_stack([qf.full().ravel(), dqf.full().ravel(), qb, dqb])
+        return x, u
+
+
+def _nodes(n: int) -> tuple[np.ndarray, np.ndarray]:
+    xs, ws = np.polynomial.legendre.leggauss(n)
+    return 0.5 * (xs + 1.0), 0.5 * ws
+
+
+def _h_at(model: PDFModel, qm: ca.SX, T: ca.SX, s: np.ndarray | ca.SX) -> ca.SX:
+    """Fiber acceleration along the Beta plan at normalised times s (row)."""
+    if isinstance(s, np.ndarray):
+        P0, P1, P2 = (ca.DM(npoly.polyval(s, c)).T for c in (BETA_SHAPE, _D1, _D2))
+    else:
+        P0, P1, P2 = (ca.polyval(ca.DM(c[::-1]), s) for c in (BETA_SHAPE, _D1, _D2))
+    n = s.size if isinstance(s, np.ndarray) else s.numel()
+    return model.fiber_acc.map(n)(qm * P0, qm * P1 / T, qm * P2 / T**2)
+
+
+def _residual_fn(model: PDFModel, nodes: int) -> ca.Function:
+    """(q_max, T) -> (q_f(T), q_f'(T), d q_f(T)/d q_max), compiled once per model."""
+    key = ("beta_residual", nodes)
+    fn = model._cache.get(key)
+    if fn is None:
+        qm, T = ca.SX.sym("q_max"), ca.SX.sym("T")
+        s, w = _nodes(nodes)
+        hq = _h_at(model, qm, T, s)
+        qfT = T**2 * ca.dot(ca.DM(w * (1.0 - s)), hq.T)
+        dqfT = T * ca.dot(ca.DM(w), hq.T)
+        fn = ca.Function(
+            "beta_residual", [qm, T], [qfT, dqfT, ca.jacobian(qfT, qm)],
+            ["q_max", "T"], ["q_f_T", "dq_f_T", "dqfT_dqmax"],
+        )  # fmt: skip
+        model._cache[key] = fn
+    return fn
+
+
+def _fiber_at(model: PDFModel, nodes: int) -> ca.Function:
+    """(q_max, T, t) -> (q_f(t), q_f'(t)) by quadrature on [0, t]."""
+    key = ("beta_fiber_at", nodes)
+    fn = model._cache.get(key)
+    if fn is None:
+        qm, T, t = ca.SX.sym("q_max"), ca.SX.sym("T"), ca.SX.sym("t")
+        sg, w = _nodes(nodes)
+        s = ca.DM(sg).T * (t / T)
+        hq = _h_at(model, qm, T, s)
+        qf = t**2 * ca.dot(ca.DM(w * (1.0 - sg)), hq.T)
+        dqf = t * ca.dot(ca.DM(w), hq.T)
+        fn = ca.Function("beta_fiber_at", [qm, T, t], [qf, dqf])
+        model._cache[key] = fn
+    return fn
+
+
+_GUARD_POINTS = 32
+
+
+def _scan_fn(model: PDFModel, nodes: int, n: int) -> ca.Function:
+    key = ("beta_scan", nodes, n)
+    fn = model._cache.get(key)
+    if fn is None:
+        fn = _residual_fn(model, nodes).map(n)
+        model._cache[key] = fn
+    return fn
+
+
+def _scan(model: PDFModel, nodes: int, q: np.ndarray, T: float) -> np.ndarray:
+    """q_f(T) at many q_max values in one vectorised call."""
+    return _scan_fn(model, nodes, q.size)(q.reshape(1, -1), T)[0].full().ravel()
+
+
+def _hybrid_newton(res, shift, lo, hi, q, tol, maxit):
+    """Newton on r(q) = q_f(T; q) - shift, safeguarded by bisection inside (lo, hi).
+
+    ``r(lo)`` has the sign of ``r(0) = -shift``; ``hi`` is a point past the first sign
+    change or, if none is known yet, the edge of the search range. Returns
+    ``(q, iterations, converged)``.
+    """
+    s0 = -math.copysign(1.0, shift)
+    for it in range(1, maxit + 1):
+        qfT, _, dr = res(q)
+        r = qfT - shift
+        if abs(r) <= tol:
+            return q, it, True
+        if math.copysign(1.0, r) == s0:
+            lo = q
+        else:
+            hi = q
+        qn = q - r / dr if dr != 0.0 else math.nan
+        a, b = min(lo, hi), max(lo, hi)
+        if not (math.isfinite(qn) and a < qn < b):
+            qn = 0.5 * (lo + hi)
+        if qn == q:
+            return q, it, False
+        q = qn
+    return q, maxit, False
+
+
+def plan_beta(
+    model: PDFModel,
+    shift: float,
+    T: float = 10.0,
+    *,
+    qb_bound: float | None = None,
+    nodes: int = 64,
+    verify: bool = True,
+    check_steps: int = 1000,
+    check_tol: float = 1e-6,
+) -> Plan:
+    """Plan a rest-to-rest motion with the Beta-function base trajectory (eq. 15).
+
+    Parameters
+    ----------
+    model : PDFModel
+        The system.
+    shift : float
+        Desired fiber displacement q_des [fiber unit]; negative and zero allowed.
+    T : float, default 10.0
+        Duration [s].
+    qb_bound : float, optional
+        Upper bound on |q_b| [rad]. The search for q_max never goes past it, nor past the
+        model's singular limit :attr:`PDFModel.qb_singular`, nor past pi.
+    nodes : int, default 64
+        Gauss-Legendre nodes of the quadrature of q_f(T).
+    verify : bool, default True
+        Run the independent forward simulation. With False, ``success`` reflects the root
+        finder alone, ``residual`` is NaN and the message says the plan is unverified.
+    check_steps : int, default 1000
+        RK4 steps of the independent simulation of the full model (6).
+    check_tol : float, default 1e-6
+        The plan succeeds if ``max|x_sim(T) - x_target| <= check_tol * max(1, |shift|)``.
+
+    Returns
+    -------
+    Plan
+        ``planner="beta"``; ``q_max`` is the amplitude (note ``q_b(t_max) = -q_max``:
+        eq. (15) as printed has its extremum of -q_max at t_max of eq. (14)).
+
+    Raises
+    ------
+    ValueError
+        Bad arguments (non-finite shift, ``T <= 0``, bad bound or counts).
+    """
+    shift, T = validate_problem(shift, T)
+    qlim, why = _search_limit(model, qb_bound)
+    if isinstance(nodes, bool) or not isinstance(nodes, int) or nodes < 8:
+        raise ValueError(f"nodes must be an integer >= 8, got {nodes!r}")
+    if not (isinstance(check_steps, int) and check_steps >= 10):
+        raise ValueError(f"check_steps must be an integer >= 10, got {check_steps!r}")
+    if not (math.isfinite(check_tol) and check_tol > 0):
+        raise ValueError(f"check_tol must be positive, got {check_tol!r}")
+
+    plan = _attempt(model, shift, T, qlim, why, nodes, verify, check_steps, check_tol)
+    # The quadrature converges exponentially while 1/cos-type singular terms stay far away;
+    # close to the singular limit it needs more nodes, so a failed check buys a finer one.
+    while verify and not plan.success and plan.status == "converged" and plan.n_grid < 1024:
+        finer = _attempt(model, shift, T, qlim, why, 4 * plan.n_grid, verify, check_steps,
+                         check_tol)  # fmt: skip
+        elapsed = plan.solve_time_s + plan.check_time_s
+        plan = dataclasses.replace(finer, solve_time_s=finer.solve_time_s + elapsed)
+    return plan
+
+
+def _attempt(model, shift, T, qlim, why, nodes, verify, check_steps, check_tol) -> Plan:
+    # Compile (once per model) before the clock starts: solve_time_s measures solving only.
+    fn = _residual_fn(model, nodes)
+    _scan_fn(model, nodes, _GUARD_POINTS)
+    t0 = time.perf_counter()
+
+    def res(q: float) -> tuple[float, float, float]:
+        a, b, c = fn(q, T)
+        return float(a), float(b), float(c)
+
+    q_max, iters, ok, msg = _solve_q_max(model, nodes, res, shift, T, qlim, why)
+    solve_time = time.perf_counter() - t0
+    base = dict(planner="beta", system=model.name, shift=shift, T=T, params=model.params,
+                n_grid=nodes, discretisation=f"Beta shape eq. (15), {nodes}-node Gauss-Legendre")  # fmt: skip
+    if not ok:
+        return Plan(
+            success=False, message=msg, J=math.nan, q_max=math.nan, solve_time_s=solve_time,
+            check_time_s=0.0, residual=np.full(4, math.nan), status="no root",
+            iterations=iters, qb_peak=math.nan, input_peak=math.nan, trajectory=None, **base,
+        )  # fmt: skip
+    J = beta_cost(q_max, T)
+    traj = _BetaTrajectory(model, q_max, T, nodes)
+    if not verify:
+        return Plan(
+            success=True, message="converged (unverified: verify=False)", J=J, q_max=q_max,
+            solve_time_s=solve_time, check_time_s=0.0, residual=np.full(4, math.nan),
+            status="converged", iterations=iters, qb_peak=abs(q_max), input_peak=math.nan,
+            trajectory=traj, **base,
+        )  # fmt: skip
+    checker(model, "beta", _u_beta, 2, "rk4", check_steps)
+    t1 = time.perf_counter()
+    xT, qb_peak, in_peak = check_final_state(
+        model, "beta", _u_beta, 2, np.array([q_max, T]), T, "rk4", check_steps
+    )
+    check_time = time.perf_counter() - t1
+    residual = xT - np.array([shift, 0.0, 0.0, 0.0])
+    tol = check_tol * max(1.0, abs(shift))
+    good = bool(np.all(np.isfinite(residual)) and np.max(np.abs(residual)) <= tol)
+    if good:
+        message = "converged; rest-to-rest verified by independent simulation"
+    else:
+        _, dqfT, _ = res(q_max)
+        message = (
+            f"q_max = {q_max:.6g} rad found, but the independent simulation misses the target "
+            f"by {np.max(np.abs(residual)):.3g} > {tol:.3g}"
+        )
+        if abs(dqfT) > tol:
+            message += (
+                f"; the final fiber velocity is {dqfT:.3g}, so the symmetry condition (19) "
+                "does not hold for this system"
+            )
+        elif abs(q_max) > 0.9 * qlim:
+            message += f" (|q_max| is close to {why})"
+    return Plan(
+        success=good, message=message, J=J, q_max=q_max, solve_time_s=solve_time,
+        check_time_s=check_time, residual=residual, status="converged", iterations=iters,
+        qb_peak=qb_peak, input_peak=in_peak, trajectory=traj, **base,
+    )  # fmt: skip
+
+
+def _search_limit(model: PDFModel, qb_bound: float | None) -> tuple[float, str]:
+    """Largest |q_max| the search may use, and a phrase naming what sets it."""
+    qb = model.coords[1]
+    lims = [(math.pi, f"|{qb}| <= pi")]
+    if model.qb_singular is not None:
+        lims.append(
+            (SINGULAR_MARGIN * model.qb_singular,
+             f"{SINGULAR_MARGIN:g} x the singularity of the partial feedback linearisation at "
+             f"|{qb}| = {model.qb_singular:.6g} rad (pass qb_bound to go closer)")
+        )  # fmt: skip
+    if qb_bound is not None:
+        if isinstance(qb_bound, bool) or not isinstance(qb_bound, (int, float)):
+            raise ValueError(f"qb_bound must be a number, got {qb_bound!r}")
+        if not (math.isfinite(qb_bound) and qb_bound > 0):
+            raise ValueError(f"qb_bound must be positive and finite, got {qb_bound!r}")
+        lims = [lim for lim in lims if "singularity" not in lim[1]]
+        if model.qb_singular is not None:
+            lims.append((model.qb_singular, f"the singularity at |{qb}| = "
+                                            f"{model.qb_singular:.6g} rad"))  # fmt: skip
+        lims.append((float(qb_bound), f"the bound |{qb}| <= {qb_bound:g} rad"))
+    return min(lims, key=lambda p: p[0])
+
+
+def _solve_q_max(model, nodes, res, shift, T, qlim, why):
+    """Root of smallest |q_max| in (-qlim, qlim) with q_f(T; q_max) = shift."""
+    if shift == 0.0:
+        return 0.0, 0, True, ""
+    tol = 1e-12 * max(1.0, abs(shift))
+    _, _, L = res(0.0)
+    if L == 0.0 or not math.isfinite(L):
+        return (
+            math.nan,
+            0,
+            False,
+            "the linearised model gives no fiber motion (d q_f(T)/d q_max = 0)",
+        )
+    sgn = math.copysign(1.0, shift / L)
+    q0 = shift / L
+    if abs(q0) >= qlim:
+        q0 = 0.5 * sgn * qlim
+    edge = sgn * qlim * (1.0 - 1e-9)
+    q, iters, ok = _hybrid_newton(res, shift, 0.0, edge, q0, tol, 60)
+    if not (ok and abs(q) < qlim):
+        grid = sgn * np.linspace(0.0, 1.0, 257)[1:] * abs(edge)
+        ok, q, extra = _first_crossing(model, nodes, res, shift, T, grid, tol)
+        iters += extra
+        if not ok:
+            return math.nan, iters, False, _unreachable(model, nodes, shift, T, qlim, why)
+    # Guard the "smallest |q_max|" promise: look for an earlier sign change below the root.
+    grid = np.linspace(0.0, q, _GUARD_POINTS + 2)[1:-1]
+    ok2, q2, extra = _first_crossing(model, nodes, res, shift, T, grid, tol)
+    if ok2 and abs(q2) < abs(q):
+        q, iters = q2, iters + extra
+    return q, iters, True, ""
+
+
+def _first_crossing(model, nodes, res, shift, T, grid, tol):
+    vals = _scan(model, nodes, grid, T) - shift
+    hits = np.nonzero(np.sign(vals) != -math.copysign(1.0, shift))[0]
+    if hits.size == 0:
+        return False, math.nan, 0
+    j = hits[0]
+    lo = 0.0 if j == 0 else float(grid[j - 1])
+    hi = float(grid[j])
+    q, it, ok = _hybrid_newton(res, shift, lo, hi, 0.5 * (lo + hi), tol, 100)
+    return ok, q, it
+
+
+def _unreachable(model, nodes, shift, T, qlim, why):
+    q = np.linspace(-1.0, 1.0, 2001)[1:-1] * qlim * (1 - 1e-9)
+    reach = np.nanmax(math.copysign(1.0, shift) * _scan(model, nodes, q, T))
+    unit = model.coord_units[0]
+    return (
+        f"shift {shift:.6g} {unit} is not reachable with T = {T:g} s: the Beta plan would "
+        f"need |q_max| past {why}; the largest shift reachable with this T is "
+        f"{math.copysign(1.0, shift) * reach:.6g} {unit}"
+    )

@@ -1,0 +1,72 @@
+import json
+import math
+import shutil
+import subprocess
+import sys
+
+import pytest
+
+from pdfbench.cli import parse_shift
+
+EXE = [shutil.which("pdfbench")] if shutil.which("pdfbench") else [sys.executable, "-m", "pdfbench"]
+
+
+def run(*args):
+    return subprocess.run([*EXE, *args], capture_output=True, text=True, timeout=300)
+
+
+@pytest.mark.parametrize(
+    "text, value",
+    [("6pi", 6 * math.pi), ("2.5pi", 2.5 * math.pi), ("-pi", -math.pi), ("pi", math.pi),
+     ("3.5", 3.5), ("1e-3", 1e-3), ("-4pi", -4 * math.pi), ("0", 0.0)],
+)  # fmt: skip
+def test_parse_shift(text, value):
+    assert parse_shift(text) == pytest.approx(value)
+
+
+@pytest.mark.parametrize("text", ["nan", "inf", "pipi", "6 p", "", "abc", "1e999"])
+def test_parse_shift_rejects(text):
+    with pytest.raises(ValueError):
+        parse_shift(text)
+
+
+def test_plan_json_end_to_end():
+    r = run("plan", "--system", "cartpole", "--planner", "beta", "--shift", "6pi", "--json")
+    assert r.returncode == 0, r.stderr
+    out = json.loads(r.stdout)
+    for key in ("system", "planner", "shift", "T", "params", "success", "message", "J", "q_max",
+                "solve_time_s", "residual", "t", "x", "u"):  # fmt: skip
+        assert key in out
+    assert out["success"] and out["shift"] == pytest.approx(6 * math.pi)
+    assert len(out["t"]) >= 201 and len(out["x"]) == len(out["t"]) and len(out["x"][0]) == 4
+    assert out["J"] == pytest.approx(0.0184816, rel=2e-4)
+    assert out["x"][-1][0] == pytest.approx(6 * math.pi, rel=1e-8)
+
+
+def test_plan_text_and_params():
+    r = run("plan", "--system", "ballbot", "--shift", "2pi", "--param", "kc=1.6666666666667",
+            "--T", "10")  # fmt: skip
+    assert r.returncode == 0, r.stderr
+    assert "success" in r.stdout and "q_max" in r.stdout
+
+
+@pytest.mark.parametrize(
+    "args, word",
+    [(["--system", "segway2", "--shift", "1"], "invalid choice"),
+     (["--system", "cartpole", "--shift", "nan"], "shift"),
+     (["--system", "cartpole", "--shift", "1", "--T", "0"], "--T"),
+     (["--system", "cartpole", "--shift", "1", "--T", "-3"], "--T"),
+     (["--system", "cartpole", "--shift", "1", "--param", "mass=2"], "unknown parameter"),
+     (["--system", "cartpole", "--shift", "1", "--param", "l=0"], "'l'"),
+     (["--system", "cartpole", "--shift", "1", "--param", "l"], "NAME=VALUE"),
+     (["--system", "cartpole", "--shift", "1000"], "not reachable"),
+     (["--system", "cartpole", "--shift", "20pi", "--qb-bound", "0.3"], "largest shift"),
+     (["--system", "cartpole", "--shift", "1", "--planner", "magic"], "invalid choice"),
+     (["--system", "cartpole", "--shift", "1", "--bogus"], "unrecognized")],
+)  # fmt: skip
+def test_bad_input_exit_2_one_line(args, word):
+    r = run("plan", *args)
+    assert r.returncode == 2
+    assert r.stdout == ""
+    lines = r.stderr.strip().splitlines()
+    assert len(lines) == 1 and "Traceback" not in r.stderr and word in lines[0]
