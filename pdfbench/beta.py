@@ -242,8 +242,9 @@ def _attempt(model, shift, T, qlim, why, nodes, verify, check_steps, check_tol) 
 
     q_max, iters, ok, msg = _solve_q_max(model, nodes, res, shift, T, qlim, why)
     solve_time = time.perf_counter() - t0
+    disc = f"Beta shape eq. (15), {nodes}-node Gauss-Legendre"
     base = dict(planner="beta", system=model.name, shift=shift, T=T, params=model.params,
-                n_grid=nodes, discretisation=f"Beta shape eq. (15), {nodes}-node Gauss-Legendre")  # fmt: skip
+                n_grid=nodes, discretisation=disc)  # fmt: skip
     if not ok:
         return Plan(
             success=False, message=msg, J=math.nan, q_max=math.nan, solve_time_s=solve_time,
