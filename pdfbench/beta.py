@@ -26,9 +26,9 @@ import numpy as np
 from numpy.polynomial import polynomial as npoly
 
 from .models import PDFModel
-from .plan import Plan, check_final_state, checker, validate_problem
+from .plan import SINGULAR_MARGIN, Plan, check_final_state, checker, validate_problem, working_limit
 
-__all__ = ["plan_beta", "BETA_SHAPE", "beta_cost"]
+__all__ = ["plan_beta", "BETA_SHAPE", "beta_cost", "SINGULAR_MARGIN"]
 
 #: Coefficients (ascending powers of s = t/T) of the Beta shape P(s) of eq. (15); min P = -1.
 BETA_SHAPE = npoly.polymul(npoly.polymul([0, 0, 1], [1, -2, 1]), [-1, 2]) * 25 * math.sqrt(5)
@@ -36,12 +36,6 @@ _D1 = npoly.polyder(BETA_SHAPE)
 _D2 = npoly.polyder(BETA_SHAPE, 2)
 #: int_0^1 P''(s)^2 ds = 12500/7, so J = q_max^2 * 6250 / (7 T^3) in closed form.
 _C_U2 = float(npoly.polyval(1.0, npoly.polyint(npoly.polymul(_D2, _D2))))
-
-
-#: Default working range near a singular base angle: |q_b| <= SINGULAR_MARGIN * qb_singular.
-#: For the cart-pole that is 1.492 rad, where 1/cos(theta) = 12.7 already amplifies the
-#: required force more than tenfold; an explicit ``qb_bound`` may go closer.
-SINGULAR_MARGIN = 0.95
 
 
 def beta_cost(q_max: float, T: float) -> float:
@@ -211,7 +205,7 @@ def plan_beta(
         Bad arguments (non-finite shift, ``T <= 0``, bad bound or counts).
     """
     shift, T = validate_problem(shift, T)
-    qlim, why = _search_limit(model, qb_bound)
+    qlim, why = working_limit(model, qb_bound)
     if isinstance(nodes, bool) or not isinstance(nodes, int) or nodes < 8:
         raise ValueError(f"nodes must be an integer >= 8, got {nodes!r}")
     if not (isinstance(check_steps, int) and check_steps >= 10):
@@ -289,29 +283,6 @@ def _attempt(model, shift, T, qlim, why, nodes, verify, check_steps, check_tol) 
         check_time_s=check_time, residual=residual, status="converged", iterations=iters,
         qb_peak=qb_peak, input_peak=in_peak, trajectory=traj, **base,
     )  # fmt: skip
-
-
-def _search_limit(model: PDFModel, qb_bound: float | None) -> tuple[float, str]:
-    """Largest |q_max| the search may use, and a phrase naming what sets it."""
-    qb = model.coords[1]
-    lims = [(math.pi, f"|{qb}| <= pi")]
-    if model.qb_singular is not None:
-        lims.append(
-            (SINGULAR_MARGIN * model.qb_singular,
-             f"{SINGULAR_MARGIN:g} x the singularity of the partial feedback linearisation at "
-             f"|{qb}| = {model.qb_singular:.6g} rad (pass qb_bound to go closer)")
-        )  # fmt: skip
-    if qb_bound is not None:
-        if isinstance(qb_bound, bool) or not isinstance(qb_bound, (int, float)):
-            raise ValueError(f"qb_bound must be a number, got {qb_bound!r}")
-        if not (math.isfinite(qb_bound) and qb_bound > 0):
-            raise ValueError(f"qb_bound must be positive and finite, got {qb_bound!r}")
-        lims = [lim for lim in lims if "singularity" not in lim[1]]
-        if model.qb_singular is not None:
-            lims.append((model.qb_singular, f"the singularity at |{qb}| = "
-                                            f"{model.qb_singular:.6g} rad"))  # fmt: skip
-        lims.append((float(qb_bound), f"the bound |{qb}| <= {qb_bound:g} rad"))
-    return min(lims, key=lambda p: p[0])
 
 
 def _solve_q_max(model, nodes, res, shift, T, qlim, why):

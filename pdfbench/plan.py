@@ -12,7 +12,15 @@ import numpy as np
 
 from .models import PDFModel
 
-__all__ = ["Plan", "Trajectory", "check_final_state", "checker", "validate_problem", "STATE_NAMES"]
+__all__ = [
+    "Plan",
+    "Trajectory",
+    "check_final_state",
+    "checker",
+    "validate_problem",
+    "working_limit",
+    "STATE_NAMES",
+]
 
 #: Column names of the state x = (q_f, q_f', q_b, q_b').
 STATE_NAMES = ("q_f", "dq_f", "q_b", "dq_b")
@@ -197,6 +205,44 @@ def validate_problem(shift: float, T: float) -> tuple[float, float]:
     if not math.isfinite(T) or T <= 0.0:
         raise ValueError(f"T must be positive and finite, got {T!r}")
     return shift, T
+
+
+#: Default working range near a singular base angle: |q_b| <= SINGULAR_MARGIN * qb_singular.
+#: For the cart-pole that is 1.492 rad, where 1/cos(theta) = 12.7 already amplifies the
+#: required force more than tenfold; an explicit ``qb_bound`` may go closer.
+SINGULAR_MARGIN = 0.95
+
+
+def working_limit(model: PDFModel, qb_bound: float | None) -> tuple[float, str]:
+    """Largest |q_b| [rad] a planner may use, and a phrase naming what sets it.
+
+    The smallest of: pi; ``SINGULAR_MARGIN`` times the model's singular angle (or the
+    singular angle itself when ``qb_bound`` is given); ``qb_bound``.
+
+    Raises
+    ------
+    ValueError
+        ``qb_bound`` not a positive finite number.
+    """
+    qb = model.coords[1]
+    lims = [(math.pi, f"|{qb}| <= pi")]
+    if model.qb_singular is not None:
+        lims.append(
+            (SINGULAR_MARGIN * model.qb_singular,
+             f"{SINGULAR_MARGIN:g} x the singularity of the partial feedback linearisation at "
+             f"|{qb}| = {model.qb_singular:.6g} rad (pass qb_bound to go closer)")
+        )  # fmt: skip
+    if qb_bound is not None:
+        if isinstance(qb_bound, bool) or not isinstance(qb_bound, (int, float)):
+            raise ValueError(f"qb_bound must be a number, got {qb_bound!r}")
+        if not (math.isfinite(qb_bound) and qb_bound > 0):
+            raise ValueError(f"qb_bound must be positive and finite, got {qb_bound!r}")
+        lims = [lim for lim in lims if "singularity" not in lim[1]]
+        if model.qb_singular is not None:
+            lims.append((model.qb_singular, f"the singularity at |{qb}| = "
+                                            f"{model.qb_singular:.6g} rad"))  # fmt: skip
+        lims.append((float(qb_bound), f"the bound |{qb}| <= {qb_bound:g} rad"))
+    return min(lims, key=lambda p: p[0])
 
 
 UBuilder = Callable[[ca.SX, ca.SX], ca.SX]
