@@ -2,7 +2,9 @@
 
 from . import models
 from .beta import plan_beta
+from .ocp import plan_ocp
 from .plan import Plan
+from .planners import PLANNERS
 
-__all__ = ["models", "plan_beta", "Plan"]
+__all__ = ["models", "plan_beta", "plan_ocp", "Plan", "PLANNERS"]
 __version__ = "0.1.0"

@@ -269,7 +269,8 @@ def check_final_state(
     method : {"rk4", "cvodes"}
         ``"rk4"``: classical RK4 with ``steps`` fixed steps (fast; used to check the
         Beta planner, which integrates nothing itself). ``"cvodes"``: SUNDIALS'
-        adaptive BDF with tight tolerances (used to check the RK4-based OCP).
+        adaptive BDF, tolerances 1e-12, restarted on each of ``steps`` equal segments
+        (used to check the RK4-based OCP, with one segment per shooting interval).
 
     Returns
     -------
@@ -318,13 +319,19 @@ def _build_checker(model: PDFModel, u_builder: UBuilder, n_par: int, method: str
         )
         X = ca.horzcat(ca.DM.zeros(4), X)
     elif method == "cvodes":
+        # One CVODES run per segment of ``steps`` equal segments: a planned u with kinks
+        # (the OCP's first-order hold) must restart the adaptive integrator at each kink, or
+        # its error estimate is fooled and the final state drifts by ~1e-6.
+        sig, j = ca.SX.sym("sigma"), ca.SX.sym("j")
+        ode_seg = ca.substitute(ode, s, (j + sig) / steps) / steps
         sim = ca.integrator(
-            "check", "cvodes", {"x": x, "p": ca.vertcat(p, T), "t": s, "ode": ode},
-            0.0, grid[1:], {"abstol": 1e-11, "reltol": 1e-11, "max_num_steps": 100000},
+            "check", "cvodes", {"x": x, "p": ca.vertcat(p, T, j), "t": sig, "ode": ode_seg},
+            0.0, 1.0, {"abstol": 1e-12, "reltol": 1e-12, "max_num_steps": 100000},
         )  # fmt: skip
-        pp = ca.MX.sym("p", n_par)
-        TT = ca.MX.sym("T")
-        X = ca.horzcat(ca.DM.zeros(4), sim(x0=ca.DM.zeros(4), p=ca.vertcat(pp, TT))["xf"])
+        pp, TT = ca.MX.sym("p", n_par), ca.MX.sym("T")
+        seg = ca.Function("seg", [x, ca.vertcat(p, T, j)], [sim(x0=x, p=ca.vertcat(p, T, j))["xf"]])
+        Pm = ca.vertcat(ca.repmat(ca.vertcat(pp, TT), 1, steps), ca.DM(np.arange(steps)).T)
+        X = ca.horzcat(ca.DM.zeros(4), seg.mapaccum(steps)(ca.DM.zeros(4), Pm))
         taus = tau_f.map(steps + 1)(X, ca.DM(grid).T, ca.repmat(pp, 1, steps + 1))
         return ca.Function(
             "checker", [pp, TT], [X[:, -1], ca.mmax(ca.fabs(X[2, :])), ca.mmax(ca.fabs(taus))]

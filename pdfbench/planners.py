@@ -7,12 +7,13 @@ from types import MappingProxyType
 
 from .beta import plan_beta
 from .models import PDFModel
+from .ocp import plan_ocp
 from .plan import Plan
 
 __all__ = ["PLANNERS", "run_planner"]
 
 #: Planner name -> planning function.
-PLANNERS: Mapping[str, Callable[..., Plan]] = MappingProxyType({"beta": plan_beta})
+PLANNERS: Mapping[str, Callable[..., Plan]] = MappingProxyType({"beta": plan_beta, "ocp": plan_ocp})
 
 
 def run_planner(

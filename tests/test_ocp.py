@@ -1,0 +1,111 @@
+import math
+
+import casadi as ca
+import numpy as np
+import pytest
+
+from pdfbench import models, plan_beta, plan_ocp
+from pdfbench.ocp import refinement_study
+from pdfbench.paper import TABLE_I, TABLE_II
+
+PI = math.pi
+
+
+@pytest.mark.parametrize("k", sorted(TABLE_I))
+def test_table_I_ocp_column(cartpole, k):
+    plan = plan_ocp(cartpole, k * PI)
+    assert plan.success, plan.message
+    assert plan.J == pytest.approx(TABLE_I[k][0], rel=2e-4)
+    assert plan.q_max is None and plan.planner == "ocp" and plan.n_grid == 100
+
+
+def _optimum(model, shift):
+    """Continuous optimum: Richardson extrapolation of N = 200, 400 (the method is O(h^4))."""
+    a, b = plan_ocp(model, shift, N=200), plan_ocp(model, shift, N=400)
+    assert a.success and b.success
+    return b.J + (b.J - a.J) / 15
+
+
+@pytest.mark.parametrize("system,kw,table", [("cartpole", {}, TABLE_I), ("ballbot", {}, TABLE_II),
+                                             ("ballbot", {"kc": 5 / 3}, TABLE_II)])  # fmt: skip
+def test_optimum_never_costs_more_than_beta(system, kw, table):
+    model = models.make(system, **kw)
+    for k in sorted(table):
+        assert _optimum(model, k * PI) <= plan_beta(model, k * PI).J
+
+
+def test_refinement_converges_at_fourth_order(cartpole):
+    df = refinement_study(cartpole, 20 * PI, grids=(25, 50, 100, 200))
+    assert df["success"].all()
+    assert df["order"].iloc[-1] == pytest.approx(4.0, abs=0.1)
+    # default grid (N = 100) within 1e-6 of the continuous optimum
+    assert abs(df.set_index("N").loc[100, "rel_err"]) < 1e-6
+    assert np.all(np.diff(df["J"]) < 0)  # monotone from above
+
+
+def test_guesses_reach_the_same_optimum(ballbot):
+    Js = [plan_ocp(ballbot, 10 * PI, guess=g) for g in ("beta", "linear", "zero")]
+    assert all(p.success for p in Js)
+    assert Js[1].J == pytest.approx(Js[0].J, rel=1e-9)
+    assert Js[2].J == pytest.approx(Js[0].J, rel=1e-9)
+    assert "guess: beta" in Js[0].message and "guess: zero" in Js[2].message
+
+
+def test_sample_replays_the_discretisation(cartpole):
+    plan = plan_ocp(cartpole, 6 * PI, N=50)
+    tr = plan.trajectory
+    t_nodes = np.linspace(0, plan.T, 51)
+    x, u = plan.sample(t_nodes)
+    assert np.allclose(x, tr.xs, atol=1e-9) and np.allclose(u, tr.us)
+    tt = np.linspace(0, plan.T, 777)
+    x, u = plan.sample(tt)
+    assert np.allclose(u, np.interp(tt, t_nodes, tr.us))
+    assert 0.5 * np.trapezoid(u**2, tt) == pytest.approx(plan.J, rel=1e-4)
+
+
+def test_bound_is_respected(cartpole):
+    bp = plan_beta(cartpole, 8 * PI)
+    bound = 0.9 * bp.qb_peak
+    plan = plan_ocp(cartpole, 8 * PI, qb_bound=bound)
+    assert plan.success, plan.message
+    assert np.max(np.abs(plan.trajectory.xs[:, 2])) <= bound * (1 + 1e-8)
+
+
+def test_infeasible_is_a_result(cartpole):
+    plan = plan_ocp(cartpole, 20 * PI, qb_bound=0.1)
+    assert not plan.success and "Infeasible" in plan.status
+    assert "cannot be reached" in plan.message and "0.1 rad" in plan.message
+
+
+def test_iteration_limit_is_a_result(cartpole):
+    plan = plan_ocp(cartpole, 20 * PI, guess="zero", max_iter=1)
+    assert not plan.success and plan.status == "Maximum_Iterations_Exceeded"
+    assert "iteration limit" in plan.message
+
+
+def test_nan_in_model_is_a_result():
+    q, dq = ca.SX.sym("q", 2), ca.SX.sym("dq", 2)
+    M = ca.blockcat([[1.0, 0.1], [0.1, 1.0]])
+    h = ca.vertcat(ca.sqrt(q[1] - 1.0), 0.0)  # NaN for q_b < 1: at the start already
+    model = models.build_model("bad", {}, {}, ("a", "b"), ("m", "rad"), "tau", "N m", q, dq, M, h,
+                               (0.0, 1.0))  # fmt: skip
+    plan = plan_ocp(model, 1.0, guess="zero")
+    assert not plan.success and plan.status != "Solve_Succeeded"
+
+
+@pytest.mark.parametrize("kw, word", [({"N": 1}, "N"), ({"substeps": 0}, "substeps"),
+                                      ({"guess": "beta2"}, "guess"), ({"tol": -1.0}, "tol")])  # fmt: skip
+def test_bad_options(cartpole, kw, word):
+    with pytest.raises(ValueError, match=word):
+        plan_ocp(cartpole, 1.0, **kw)
+
+
+def test_unknown_option(cartpole):
+    with pytest.raises(TypeError):
+        plan_ocp(cartpole, 1.0, n_intervals=10)
+
+
+def test_quiet_by_default(cartpole, capfd):
+    plan_ocp(cartpole, 2 * PI, N=30)
+    out, err = capfd.readouterr()
+    assert out == "" and err == ""
