@@ -93,8 +93,11 @@ def test_nan_in_model_is_a_result():
     assert not plan.success and plan.status != "Solve_Succeeded"
 
 
-@pytest.mark.parametrize("kw, word", [({"N": 1}, "N"), ({"substeps": 0}, "substeps"),
-                                      ({"guess": "beta2"}, "guess"), ({"tol": -1.0}, "tol")])  # fmt: skip
+@pytest.mark.parametrize(
+    "kw, word",
+    [({"N": 1}, "N"), ({"substeps": 0}, "substeps"), ({"guess": "beta2"}, "guess"),
+     ({"tol": -1.0}, "tol")],
+)  # fmt: skip
 def test_bad_options(cartpole, kw, word):
     with pytest.raises(ValueError, match=word):
         plan_ocp(cartpole, 1.0, **kw)
