@@ -29,3 +29,17 @@ def bench(session):
         "pytest", "benchmarks", "--benchmark-only", "--benchmark-json=results/bench.json",
         *session.posargs,
     )  # fmt: skip
+
+
+@nox.session
+def tables(session):
+    """Regenerate results/table1.* and results/table2.* from scratch."""
+    session.install(".")
+    session.run("pdfbench", "tables", "--out", "results", "--no-progress")
+
+
+@nox.session
+def figures(session):
+    """Regenerate results/figures (Figs. 4, 5, 8, 9, J and runtime versus shift)."""
+    session.install(".")
+    session.run("pdfbench", "figures", "--out", "results/figures", "--no-progress")

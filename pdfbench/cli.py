@@ -102,6 +102,26 @@ def _build_parser() -> argparse.ArgumentParser:
                     help="fiber shift, a number or a multiple of pi (6pi, 2.5pi)")  # fmt: skip
     sp.add_argument("--points", type=int, default=201, help="samples in the JSON (>= 201)")
     sp.add_argument("--json", action="store_true", help="print one JSON object")
+
+    sp = sub.add_parser("sweep", help="solve a range of shifts with several planners")
+    common(sp)
+    sp.add_argument("--shifts", required=True, metavar="START:STOP:COUNT",
+                    help="e.g. 0:20pi:41")  # fmt: skip
+    sp.add_argument("--planners", default="beta,ocp", help="comma-separated (default beta,ocp)")
+    sp.add_argument("--out", default=None, help="directory for sweep_<system>.csv")
+    sp.add_argument("--resume", action="store_true", help="skip shifts already computed")
+    sp.add_argument("--workers", type=int, default=1, help="processes (timing: keep 1)")
+    sp.add_argument("--repeat", type=int, default=None,
+                    help="timed repetitions per solve (default: beta 21, ocp 3)")  # fmt: skip
+    sp.add_argument("--no-progress", action="store_true", help="hide the progress bar")
+
+    sp = sub.add_parser("tables", help="regenerate the paper's Tables I and II")
+    sp.add_argument("--out", default="results", help="output directory (default results)")
+    sp.add_argument("--no-progress", action="store_true", help="hide the progress bar")
+
+    sp = sub.add_parser("figures", help="regenerate Figs. 4, 5, 8, 9 and the J/runtime plots")
+    sp.add_argument("--out", default="results/figures", help="output directory")
+    sp.add_argument("--no-progress", action="store_true", help="hide the progress bar")
     return p
 
 
@@ -151,7 +171,55 @@ def _describe(plan, model) -> str:
     return "\n".join(lines)
 
 
-_COMMANDS = {"plan": _cmd_plan}
+def _cmd_sweep(args) -> int:
+    from pathlib import Path
+
+    from .models import make
+    from .planners import PLANNERS
+    from .sweep import parse_shifts, sweep
+
+    model = make(args.system, **parse_params(args.param))
+    shifts = parse_shifts(args.shifts)
+    planners = [p.strip() for p in args.planners.split(",") if p.strip()]
+    for p in planners:
+        if p not in PLANNERS:
+            raise UsageError(f"unknown planner {p!r} (known: {', '.join(PLANNERS)})")
+    if args.workers < 1:
+        raise UsageError(f"--workers must be at least 1, got {args.workers}")
+    if args.repeat is not None and args.repeat < 1:
+        raise UsageError(f"--repeat must be at least 1, got {args.repeat}")
+    if args.resume and args.out is None:
+        raise UsageError("--resume needs --out")
+    out = Path(args.out) / f"sweep_{model.name}.csv" if args.out else None
+    repeat = None if args.repeat is None else dict.fromkeys(planners, args.repeat)
+    df = sweep(model, shifts, T=args.T, planners=planners, repeat=repeat, qb_bound=args.qb_bound,
+               out=out, resume=args.resume, workers=args.workers,
+               progress=not args.no_progress)  # fmt: skip
+    cols = ["planner", "shift", "success", "J", "solve_time_s", "iterations", "qb_diff_rad"]
+    print(df[cols].to_string(index=False))
+    if out is not None:
+        print(f"wrote {out}")
+    return 0 if df["success"].astype(bool).all() else 1
+
+
+def _cmd_tables(args) -> int:
+    from .tables import write_tables
+
+    paths = write_tables(args.out, progress=not args.no_progress, log=print)
+    print("wrote " + ", ".join(str(p) for p in paths))
+    return 0
+
+
+def _cmd_figures(args) -> int:
+    from .plotting import write_planning_figures
+
+    paths = write_planning_figures(args.out, progress=not args.no_progress)
+    print("wrote " + ", ".join(str(p) for p in paths))
+    return 0
+
+
+_COMMANDS = {"plan": _cmd_plan, "sweep": _cmd_sweep, "tables": _cmd_tables,
+             "figures": _cmd_figures}  # fmt: skip
 
 
 def main(argv: Sequence[str] | None = None) -> int:

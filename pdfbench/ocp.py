@@ -235,6 +235,8 @@ def plan_ocp(
         iters = int(stats.get("iter_count", -1))
         converged = bool(stats.get("success", False))
         w = sol["x"].full().ravel()
+        if status == "User_Requested_Stop":  # IPOPT swallows Ctrl-C; hand it back
+            raise KeyboardInterrupt
     except RuntimeError as e:  # casadi raises on evaluation errors it cannot recover from
         status, iters, converged, w = "NonIpopt_Exception_Thrown", -1, False, w0
         why_err = str(e).splitlines()[0]
