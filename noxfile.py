@@ -26,9 +26,12 @@ def bench(session):
     """The pytest-benchmark suite; JSON to results/bench.json, summary in results/performance.md."""
     session.install(".[bench]")
     session.run(
-        "pytest", "benchmarks", "--benchmark-only", "--benchmark-json=results/bench.json",
+        "pytest",
+        "benchmarks",
+        "--benchmark-only",
+        "--benchmark-json=results/bench.json",
         *session.posargs,
-    )  # fmt: skip
+    )
 
 
 @nox.session

@@ -92,9 +92,12 @@ def _residual_fn(model: PDFModel, nodes: int) -> ca.Function:
         qfT = T**2 * ca.dot(ca.DM(w * (1.0 - s)), hq.T)
         dqfT = T * ca.dot(ca.DM(w), hq.T)
         fn = ca.Function(
-            "beta_residual", [qm, T], [qfT, dqfT, ca.jacobian(qfT, qm)],
-            ["q_max", "T"], ["q_f_T", "dq_f_T", "dqfT_dqmax"],
-        )  # fmt: skip
+            "beta_residual",
+            [qm, T],
+            [qfT, dqfT, ca.jacobian(qfT, qm)],
+            ["q_max", "T"],
+            ["q_f_T", "dq_f_T", "dqfT_dqmax"],
+        )
         model._cache[key] = fn
     return fn
 
@@ -217,8 +220,9 @@ def plan_beta(
     # The quadrature converges exponentially while 1/cos-type singular terms stay far away;
     # close to the singular limit it needs more nodes, so a failed check buys a finer one.
     while verify and not plan.success and plan.status == "converged" and plan.n_grid < 1024:
-        finer = _attempt(model, shift, T, qlim, why, 4 * plan.n_grid, verify, check_steps,
-                         check_tol)  # fmt: skip
+        finer = _attempt(
+            model, shift, T, qlim, why, 4 * plan.n_grid, verify, check_steps, check_tol
+        )
         elapsed = plan.solve_time_s + plan.check_time_s
         plan = dataclasses.replace(finer, solve_time_s=finer.solve_time_s + elapsed)
     return plan
@@ -237,23 +241,49 @@ def _attempt(model, shift, T, qlim, why, nodes, verify, check_steps, check_tol) 
     q_max, iters, ok, msg = _solve_q_max(model, nodes, res, shift, T, qlim, why)
     solve_time = time.perf_counter() - t0
     disc = f"Beta shape eq. (15), {nodes}-node Gauss-Legendre"
-    base = dict(planner="beta", system=model.name, shift=shift, T=T, params=model.params,
-                n_grid=nodes, discretisation=disc)  # fmt: skip
+    base = dict(
+        planner="beta",
+        system=model.name,
+        shift=shift,
+        T=T,
+        params=model.params,
+        n_grid=nodes,
+        discretisation=disc,
+    )
     if not ok:
         return Plan(
-            success=False, message=msg, J=math.nan, q_max=math.nan, solve_time_s=solve_time,
-            check_time_s=0.0, residual=np.full(4, math.nan), status="no root",
-            iterations=iters, qb_peak=math.nan, input_peak=math.nan, trajectory=None, **base,
-        )  # fmt: skip
+            success=False,
+            message=msg,
+            J=math.nan,
+            q_max=math.nan,
+            solve_time_s=solve_time,
+            check_time_s=0.0,
+            residual=np.full(4, math.nan),
+            status="no root",
+            iterations=iters,
+            qb_peak=math.nan,
+            input_peak=math.nan,
+            trajectory=None,
+            **base,
+        )
     J = beta_cost(q_max, T)
     traj = _BetaTrajectory(model, q_max, T, nodes)
     if not verify:
         return Plan(
-            success=True, message="converged (unverified: verify=False)", J=J, q_max=q_max,
-            solve_time_s=solve_time, check_time_s=0.0, residual=np.full(4, math.nan),
-            status="converged", iterations=iters, qb_peak=abs(q_max), input_peak=math.nan,
-            trajectory=traj, **base,
-        )  # fmt: skip
+            success=True,
+            message="converged (unverified: verify=False)",
+            J=J,
+            q_max=q_max,
+            solve_time_s=solve_time,
+            check_time_s=0.0,
+            residual=np.full(4, math.nan),
+            status="converged",
+            iterations=iters,
+            qb_peak=abs(q_max),
+            input_peak=math.nan,
+            trajectory=traj,
+            **base,
+        )
     checker(model, "beta", _u_beta, 2, "rk4", check_steps)
     t1 = time.perf_counter()
     xT, qb_peak, in_peak = check_final_state(
@@ -279,10 +309,20 @@ def _attempt(model, shift, T, qlim, why, nodes, verify, check_steps, check_tol) 
         elif abs(q_max) > 0.9 * qlim:
             message += f" (|q_max| is close to {why})"
     return Plan(
-        success=good, message=message, J=J, q_max=q_max, solve_time_s=solve_time,
-        check_time_s=check_time, residual=residual, status="converged", iterations=iters,
-        qb_peak=qb_peak, input_peak=in_peak, trajectory=traj, **base,
-    )  # fmt: skip
+        success=good,
+        message=message,
+        J=J,
+        q_max=q_max,
+        solve_time_s=solve_time,
+        check_time_s=check_time,
+        residual=residual,
+        status="converged",
+        iterations=iters,
+        qb_peak=qb_peak,
+        input_peak=in_peak,
+        trajectory=traj,
+        **base,
+    )
 
 
 def _solve_q_max(model, nodes, res, shift, T, qlim, why):

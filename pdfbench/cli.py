@@ -89,30 +89,45 @@ def _build_parser() -> argparse.ArgumentParser:
     def common(sp, planners: bool = True):
         sp.add_argument("--system", required=True, choices=list(SYSTEMS))
         sp.add_argument("--T", type=_positive, default=10.0, help="duration [s] (default 10)")
-        sp.add_argument("--param", action="append", metavar="NAME=VALUE",
-                        help="model parameter override, repeatable")  # fmt: skip
-        sp.add_argument("--qb-bound", type=_positive, default=None,
-                        help="bound on |q_b| [rad] for both planners")  # fmt: skip
+        sp.add_argument(
+            "--param",
+            action="append",
+            metavar="NAME=VALUE",
+            help="model parameter override, repeatable",
+        )
+        sp.add_argument(
+            "--qb-bound",
+            type=_positive,
+            default=None,
+            help="bound on |q_b| [rad] for both planners",
+        )
         sp.add_argument("--verbose", action="store_true", help="show IPOPT's output")
 
     sp = sub.add_parser("plan", help="plan one rest-to-rest motion")
     common(sp)
     sp.add_argument("--planner", choices=list(PLANNERS), default="beta")
-    sp.add_argument("--shift", type=_shift_arg, required=True,
-                    help="fiber shift, a number or a multiple of pi (6pi, 2.5pi)")  # fmt: skip
+    sp.add_argument(
+        "--shift",
+        type=_shift_arg,
+        required=True,
+        help="fiber shift, a number or a multiple of pi (6pi, 2.5pi)",
+    )
     sp.add_argument("--points", type=int, default=201, help="samples in the JSON (>= 201)")
     sp.add_argument("--json", action="store_true", help="print one JSON object")
 
     sp = sub.add_parser("sweep", help="solve a range of shifts with several planners")
     common(sp)
-    sp.add_argument("--shifts", required=True, metavar="START:STOP:COUNT",
-                    help="e.g. 0:20pi:41")  # fmt: skip
+    sp.add_argument("--shifts", required=True, metavar="START:STOP:COUNT", help="e.g. 0:20pi:41")
     sp.add_argument("--planners", default="beta,ocp", help="comma-separated (default beta,ocp)")
     sp.add_argument("--out", default=None, help="directory for sweep_<system>.csv")
     sp.add_argument("--resume", action="store_true", help="skip shifts already computed")
     sp.add_argument("--workers", type=int, default=1, help="processes (timing: keep 1)")
-    sp.add_argument("--repeat", type=int, default=None,
-                    help="timed repetitions per solve (default: beta 21, ocp 3)")  # fmt: skip
+    sp.add_argument(
+        "--repeat",
+        type=int,
+        default=None,
+        help="timed repetitions per solve (default: beta 21, ocp 3)",
+    )
     sp.add_argument("--no-progress", action="store_true", help="hide the progress bar")
 
     sp = sub.add_parser("tables", help="regenerate the paper's Tables I and II")
@@ -132,8 +147,9 @@ def _cmd_plan(args) -> int:
     model = make(args.system, **parse_params(args.param))
     if args.points < 201:
         raise UsageError(f"--points must be at least 201, got {args.points}")
-    plan = run_planner(args.planner, model, args.shift, args.T, qb_bound=args.qb_bound,
-                       verbose=args.verbose)  # fmt: skip
+    plan = run_planner(
+        args.planner, model, args.shift, args.T, qb_bound=args.qb_bound, verbose=args.verbose
+    )
     if plan.status == "no root":  # unreachable shift: an input problem, not a numerical one
         raise UsageError(plan.message)
     if args.json:
@@ -141,8 +157,9 @@ def _cmd_plan(args) -> int:
         if plan.trajectory is not None:
             t = np.linspace(0.0, plan.T, args.points)
             x, u = plan.sample(t)
-            out.update(t=t.tolist(), x=x.tolist(), u=u.tolist(),
-                       input=plan.physical_input(t).tolist())  # fmt: skip
+            out.update(
+                t=t.tolist(), x=x.tolist(), u=u.tolist(), input=plan.physical_input(t).tolist()
+            )
         else:
             out.update(t=[], x=[], u=[], input=[])
         print(json.dumps(out, allow_nan=False))
@@ -192,9 +209,18 @@ def _cmd_sweep(args) -> int:
         raise UsageError("--resume needs --out")
     out = Path(args.out) / f"sweep_{model.name}.csv" if args.out else None
     repeat = None if args.repeat is None else dict.fromkeys(planners, args.repeat)
-    df = sweep(model, shifts, T=args.T, planners=planners, repeat=repeat, qb_bound=args.qb_bound,
-               out=out, resume=args.resume, workers=args.workers,
-               progress=not args.no_progress)  # fmt: skip
+    df = sweep(
+        model,
+        shifts,
+        T=args.T,
+        planners=planners,
+        repeat=repeat,
+        qb_bound=args.qb_bound,
+        out=out,
+        resume=args.resume,
+        workers=args.workers,
+        progress=not args.no_progress,
+    )
     cols = ["planner", "shift", "success", "J", "solve_time_s", "iterations", "qb_diff_rad"]
     print(df[cols].to_string(index=False))
     if out is not None:
@@ -218,8 +244,7 @@ def _cmd_figures(args) -> int:
     return 0
 
 
-_COMMANDS = {"plan": _cmd_plan, "sweep": _cmd_sweep, "tables": _cmd_tables,
-             "figures": _cmd_figures}  # fmt: skip
+_COMMANDS = {"plan": _cmd_plan, "sweep": _cmd_sweep, "tables": _cmd_tables, "figures": _cmd_figures}
 
 
 def main(argv: Sequence[str] | None = None) -> int:

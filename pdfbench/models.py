@@ -310,9 +310,19 @@ def cartpole(**params: float) -> PDFModel:
     M = ca.blockcat([[m + mp, -mp * l * c], [-mp * l * c, Jp]])
     h = ca.vertcat(mp * l * s * dth**2, mp * g * l * s)
     return build_model(
-        "cartpole", p, {k: v.unit for k, v in CARTPOLE_PARAMS.items()},
-        ("s", "theta"), ("m", "rad"), "f", "N", q, dq, M, h, (1.0, 0.0),
-    )  # fmt: skip
+        "cartpole",
+        p,
+        {k: v.unit for k, v in CARTPOLE_PARAMS.items()},
+        ("s", "theta"),
+        ("m", "rad"),
+        "f",
+        "N",
+        q,
+        dq,
+        M,
+        h,
+        (1.0, 0.0),
+    )
 
 
 def ballbot(**params: float) -> PDFModel:
@@ -340,9 +350,19 @@ def ballbot(**params: float) -> PDFModel:
     M = ca.blockcat([[Jc - mp * R * l * c, Jp - mp * R * l * c], [-mp * R * l * c, Jp]])
     h = ca.vertcat(mp * l * s * (R * dth**2 + g), mp * g * l * s)
     return build_model(
-        "ballbot", p, {k: v.unit for k, v in BALLBOT_PARAMS.items()},
-        ("phi", "theta"), ("rad", "rad"), "tau", "N m", q, dq, M, h, (0.0, 1.0),
-    )  # fmt: skip
+        "ballbot",
+        p,
+        {k: v.unit for k, v in BALLBOT_PARAMS.items()},
+        ("phi", "theta"),
+        ("rad", "rad"),
+        "tau",
+        "N m",
+        q,
+        dq,
+        M,
+        h,
+        (0.0, 1.0),
+    )
 
 
 #: Registry of built-in systems: name -> factory.

@@ -135,8 +135,17 @@ class _OCPTrajectory:
         frac = (t - k * h) / h
         u = self.us[k] + (self.us[k + 1] - self.us[k]) * frac
         F = _interval(self.model, self.substeps).map(t.size)
-        x = F(self.xs[k].T, self.us[k].reshape(1, -1), self.us[k + 1].reshape(1, -1), h,
-              frac.reshape(1, -1)).full().T  # fmt: skip
+        x = (
+            F(
+                self.xs[k].T,
+                self.us[k].reshape(1, -1),
+                self.us[k + 1].reshape(1, -1),
+                h,
+                frac.reshape(1, -1),
+            )
+            .full()
+            .T
+        )
         return x, u
 
 
@@ -240,8 +249,9 @@ def plan_ocp(
     except RuntimeError as e:  # casadi raises on evaluation errors it cannot recover from
         status, iters, converged, w = "NonIpopt_Exception_Thrown", -1, False, w0
         why_err = str(e).splitlines()[0]
-        return _failed(model, shift, T, N, substeps, status, f"{why_err}", iters,
-                       time.perf_counter() - t0)  # fmt: skip
+        return _failed(
+            model, shift, T, N, substeps, status, f"{why_err}", iters, time.perf_counter() - t0
+        )
     solve_time = time.perf_counter() - t0
 
     Z = w.reshape(N + 1, 5)
@@ -277,12 +287,26 @@ def plan_ocp(
         if "Infeasible" in status:
             message += f"; the working limit is {why}"
     return Plan(
-        success=converged and checked, message=message, planner="ocp", system=model.name,
-        shift=shift, T=T, J=J, q_max=None, solve_time_s=solve_time, check_time_s=check_time,
-        residual=residual, status=status, iterations=iters, n_grid=N,
-        discretisation=_disc(N, substeps), qb_peak=qb_peak, input_peak=in_peak,
-        params=model.params, trajectory=traj,
-    )  # fmt: skip
+        success=converged and checked,
+        message=message,
+        planner="ocp",
+        system=model.name,
+        shift=shift,
+        T=T,
+        J=J,
+        q_max=None,
+        solve_time_s=solve_time,
+        check_time_s=check_time,
+        residual=residual,
+        status=status,
+        iterations=iters,
+        n_grid=N,
+        discretisation=_disc(N, substeps),
+        qb_peak=qb_peak,
+        input_peak=in_peak,
+        params=model.params,
+        trajectory=traj,
+    )
 
 
 def _disc(N: int, substeps: int) -> str:
@@ -291,12 +315,26 @@ def _disc(N: int, substeps: int) -> str:
 
 def _failed(model, shift, T, N, substeps, status, message, iters, solve_time) -> Plan:
     return Plan(
-        success=False, message=message, planner="ocp", system=model.name, shift=shift, T=T,
-        J=math.nan, q_max=None, solve_time_s=solve_time, check_time_s=0.0,
-        residual=np.full(4, math.nan), status=status, iterations=iters, n_grid=N,
-        discretisation=_disc(N, substeps), qb_peak=math.nan, input_peak=math.nan,
-        params=model.params, trajectory=None,
-    )  # fmt: skip
+        success=False,
+        message=message,
+        planner="ocp",
+        system=model.name,
+        shift=shift,
+        T=T,
+        J=math.nan,
+        q_max=None,
+        solve_time_s=solve_time,
+        check_time_s=0.0,
+        residual=np.full(4, math.nan),
+        status=status,
+        iterations=iters,
+        n_grid=N,
+        discretisation=_disc(N, substeps),
+        qb_peak=math.nan,
+        input_peak=math.nan,
+        params=model.params,
+        trajectory=None,
+    )
 
 
 def refinement_study(
@@ -317,8 +355,15 @@ def refinement_study(
     rows = []
     for n in grids:
         p = plan_ocp(model, shift, T, N=int(n), substeps=substeps)
-        rows.append(dict(N=int(n), J=p.J, success=p.success, iterations=p.iterations,
-                         solve_time_s=p.solve_time_s))  # fmt: skip
+        rows.append(
+            dict(
+                N=int(n),
+                J=p.J,
+                success=p.success,
+                iterations=p.iterations,
+                solve_time_s=p.solve_time_s,
+            )
+        )
     df = pd.DataFrame(rows)
     Js = df["J"].to_numpy()
     order = [math.nan, math.nan]

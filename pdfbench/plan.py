@@ -228,10 +228,12 @@ def working_limit(model: PDFModel, qb_bound: float | None) -> tuple[float, str]:
     lims = [(math.pi, f"|{qb}| <= pi")]
     if model.qb_singular is not None:
         lims.append(
-            (SINGULAR_MARGIN * model.qb_singular,
-             f"{SINGULAR_MARGIN:g} x the singularity of the partial feedback linearisation at "
-             f"|{qb}| = {model.qb_singular:.6g} rad (pass qb_bound to go closer)")
-        )  # fmt: skip
+            (
+                SINGULAR_MARGIN * model.qb_singular,
+                f"{SINGULAR_MARGIN:g} x the singularity of the partial feedback linearisation at "
+                f"|{qb}| = {model.qb_singular:.6g} rad (pass qb_bound to go closer)",
+            )
+        )
     if qb_bound is not None:
         if isinstance(qb_bound, bool) or not isinstance(qb_bound, (int, float)):
             raise ValueError(f"qb_bound must be a number, got {qb_bound!r}")
@@ -239,8 +241,9 @@ def working_limit(model: PDFModel, qb_bound: float | None) -> tuple[float, str]:
             raise ValueError(f"qb_bound must be positive and finite, got {qb_bound!r}")
         lims = [lim for lim in lims if "singularity" not in lim[1]]
         if model.qb_singular is not None:
-            lims.append((model.qb_singular, f"the singularity at |{qb}| = "
-                                            f"{model.qb_singular:.6g} rad"))  # fmt: skip
+            lims.append(
+                (model.qb_singular, f"the singularity at |{qb}| = {model.qb_singular:.6g} rad")
+            )
         lims.append((float(qb_bound), f"the bound |{qb}| <= {qb_bound:g} rad"))
     return min(lims, key=lambda p: p[0])
 
@@ -325,9 +328,13 @@ def _build_checker(model: PDFModel, u_builder: UBuilder, n_par: int, method: str
         sig, j = ca.SX.sym("sigma"), ca.SX.sym("j")
         ode_seg = ca.substitute(ode, s, (j + sig) / steps) / steps
         sim = ca.integrator(
-            "check", "cvodes", {"x": x, "p": ca.vertcat(p, T, j), "t": sig, "ode": ode_seg},
-            0.0, 1.0, {"abstol": 1e-12, "reltol": 1e-12, "max_num_steps": 100000},
-        )  # fmt: skip
+            "check",
+            "cvodes",
+            {"x": x, "p": ca.vertcat(p, T, j), "t": sig, "ode": ode_seg},
+            0.0,
+            1.0,
+            {"abstol": 1e-12, "reltol": 1e-12, "max_num_steps": 100000},
+        )
         pp, TT = ca.MX.sym("p", n_par), ca.MX.sym("T")
         seg = ca.Function("seg", [x, ca.vertcat(p, T, j)], [sim(x0=x, p=ca.vertcat(p, T, j))["xf"]])
         Pm = ca.vertcat(ca.repmat(ca.vertcat(pp, TT), 1, steps), ca.DM(np.arange(steps)).T)

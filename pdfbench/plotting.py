@@ -14,8 +14,12 @@ from .paper import PAPER_TABLES
 __all__ = ["plan_surfaces", "cost_vs_shift", "runtime_vs_shift", "write_planning_figures"]
 
 #: Paper figure numbers of the motion surfaces: (system, planner) -> figure.
-SURFACE_FIGS = {("cartpole", "beta"): 4, ("cartpole", "ocp"): 5,
-                ("ballbot", "beta"): 8, ("ballbot", "ocp"): 9}  # fmt: skip
+SURFACE_FIGS = {
+    ("cartpole", "beta"): 4,
+    ("cartpole", "ocp"): 5,
+    ("ballbot", "beta"): 8,
+    ("ballbot", "ocp"): 9,
+}
 COLORS = {"beta": "tab:blue", "ocp": "tab:red"}
 LABELS = {"beta": "Beta function", "ocp": "minimum-effort OCP"}
 
@@ -29,8 +33,15 @@ def _plt():
     return plt
 
 
-def plan_surfaces(model, planner: str, shifts: np.ndarray, path: Path, T: float = 10.0,
-                  n_t: int = 101, variant: str = "") -> None:  # fmt: skip
+def plan_surfaces(
+    model,
+    planner: str,
+    shifts: np.ndarray,
+    path: Path,
+    T: float = 10.0,
+    n_t: int = 101,
+    variant: str = "",
+) -> None:
     """q_f(t, shift) and q_b(t, shift) as surfaces (Figs. 4/5, 8/9)."""
     from .planners import run_planner
 
@@ -48,8 +59,17 @@ def plan_surfaces(model, planner: str, shifts: np.ndarray, path: Path, T: float 
     (qf, qb), (uf, ub) = model.coords, model.coord_units
     for j, (Z, name, unit) in enumerate(((QF, qf, uf), (QB, qb, ub))):
         ax = fig.add_subplot(1, 2, j + 1, projection="3d")
-        ax.plot_surface(tt, ss, Z, color=COLORS[planner], alpha=0.8, linewidth=0.2,
-                        edgecolor="k", rstride=2, cstride=5)  # fmt: skip
+        ax.plot_surface(
+            tt,
+            ss,
+            Z,
+            color=COLORS[planner],
+            alpha=0.8,
+            linewidth=0.2,
+            edgecolor="k",
+            rstride=2,
+            cstride=5,
+        )
         ax.set_xlabel("t [s]")
         ax.set_ylabel(f"desired shift [{'pi ' + uf if uf == 'rad' else 'pi m'}]")
         ax.set_zlabel(f"{name} [{unit}]")
@@ -68,8 +88,13 @@ def cost_vs_shift(sweeps: dict, path: Path) -> None:
     for ax, (label, (system, df)) in zip(axes[0], sweeps.items(), strict=True):
         for planner, d in df.groupby("planner"):
             ok = d[d["success"].astype(bool)]
-            ax.plot(ok["shift"] / math.pi, ok["J"], color=COLORS[planner],
-                    ls="-" if planner == "beta" else "--", label=f"{LABELS[planner]} (ours)")  # fmt: skip
+            ax.plot(
+                ok["shift"] / math.pi,
+                ok["J"],
+                color=COLORS[planner],
+                ls="-" if planner == "beta" else "--",
+                label=f"{LABELS[planner]} (ours)",
+            )
         tab = PAPER_TABLES[system]
         ks = np.array(sorted(tab))
         ax.plot(ks, [tab[k][0] for k in ks], "s", mfc="none", color="tab:red", label="paper, OCP")
@@ -92,8 +117,13 @@ def runtime_vs_shift(sweeps: dict, path: Path) -> None:
     for i, (label, (_, df)) in enumerate(sweeps.items()):
         for planner, d in df.groupby("planner"):
             ok = d[d["success"].astype(bool)]
-            ax.semilogy(ok["shift"] / math.pi, 1e3 * ok["solve_time_s"], color=COLORS[planner],
-                        ls=styles[i % 4], label=f"{label}: {LABELS[planner]}")  # fmt: skip
+            ax.semilogy(
+                ok["shift"] / math.pi,
+                1e3 * ok["solve_time_s"],
+                color=COLORS[planner],
+                ls=styles[i % 4],
+                label=f"{label}: {LABELS[planner]}",
+            )
     ax.set_xlabel("desired shift [pi fiber units]")
     ax.set_ylabel("median solve time [ms]")
     ax.grid(alpha=0.3, which="both")
@@ -103,8 +133,12 @@ def runtime_vs_shift(sweeps: dict, path: Path) -> None:
     plt.close(fig)
 
 
-def write_planning_figures(out: str | os.PathLike = "results/figures", progress: bool = True,
-                           n_shifts: int = 41, n_surface: int = 21) -> list[Path]:  # fmt: skip
+def write_planning_figures(
+    out: str | os.PathLike = "results/figures",
+    progress: bool = True,
+    n_shifts: int = 41,
+    n_surface: int = 21,
+) -> list[Path]:
     """Sweep 0..20pi for both systems and write Figs. 4, 5, 8, 9, J and runtime plots.
 
     The sweeps behind the plots are written beside them as ``sweep_<system>.csv``.
@@ -126,8 +160,13 @@ def write_planning_figures(out: str | os.PathLike = "results/figures", progress:
             paths.append(out / f"sweep_{tag}.csv")
             for planner in ("beta", "ocp"):
                 p = out / f"fig{SURFACE_FIGS[(system, planner)]}_{tag}_{planner}.png"
-                plan_surfaces(model, planner, np.linspace(0, 20 * math.pi, n_surface), p,
-                              variant=f"({variant})")  # fmt: skip
+                plan_surfaces(
+                    model,
+                    planner,
+                    np.linspace(0, 20 * math.pi, n_surface),
+                    p,
+                    variant=f"({variant})",
+                )
                 paths.append(p)
     cost_vs_shift(sweeps, out / "cost_vs_shift.png")
     runtime_vs_shift(sweeps, out / "runtime_vs_shift.png")

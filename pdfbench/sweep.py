@@ -27,10 +27,25 @@ DEFAULT_REPEAT = MappingProxyType({"beta": 21, "ocp": 3})
 
 #: Columns of a sweep table, in order.
 COLUMNS = (
-    "system", "planner", "shift", "T", "success", "message", "status", "J", "q_max",
-    "solve_time_s", "repeat", "iterations", "n_grid", "residual_norm", "qb_peak",
-    "input_peak", "qb_diff_rad", "params",
-)  # fmt: skip
+    "system",
+    "planner",
+    "shift",
+    "T",
+    "success",
+    "message",
+    "status",
+    "J",
+    "q_max",
+    "solve_time_s",
+    "repeat",
+    "iterations",
+    "n_grid",
+    "residual_norm",
+    "qb_peak",
+    "input_peak",
+    "qb_diff_rad",
+    "params",
+)
 
 _SAMPLES = 1001  # time grid on which the planners' base motions are compared
 
@@ -91,14 +106,25 @@ def solve_row(
 
 def _row(model: PDFModel, plan, median_time: float, repeat: int) -> dict:
     return {
-        "system": model.name, "planner": plan.planner, "shift": plan.shift, "T": plan.T,
-        "success": plan.success, "message": plan.message, "status": plan.status, "J": plan.J,
-        "q_max": math.nan if plan.q_max is None else plan.q_max, "solve_time_s": median_time,
-        "repeat": repeat, "iterations": plan.iterations, "n_grid": plan.n_grid,
-        "residual_norm": plan.residual_norm, "qb_peak": plan.qb_peak,
-        "input_peak": plan.input_peak, "qb_diff_rad": math.nan,
+        "system": model.name,
+        "planner": plan.planner,
+        "shift": plan.shift,
+        "T": plan.T,
+        "success": plan.success,
+        "message": plan.message,
+        "status": plan.status,
+        "J": plan.J,
+        "q_max": math.nan if plan.q_max is None else plan.q_max,
+        "solve_time_s": median_time,
+        "repeat": repeat,
+        "iterations": plan.iterations,
+        "n_grid": plan.n_grid,
+        "residual_norm": plan.residual_norm,
+        "qb_peak": plan.qb_peak,
+        "input_peak": plan.input_peak,
+        "qb_diff_rad": math.nan,
         "params": json.dumps(dict(model.params), sort_keys=True),
-    }  # fmt: skip
+    }
 
 
 def _safe_rows(model, shift, T, planners, repeat, qb_bound) -> list[dict]:
@@ -106,12 +132,19 @@ def _safe_rows(model, shift, T, planners, repeat, qb_bound) -> list[dict]:
         return solve_row(model, shift, T, planners, repeat, qb_bound)
     except Exception as e:  # noqa: BLE001 - a sweep never stops on one row
         return [
-            {**dict.fromkeys(COLUMNS, math.nan), "system": model.name, "planner": p,
-             "shift": shift, "T": T, "success": False,
-             "message": f"error: {type(e).__name__}: {e}", "status": "error",
-             "params": json.dumps(dict(model.params), sort_keys=True)}
+            {
+                **dict.fromkeys(COLUMNS, math.nan),
+                "system": model.name,
+                "planner": p,
+                "shift": shift,
+                "T": T,
+                "success": False,
+                "message": f"error: {type(e).__name__}: {e}",
+                "status": "error",
+                "params": json.dumps(dict(model.params), sort_keys=True),
+            }
             for p in planners
-        ]  # fmt: skip
+        ]
 
 
 def _worker(args):
@@ -204,8 +237,9 @@ def sweep(
         journal.parent.mkdir(parents=True, exist_ok=True)
         pd.DataFrame(done, columns=list(COLUMNS)).to_csv(journal, index=False)
     jobs = [(model.name, dict(model.params), s, T, planners, rep, qb_bound) for s in todo]
-    bar = tqdm(total=len(jobs), desc=f"sweep {model.name}", unit="shift", delay=1.0,
-               disable=not progress)  # fmt: skip
+    bar = tqdm(
+        total=len(jobs), desc=f"sweep {model.name}", unit="shift", delay=1.0, disable=not progress
+    )
     try:
         for rows in _run(model, jobs, workers):
             done += rows

@@ -66,19 +66,29 @@ def paper_table(system: str, T: float = 10.0, repeat=None, progress: bool = True
         rb, ro = solve_row(model, shift, T, ("beta", "ocp"), rep)
         J_star, ok = _converged_ocp(model, shift, T)
         Jo_p, Jb_p = table[k]
-        rows.append({
-            "shift_pi": k, "shift": shift, "T": T, "variant": variant,
-            "J_ocp": J_star, "J_ocp_N100": ro["J"], "J_beta": rb["J"],
-            "J_ocp_paper": Jo_p, "J_beta_paper": Jb_p,
-            "dev_ocp": J_star / Jo_p - 1.0, "dev_beta": rb["J"] / Jb_p - 1.0,
-            "gap_pct": 100.0 * (rb["J"] / J_star - 1.0),
-            "gap_pct_paper": 100.0 * (Jb_p / Jo_p - 1.0),
-            "time_ocp_s": ro["solve_time_s"], "time_beta_s": rb["solve_time_s"],
-            "speedup": ro["solve_time_s"] / rb["solve_time_s"],
-            "qb_diff_rad": rb["qb_diff_rad"],
-            "success": bool(rb["success"] and ro["success"] and ok),
-            "params": rb["params"],
-        })  # fmt: skip
+        rows.append(
+            {
+                "shift_pi": k,
+                "shift": shift,
+                "T": T,
+                "variant": variant,
+                "J_ocp": J_star,
+                "J_ocp_N100": ro["J"],
+                "J_beta": rb["J"],
+                "J_ocp_paper": Jo_p,
+                "J_beta_paper": Jb_p,
+                "dev_ocp": J_star / Jo_p - 1.0,
+                "dev_beta": rb["J"] / Jb_p - 1.0,
+                "gap_pct": 100.0 * (rb["J"] / J_star - 1.0),
+                "gap_pct_paper": 100.0 * (Jb_p / Jo_p - 1.0),
+                "time_ocp_s": ro["solve_time_s"],
+                "time_beta_s": rb["solve_time_s"],
+                "speedup": ro["solve_time_s"] / rb["solve_time_s"],
+                "qb_diff_rad": rb["qb_diff_rad"],
+                "success": bool(rb["success"] and ro["success"] and ok),
+                "params": rb["params"],
+            }
+        )
     return pd.DataFrame(rows)
 
 
@@ -119,8 +129,10 @@ def to_markdown(system: str, df) -> str:
         bad = d[(abs(d["dev_ocp"]) > _TOL) | (abs(d["dev_beta"]) > _TOL)]
         out += [""]
         if bad.empty:
-            out.append(f"Fidelity: every row within {_TOL:g} of the printed values "
-                       f"(largest deviation {worst:.2e}).")  # fmt: skip
+            out.append(
+                f"Fidelity: every row within {_TOL:g} of the printed values "
+                f"(largest deviation {worst:.2e})."
+            )
         else:
             ks = ", ".join(f"{k}pi" for k in bad["shift_pi"])
             out.append(
@@ -144,8 +156,12 @@ def to_markdown(system: str, df) -> str:
     return "\n".join(out)
 
 
-def write_tables(out: str | os.PathLike = "results", progress: bool = True,
-                 systems=("cartpole", "ballbot"), log: Callable[[str], None] | None = None):  # fmt: skip
+def write_tables(
+    out: str | os.PathLike = "results",
+    progress: bool = True,
+    systems=("cartpole", "ballbot"),
+    log: Callable[[str], None] | None = None,
+):
     """Write ``table1.csv``/``.md`` and ``table2.csv``/``.md`` into ``out``; return paths."""
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)

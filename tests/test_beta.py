@@ -87,8 +87,11 @@ def test_root_of_smallest_magnitude_and_sign(cartpole):
         return 100.0 * np.trapezoid((1 - s) * sdd, s)
 
     vals = np.array([qfT(q) for q in qs]) - 12 * PI
-    roots = [brentq(lambda q: qfT(q) - 12 * PI, qs[i], qs[i + 1])
-             for i in range(len(qs) - 1) if np.sign(vals[i]) != np.sign(vals[i + 1])]  # fmt: skip
+    roots = [
+        brentq(lambda q: qfT(q) - 12 * PI, qs[i], qs[i + 1])
+        for i in range(len(qs) - 1)
+        if np.sign(vals[i]) != np.sign(vals[i + 1])
+    ]
     smallest = min(roots, key=abs)
     assert plan.q_max == pytest.approx(smallest, rel=1e-5)
 
@@ -160,11 +163,18 @@ def test_unverified_mode(cartpole):
 
 @pytest.mark.parametrize(
     "args, kwargs, word",
-    [((float("nan"),), {}, "shift"), ((float("inf"),), {}, "shift"), (("6pi",), {}, "shift"),
-     ((1.0, 0.0), {}, "T"), ((1.0, -2.0), {}, "T"), ((1.0, float("nan")), {}, "T"),
-     ((1.0,), {"qb_bound": -1.0}, "qb_bound"), ((1.0,), {"nodes": 3}, "nodes"),
-     ((1.0,), {"check_tol": 0.0}, "check_tol")],
-)  # fmt: skip
+    [
+        ((float("nan"),), {}, "shift"),
+        ((float("inf"),), {}, "shift"),
+        (("6pi",), {}, "shift"),
+        ((1.0, 0.0), {}, "T"),
+        ((1.0, -2.0), {}, "T"),
+        ((1.0, float("nan")), {}, "T"),
+        ((1.0,), {"qb_bound": -1.0}, "qb_bound"),
+        ((1.0,), {"nodes": 3}, "nodes"),
+        ((1.0,), {"check_tol": 0.0}, "check_tol"),
+    ],
+)
 def test_bad_input(cartpole, args, kwargs, word):
     with pytest.raises(ValueError, match=word):
         plan_beta(cartpole, *args, **kwargs)

@@ -17,9 +17,17 @@ def run(*args):
 
 @pytest.mark.parametrize(
     "text, value",
-    [("6pi", 6 * math.pi), ("2.5pi", 2.5 * math.pi), ("-pi", -math.pi), ("pi", math.pi),
-     ("3.5", 3.5), ("1e-3", 1e-3), ("-4pi", -4 * math.pi), ("0", 0.0)],
-)  # fmt: skip
+    [
+        ("6pi", 6 * math.pi),
+        ("2.5pi", 2.5 * math.pi),
+        ("-pi", -math.pi),
+        ("pi", math.pi),
+        ("3.5", 3.5),
+        ("1e-3", 1e-3),
+        ("-4pi", -4 * math.pi),
+        ("0", 0.0),
+    ],
+)
 def test_parse_shift(text, value):
     assert parse_shift(text) == pytest.approx(value)
 
@@ -34,8 +42,22 @@ def test_plan_json_end_to_end():
     r = run("plan", "--system", "cartpole", "--planner", "beta", "--shift", "6pi", "--json")
     assert r.returncode == 0, r.stderr
     out = json.loads(r.stdout)
-    for key in ("system", "planner", "shift", "T", "params", "success", "message", "J", "q_max",
-                "solve_time_s", "residual", "t", "x", "u"):  # fmt: skip
+    for key in (
+        "system",
+        "planner",
+        "shift",
+        "T",
+        "params",
+        "success",
+        "message",
+        "J",
+        "q_max",
+        "solve_time_s",
+        "residual",
+        "t",
+        "x",
+        "u",
+    ):
         assert key in out
     assert out["success"] and out["shift"] == pytest.approx(6 * math.pi)
     assert len(out["t"]) >= 201 and len(out["x"]) == len(out["t"]) and len(out["x"][0]) == 4
@@ -44,26 +66,37 @@ def test_plan_json_end_to_end():
 
 
 def test_plan_text_and_params():
-    r = run("plan", "--system", "ballbot", "--shift", "2pi", "--param", "kc=1.6666666666667",
-            "--T", "10")  # fmt: skip
+    r = run(
+        "plan",
+        "--system",
+        "ballbot",
+        "--shift",
+        "2pi",
+        "--param",
+        "kc=1.6666666666667",
+        "--T",
+        "10",
+    )
     assert r.returncode == 0, r.stderr
     assert "success" in r.stdout and "q_max" in r.stdout
 
 
 @pytest.mark.parametrize(
     "args, word",
-    [(["--system", "segway2", "--shift", "1"], "invalid choice"),
-     (["--system", "cartpole", "--shift", "nan"], "shift"),
-     (["--system", "cartpole", "--shift", "1", "--T", "0"], "--T"),
-     (["--system", "cartpole", "--shift", "1", "--T", "-3"], "--T"),
-     (["--system", "cartpole", "--shift", "1", "--param", "mass=2"], "unknown parameter"),
-     (["--system", "cartpole", "--shift", "1", "--param", "l=0"], "'l'"),
-     (["--system", "cartpole", "--shift", "1", "--param", "l"], "NAME=VALUE"),
-     (["--system", "cartpole", "--shift", "1000"], "not reachable"),
-     (["--system", "cartpole", "--shift", "20pi", "--qb-bound", "0.3"], "largest shift"),
-     (["--system", "cartpole", "--shift", "1", "--planner", "magic"], "invalid choice"),
-     (["--system", "cartpole", "--shift", "1", "--bogus"], "unrecognized")],
-)  # fmt: skip
+    [
+        (["--system", "segway2", "--shift", "1"], "invalid choice"),
+        (["--system", "cartpole", "--shift", "nan"], "shift"),
+        (["--system", "cartpole", "--shift", "1", "--T", "0"], "--T"),
+        (["--system", "cartpole", "--shift", "1", "--T", "-3"], "--T"),
+        (["--system", "cartpole", "--shift", "1", "--param", "mass=2"], "unknown parameter"),
+        (["--system", "cartpole", "--shift", "1", "--param", "l=0"], "'l'"),
+        (["--system", "cartpole", "--shift", "1", "--param", "l"], "NAME=VALUE"),
+        (["--system", "cartpole", "--shift", "1000"], "not reachable"),
+        (["--system", "cartpole", "--shift", "20pi", "--qb-bound", "0.3"], "largest shift"),
+        (["--system", "cartpole", "--shift", "1", "--planner", "magic"], "invalid choice"),
+        (["--system", "cartpole", "--shift", "1", "--bogus"], "unrecognized"),
+    ],
+)
 def test_bad_input_exit_2_one_line(args, word):
     r = run("plan", *args)
     assert r.returncode == 2

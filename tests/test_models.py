@@ -79,10 +79,16 @@ def test_singular_limits():
 
 @pytest.mark.parametrize(
     "kwargs, word",
-    [({"mass": 1.0}, "unknown parameter 'mass'"), ({"l": 0.0}, "'l'"), ({"mp": -1}, "'mp'"),
-     ({"g": float("nan")}, "'g'"), ({"m": float("inf")}, "'m'"), ({"l": "0.1"}, "'l'"),
-     ({"m": True}, "'m'")],
-)  # fmt: skip
+    [
+        ({"mass": 1.0}, "unknown parameter 'mass'"),
+        ({"l": 0.0}, "'l'"),
+        ({"mp": -1}, "'mp'"),
+        ({"g": float("nan")}, "'g'"),
+        ({"m": float("inf")}, "'m'"),
+        ({"l": "0.1"}, "'l'"),
+        ({"m": True}, "'m'"),
+    ],
+)
 def test_bad_parameters_are_clear_value_errors(kwargs, word):
     with pytest.raises(ValueError, match=word):
         models.cartpole(**kwargs)
@@ -115,5 +121,6 @@ def test_non_pdf_system_is_rejected():
     M = ca.DM.eye(2)
     h = ca.vertcat(q[0] + ca.sin(q[1]), 0)  # fiber acceleration depends on q_f
     with pytest.raises(ValueError, match="not partially differentially flat"):
-        models.build_model("toy", {}, {}, ("a", "b"), ("m", "rad"), "tau", "N m", q, dq, M, h,
-                           (0.0, 1.0))  # fmt: skip
+        models.build_model(
+            "toy", {}, {}, ("a", "b"), ("m", "rad"), "tau", "N m", q, dq, M, h, (0.0, 1.0)
+        )

@@ -26,8 +26,10 @@ def _optimum(model, shift):
     return b.J + (b.J - a.J) / 15
 
 
-@pytest.mark.parametrize("system,kw,table", [("cartpole", {}, TABLE_I), ("ballbot", {}, TABLE_II),
-                                             ("ballbot", {"kc": 5 / 3}, TABLE_II)])  # fmt: skip
+@pytest.mark.parametrize(
+    "system,kw,table",
+    [("cartpole", {}, TABLE_I), ("ballbot", {}, TABLE_II), ("ballbot", {"kc": 5 / 3}, TABLE_II)],
+)
 def test_optimum_never_costs_more_than_beta(system, kw, table):
     model = models.make(system, **kw)
     for k in sorted(table):
@@ -87,17 +89,22 @@ def test_nan_in_model_is_a_result():
     q, dq = ca.SX.sym("q", 2), ca.SX.sym("dq", 2)
     M = ca.blockcat([[1.0, 0.1], [0.1, 1.0]])
     h = ca.vertcat(ca.sqrt(q[1] - 1.0), 0.0)  # NaN for q_b < 1: at the start already
-    model = models.build_model("bad", {}, {}, ("a", "b"), ("m", "rad"), "tau", "N m", q, dq, M, h,
-                               (0.0, 1.0))  # fmt: skip
+    model = models.build_model(
+        "bad", {}, {}, ("a", "b"), ("m", "rad"), "tau", "N m", q, dq, M, h, (0.0, 1.0)
+    )
     plan = plan_ocp(model, 1.0, guess="zero")
     assert not plan.success and plan.status != "Solve_Succeeded"
 
 
 @pytest.mark.parametrize(
     "kw, word",
-    [({"N": 1}, "N"), ({"substeps": 0}, "substeps"), ({"guess": "beta2"}, "guess"),
-     ({"tol": -1.0}, "tol")],
-)  # fmt: skip
+    [
+        ({"N": 1}, "N"),
+        ({"substeps": 0}, "substeps"),
+        ({"guess": "beta2"}, "guess"),
+        ({"tol": -1.0}, "tol"),
+    ],
+)
 def test_bad_options(cartpole, kw, word):
     with pytest.raises(ValueError, match=word):
         plan_ocp(cartpole, 1.0, **kw)

@@ -26,8 +26,13 @@ def test_parse_shifts():
 
 def test_sweep_rows_and_failures_kept(tmp_path):
     # 700 m is beyond the Beta plan's reach (singular limit): the row is kept, marked failed.
-    df = sweep(models.cartpole(), [0.0, 4 * PI, 700.0], out=tmp_path / "s.csv",
-               repeat={"beta": 3, "ocp": 1}, progress=False)  # fmt: skip
+    df = sweep(
+        models.cartpole(),
+        [0.0, 4 * PI, 700.0],
+        out=tmp_path / "s.csv",
+        repeat={"beta": 3, "ocp": 1},
+        progress=False,
+    )
     assert list(df.columns) == list(COLUMNS)
     assert len(df) == 6
     beta = df[df.planner == "beta"].set_index("shift")
@@ -43,8 +48,14 @@ def test_sweep_rows_and_failures_kept(tmp_path):
 def test_sweep_resume_skips_finished(tmp_path):
     out = tmp_path / "r.csv"
     a = sweep(models.ballbot(), [2 * PI, 4 * PI], planners=("beta",), out=out, progress=False)
-    b = sweep(models.ballbot(), [2 * PI, 4 * PI, 6 * PI], planners=("beta",), out=out,
-              resume=True, progress=False)  # fmt: skip
+    b = sweep(
+        models.ballbot(),
+        [2 * PI, 4 * PI, 6 * PI],
+        planners=("beta",),
+        out=out,
+        resume=True,
+        progress=False,
+    )
     assert len(b) == 3
     # the two finished rows were read back, not recomputed: identical timings
     old = a.set_index("shift")["solve_time_s"]
@@ -63,8 +74,18 @@ def test_sweep_bad_arguments():
 
 
 def test_cli_sweep_interrupted_then_resumed(tmp_path):
-    args = ["sweep", "--system", "cartpole", "--shifts", "0:20pi:16", "--out", str(tmp_path),
-            "--repeat", "1", "--no-progress"]  # fmt: skip
+    args = [
+        "sweep",
+        "--system",
+        "cartpole",
+        "--shifts",
+        "0:20pi:16",
+        "--out",
+        str(tmp_path),
+        "--repeat",
+        "1",
+        "--no-progress",
+    ]
     journal = tmp_path / "sweep_cartpole.partial.csv"
     final = tmp_path / "sweep_cartpole.csv"
     proc = subprocess.Popen([*EXE, *args], stdout=subprocess.PIPE, stderr=subprocess.PIPE)
@@ -91,18 +112,33 @@ def test_cli_sweep_interrupted_then_resumed(tmp_path):
 
 @pytest.mark.parametrize(
     "args, word",
-    [(["--shifts", "0:20pi"], "START:STOP:COUNT"), (["--shifts", "0:1:3", "--planners", "x"],
-     "unknown planner"), (["--shifts", "0:1:3", "--resume"], "--resume needs --out"),
-     (["--shifts", "0:1:3", "--workers", "0"], "--workers")],
-)  # fmt: skip
+    [
+        (["--shifts", "0:20pi"], "START:STOP:COUNT"),
+        (["--shifts", "0:1:3", "--planners", "x"], "unknown planner"),
+        (["--shifts", "0:1:3", "--resume"], "--resume needs --out"),
+        (["--shifts", "0:1:3", "--workers", "0"], "--workers"),
+    ],
+)
 def test_cli_sweep_bad_input(args, word):
     r = run("sweep", "--system", "cartpole", *args)
     assert r.returncode == 2 and word in r.stderr and len(r.stderr.strip().splitlines()) == 1
 
 
 def test_cli_sweep_parallel_workers(tmp_path):
-    r = run("sweep", "--system", "ballbot", "--shifts", "0:4pi:3", "--planners", "beta",
-            "--workers", "2", "--out", str(tmp_path), "--no-progress")  # fmt: skip
+    r = run(
+        "sweep",
+        "--system",
+        "ballbot",
+        "--shifts",
+        "0:4pi:3",
+        "--planners",
+        "beta",
+        "--workers",
+        "2",
+        "--out",
+        str(tmp_path),
+        "--no-progress",
+    )
     assert r.returncode == 0, r.stderr
     df = pd.read_csv(tmp_path / "sweep_ballbot.csv")
     assert len(df) == 3 and df["success"].all()
