@@ -10,7 +10,9 @@ from __future__ import annotations
 import json
 import math
 import os
+import signal
 import statistics
+import threading
 from collections.abc import Sequence
 from pathlib import Path
 from types import MappingProxyType
@@ -237,19 +239,23 @@ def sweep(
         journal.parent.mkdir(parents=True, exist_ok=True)
         pd.DataFrame(done, columns=list(COLUMNS)).to_csv(journal, index=False)
     jobs = [(model.name, dict(model.params), s, T, planners, rep, qb_bound) for s in todo]
+    stop = _InterruptFlag()
     bar = tqdm(
         total=len(jobs), desc=f"sweep {model.name}", unit="shift", delay=1.0, disable=not progress
     )
-    try:
-        for rows in _run(model, jobs, workers):
-            done += rows
-            if journal is not None:
-                pd.DataFrame(rows, columns=list(COLUMNS)).to_csv(
-                    journal, mode="a", header=False, index=False
-                )
-            bar.update(1)
-    finally:
-        bar.close()
+    with stop:
+        try:
+            for rows in _run(model, jobs, workers):
+                if stop.raised:  # this row may have been cut short: do not keep it
+                    raise KeyboardInterrupt
+                done += rows
+                if journal is not None:
+                    pd.DataFrame(rows, columns=list(COLUMNS)).to_csv(
+                        journal, mode="a", header=False, index=False
+                    )
+                bar.update(1)
+        finally:
+            bar.close()
     df = pd.DataFrame(done, columns=list(COLUMNS))
     df = df.sort_values(["planner", "shift"], kind="stable").reset_index(drop=True)
     if out_path is not None:
@@ -258,6 +264,32 @@ def sweep(
         os.replace(tmp, out_path)
         journal.unlink(missing_ok=True)
     return df
+
+
+class _InterruptFlag:
+    """Record Ctrl-C instead of raising it inside compiled code.
+
+    IPOPT and CVODES catch SIGINT themselves and either swallow it or turn it into a
+    failed solve, which would be journalled as a wrong "failed" row. The flag is checked
+    between rows, so an interrupted sweep stops cleanly with only finished rows kept.
+    """
+
+    def __init__(self):
+        self.raised = False
+        self._old = None
+
+    def _handler(self, signum, frame):
+        self.raised = True
+
+    def __enter__(self):
+        if threading.current_thread() is threading.main_thread():
+            self._old = signal.signal(signal.SIGINT, self._handler)
+        return self
+
+    def __exit__(self, *exc):
+        if self._old is not None:
+            signal.signal(signal.SIGINT, self._old)
+        return False
 
 
 def _run(model, jobs, workers):
