@@ -79,6 +79,20 @@ def _positive(text: str) -> float:
     return val
 
 
+def _vector(text: str, n: int = 4) -> tuple[float, ...]:
+    try:
+        vals = tuple(parse_shift(v) for v in text.split(","))
+    except ValueError as e:
+        raise argparse.ArgumentTypeError(str(e)) from None
+    if len(vals) != n:
+        raise argparse.ArgumentTypeError(f"expects {n} comma-separated numbers, got {text!r}")
+    return vals
+
+
+def _pair(text: str) -> tuple[float, ...]:
+    return _vector(text, 2)
+
+
 def _build_parser() -> argparse.ArgumentParser:
     from .models import SYSTEMS
     from .planners import PLANNERS
@@ -134,9 +148,52 @@ def _build_parser() -> argparse.ArgumentParser:
     sp.add_argument("--out", default="results", help="output directory (default results)")
     sp.add_argument("--no-progress", action="store_true", help="hide the progress bar")
 
-    sp = sub.add_parser("figures", help="regenerate Figs. 4, 5, 8, 9 and the J/runtime plots")
-    sp.add_argument("--out", default="results/figures", help="output directory")
+    sp = sub.add_parser(
+        "figures", help="regenerate Figs. 4-6, 8-10, the J/runtime plots and the control studies"
+    )
+    sp.add_argument("--out", default="results/figures", help="PNG directory")
+    sp.add_argument(
+        "--tables-out",
+        default=None,
+        help="directory of the control CSVs and control.md (default: parent of --out)",
+    )
     sp.add_argument("--no-progress", action="store_true", help="hide the progress bar")
+
+    sp = sub.add_parser("control", help="simulate the FAT adaptive controller in closed loop")
+    sp.add_argument("--system", required=True, choices=list(SYSTEMS))
+    sp.add_argument("--param", action="append", metavar="NAME=VALUE", help="model parameter")
+    sp.add_argument(
+        "--plant-param",
+        action="append",
+        metavar="NAME=VALUE",
+        help="parameter of the true plant where it differs from the model",
+    )
+    sp.add_argument("--x0", type=_vector, default=None, help="initial state, 4 comma-separated")
+    sp.add_argument("--t-end", type=_positive, default=None, help="final time [s]")
+    sp.add_argument("--K", type=_vector, default=None, help="diagonal of K, 4 numbers")
+    sp.add_argument("--gstar", choices=["lqr", "pinv"], default="lqr", help="G* design")
+    sp.add_argument("--basis", default="poly", help="poly, npoly, chebyshev or fourier")
+    sp.add_argument("--N", type=int, default=0, help="highest basis index")
+    sp.add_argument("--gamma", type=float, default=1.0, help="adaptation gain (0: off)")
+    sp.add_argument("--delta", type=_positive, default=None, help="robust term bound")
+    sp.add_argument("--boundary-layer", type=_positive, default=None, help="sat width phi")
+    sp.add_argument("--friction", type=_pair, default=(0.0, 0.0), help="b_f,b_b viscous")
+    sp.add_argument("--disturbance", type=_shift_arg, default=0.0, help="constant input-side")
+    sp.add_argument(
+        "--track-shift",
+        type=_shift_arg,
+        default=None,
+        help="track a Beta plan of this shift (feedforward + FAT feedback)",
+    )
+    sp.add_argument("--T", type=_positive, default=10.0, help="plan duration with --track-shift")
+    sp.add_argument(
+        "--tol",
+        type=_positive,
+        default=None,
+        help="converged if ||x(t_end) - target|| <= tol (default 1%% of the "
+        "initial error, at least 0.01); exit 1 otherwise",
+    )
+    sp.add_argument("--json", action="store_true", help="print one JSON object")
     return p
 
 
@@ -237,14 +294,90 @@ def _cmd_tables(args) -> int:
 
 
 def _cmd_figures(args) -> int:
+    from pathlib import Path
+
     from .plotting import write_planning_figures
+    from .studies import write_control_results
 
     paths = write_planning_figures(args.out, progress=not args.no_progress)
+    tables = Path(args.tables_out) if args.tables_out else Path(args.out).parent
+    paths += write_control_results(tables, args.out)
     print("wrote " + ", ".join(str(p) for p in paths))
     return 0
 
 
-_COMMANDS = {"plan": _cmd_plan, "sweep": _cmd_sweep, "tables": _cmd_tables, "figures": _cmd_figures}
+def _cmd_control(args) -> int:
+    from .beta import plan_beta
+    from .control import fat_controller, simulate
+    from .models import make
+    from .studies import FIG_CASES
+
+    model = make(args.system, **parse_params(args.param))
+    plant = model.with_params(**parse_params(args.plant_param)) if args.plant_param else model
+    defaults = next(v for v in FIG_CASES.values() if v[0] == args.system)
+    K = args.K or defaults[1]
+    ref = None
+    if args.track_shift is not None:
+        ref = plan_beta(model, args.track_shift, args.T)
+        if not ref.success:
+            raise UsageError(f"cannot track: {ref.message}")
+    x0 = args.x0 or ((0.0,) * 4 if ref is not None else defaults[2])
+    t_end = args.t_end or (ref.T + 5.0 if ref is not None else defaults[3])
+    ctrl = fat_controller(
+        model,
+        K,
+        gstar=args.gstar,
+        basis=args.basis,
+        N=args.N,
+        gamma=args.gamma,
+        delta=None if args.delta is None else (args.delta,) * 4,
+        boundary_layer=args.boundary_layer,
+        t_scale=t_end,
+    )
+    res = simulate(
+        model,
+        ctrl,
+        x0,
+        t_end,
+        plant=plant,
+        friction=args.friction,
+        disturbance=args.disturbance,
+        reference=ref,
+    )
+    target = np.array([ref.shift, 0, 0, 0]) if ref is not None else np.zeros(4)
+    tol = args.tol or 0.01 * max(1.0, float(np.linalg.norm(np.asarray(x0) - target)))
+    converged = bool(res.success and res.final_norm <= tol)
+    if args.json:
+        out = res.summary()
+        out.update(
+            system=model.name,
+            x0=list(x0),
+            eigs=[[e.real, e.imag] for e in ctrl.eigs],
+            tracking_shift=args.track_shift,
+            converged=converged,
+            tol=tol,
+        )
+        print(json.dumps(out, allow_nan=False))
+    else:
+        print(f"{model.name}: {res.controller}")
+        print(f"  A - B G* K eigenvalues: {np.round(ctrl.eigs, 3)}")
+        print(f"  {'success' if res.success else 'FAILED'}: {res.message}")
+        print(f"  x(t_end = {t_end:g} s) = {np.round(res.final_state, 6)}")
+        print(
+            f"  ||x(t_end) - target|| = {res.final_norm:.3g}, max |{model.input_name}| = "
+            f"{res.peak_input:.3g} {model.input_unit}, max |dhat| = {res.dhat_peak:.3g}"
+        )
+        print(f"  {'converged' if converged else 'NOT converged'} (tol {tol:.3g})")
+    return 0 if converged else 1
+
+
+_COMMANDS = {
+    "plan": _cmd_plan,
+    "sweep": _cmd_sweep,
+    "tables": _cmd_tables,
+    "figures": _cmd_figures,
+    "control": _cmd_control,
+}
 
 
 def main(argv: Sequence[str] | None = None) -> int:
@@ -261,6 +394,16 @@ def main(argv: Sequence[str] | None = None) -> int:
     except BrokenPipeError:  # e.g. piped into `head`: stop quietly
         os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
         return 141
+    except Exception as e:  # a bug: one line, unless PDFBENCH_DEBUG asks for the traceback
+        if os.environ.get("PDFBENCH_DEBUG"):
+            raise
+        msg = str(e).strip().splitlines()[0] if str(e).strip() else ""
+        print(
+            f"pdfbench: internal error: {type(e).__name__}: {msg} "
+            "(set PDFBENCH_DEBUG=1 for the traceback)",
+            file=sys.stderr,
+        )
+        return 1
 
 
 if __name__ == "__main__":  # pragma: no cover
