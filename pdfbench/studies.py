@@ -233,7 +233,7 @@ def tracking_study(figs: Path):
         axes[1].set_ylabel(model.state_labels[2])
         axes[1].set_xlabel("t [s]")
         axes[0].set_title(
-            f"{system}: tracking a Beta plan ({k}pi) on a mismatched plant "
+            f"{system}: tracking a Beta plan ({k}pi) on a mismatched plant\n"
             "(mp x1.3, friction, disturbance)"
         )
         for a in axes:

@@ -1,0 +1,179 @@
+import json
+import math
+
+import numpy as np
+import pytest
+from scipy.integrate import solve_ivp
+
+from pdfbench import models, plan_beta
+from pdfbench.control import fat_controller, simulate
+from pdfbench.studies import FIG_CASES
+from tests.test_cli import run
+
+
+@pytest.fixture(scope="module")
+def figs():
+    out = {}
+    for n, (system, K, x0, t_end) in FIG_CASES.items():
+        m = models.make(system)
+        c = fat_controller(m, K, t_scale=t_end)
+        out[n] = (m, c, simulate(m, c, x0, t_end))
+    return out
+
+
+def test_fig6_converges(figs):
+    _, c, r = figs[6]
+    assert r.success and c.stable_linearisation
+    assert r.final_norm < 1e-5  # measured 2.5e-6 at t = 15 s
+    assert r.dhat_peak < 5.0  # bounded (measured 2.07)
+    assert abs(r.x[0, 0] - 2.0) < 1e-12
+
+
+def test_fig10_converges(figs):
+    _, c, r = figs[10]
+    assert r.success and c.stable_linearisation
+    assert r.final_norm < 1e-2  # measured 7.3e-3 at t = 10 s
+    assert r.dhat_peak < 15.0  # measured 9.6
+
+
+def test_eigenvalues_of_A3(cartpole, ballbot):
+    for m, K in ((cartpole, (5, 5, 5, 5)), (ballbot, (1, 25, 5, 5))):
+        c = fat_controller(m, K)
+        A, B = m.linearization()
+        ev = np.linalg.eigvals(A - B @ c.G_star @ np.diag(K))
+        assert np.allclose(np.sort_complex(ev), np.sort_complex(c.eigs))
+        assert np.all(ev.real < 0)
+        # (A5) with W = I leaves q_f uncontrolled: an eigenvalue at 0
+        p = fat_controller(m, K, gstar="pinv")
+        assert np.max(p.eigs.real) >= -1e-12 and not p.stable_linearisation
+
+
+def test_fixed_law_agrees_with_scipy(cartpole):
+    """Adaptation off: u = -G* K x; integrate x' = f + G u independently with scipy."""
+    c = fat_controller(cartpole, (5, 5, 5, 5), gamma=0.0)
+    r = simulate(cartpole, c, (2, 0, 0.1, 0), 6.0)
+    gain = (c.G_star @ c.K).ravel()
+
+    def rhs(t, x):
+        return cartpole.rhs(x, -gain @ x).full().ravel()
+
+    sol = solve_ivp(rhs, (0, 6.0), [2, 0, 0.1, 0], method="DOP853", rtol=1e-11, atol=1e-12)
+    assert np.allclose(r.final_state, sol.y[:, -1], atol=1e-7)
+
+
+@pytest.mark.parametrize("system", ["cartpole", "ballbot"])
+def test_adaptation_removes_constant_disturbance_offset(system):
+    _, K, x0, t_end = next(v for v in FIG_CASES.values() if v[0] == system)
+    m = models.make(system)
+    dist = {"cartpole": 0.5, "ballbot": 0.1}[system]
+    on = simulate(m, fat_controller(m, K, t_scale=t_end), x0, t_end, disturbance=dist)
+    off = simulate(m, fat_controller(m, K, gamma=0.0), x0, t_end, disturbance=dist)
+    assert on.success and off.success
+    assert on.final_norm < 0.5 * off.final_norm
+
+
+def test_tracking_beats_open_loop_on_mismatched_plant(ballbot):
+    plan = plan_beta(ballbot, 6 * math.pi)
+    plant = ballbot.with_params(mp=1.3)
+    kw = dict(plant=plant, reference=plan, friction=(0.05, 0.05), disturbance=0.1)
+    ol = simulate(ballbot, None, (0, 0, 0, 0), 15.0, **kw)
+    fat = simulate(ballbot, fat_controller(ballbot, (1, 25, 5, 5), t_scale=15.0), (0,) * 4,
+                   15.0, **kw)  # fmt: skip
+    assert ol.success and fat.success
+    assert fat.final_norm < 0.01 * ol.final_norm
+    assert np.allclose(fat.x_ref[-1], [6 * math.pi, 0, 0, 0])
+
+
+def test_nominal_tracking_follows_plan(cartpole):
+    plan = plan_beta(cartpole, 4 * math.pi)
+    r = simulate(cartpole, fat_controller(cartpole, (5, 5, 5, 5)), (0,) * 4, 10.0,
+                 reference=plan)  # fmt: skip
+    # nominal plant, exact feedforward: the error stays at integration level
+    assert np.max(r.peak_state) < 1e-4
+
+
+def test_robust_term_sgn_chatters_and_boundary_layer_smooths(cartpole):
+    d = (0.05,) * 4
+    sgn = simulate(cartpole, fat_controller(cartpole, (5, 5, 5, 5), delta=d), (2, 0, 0, 0), 15.0)
+    sat = simulate(cartpole, fat_controller(cartpole, (5, 5, 5, 5), delta=d, boundary_layer=0.01),
+                   (2, 0, 0, 0), 15.0)  # fmt: skip
+    tv = [np.sum(np.abs(np.diff(r.input))) for r in (sgn, sat)]
+    assert sgn.success and sat.success
+    assert tv[0] > 2 * tv[1]
+    assert sat.final_norm < sgn.final_norm
+
+
+@pytest.mark.parametrize("basis", ["poly", "npoly", "chebyshev", "fourier"])
+def test_bases_have_right_size_and_are_used(cartpole, basis):
+    c = fat_controller(cartpole, (5, 5, 5, 5), basis=basis, N=2)
+    r = simulate(cartpole, c, (2, 0, 0, 0), 5.0, n_out=201)
+    assert r.dhat.shape == (201, 4, 3) and r.success
+
+
+@pytest.mark.parametrize(
+    "kw, word",
+    [
+        ({"K": (1, 2, 3)}, "K"),
+        ({"K": (1, 2, 3, -4)}, "K"),
+        ({"basis": "wavelet"}, "basis"),
+        ({"N": -1}, "N"),
+        ({"gamma": -1.0}, "gamma"),
+        ({"gstar": "magic"}, "G\\*"),
+        ({"delta": (1, 1)}, "delta"),
+        ({"boundary_layer": 0.0}, "boundary_layer"),
+    ],
+)
+def test_controller_bad_input(cartpole, kw, word):
+    kw = {"K": (5, 5, 5, 5), **kw}
+    K = kw.pop("K")
+    with pytest.raises(ValueError, match=word):
+        fat_controller(cartpole, K, **kw)
+
+
+def test_simulate_bad_input(cartpole):
+    c = fat_controller(cartpole)
+    for kw, word in [
+        ({"x0": (1, 2)}, "x0"),
+        ({"t_end": -1.0}, "t_end"),
+        ({"friction": (-1, 0)}, "friction"),
+        ({"method": "euler"}, "method"),
+    ]:
+        args = {"x0": (2, 0, 0, 0), "t_end": 1.0, **kw}
+        with pytest.raises(ValueError, match=word):
+            simulate(cartpole, c, args.pop("x0"), args.pop("t_end"), **args)
+    with pytest.raises(ValueError, match="reference"):
+        simulate(cartpole, None, (0,) * 4, 1.0)
+
+
+def test_cli_control_json():
+    r = run("control", "--system", "cartpole", "--json")
+    assert r.returncode == 0, r.stderr
+    out = json.loads(r.stdout)
+    for k in ("success", "message", "t_end", "final_state", "final_norm", "peak_input"):
+        assert k in out
+    assert out["converged"] and out["t_end"] == 15.0 and out["final_norm"] < 1e-5
+
+
+def test_cli_control_tracking_and_divergence():
+    r = run("control", "--system", "ballbot", "--track-shift", "6pi", "--plant-param", "mp=1.3",
+            "--disturbance", "0.1", "--json")  # fmt: skip
+    assert r.returncode == 0, r.stderr
+    assert json.loads(r.stdout)["final_norm"] < 0.01
+    # the unbounded t^i basis with N = 3 destabilises the ballbot: reported, exit 1
+    r = run("control", "--system", "ballbot", "--N", "3", "--t-end", "10")
+    assert r.returncode == 1 and "NOT converged" in r.stdout
+
+
+@pytest.mark.parametrize(
+    "args, word",
+    [
+        (["--x0", "1,2"], "--x0"),
+        (["--basis", "foo"], "basis"),
+        (["--t-end", "0"], "--t-end"),
+        (["--track-shift", "1000"], "not reachable"),
+        (["--plant-param", "q=1"], "unknown"),
+    ],
+)
+def test_cli_control_bad_input(args, word):
+    r = run("control", "--system", "ballbot", *args)
+    assert r.returncode == 2 and word in r.stderr and len(r.stderr.strip().splitlines()) == 1
