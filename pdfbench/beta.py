@@ -19,6 +19,7 @@ from __future__ import annotations
 import dataclasses
 import math
 import time
+from collections import OrderedDict
 from dataclasses import dataclass
 
 import casadi as ca
@@ -118,9 +119,6 @@ def _fiber_at(model: PDFModel, nodes: int) -> ca.Function:
     return fn
 
 
-_GUARD_POINTS = 32
-
-
 def _scan_fn(model: PDFModel, nodes: int, n: int) -> ca.Function:
     key = ("beta_scan", nodes, n)
     fn = model._cache.get(key)
@@ -168,9 +166,9 @@ def plan_beta(
     T: float = 10.0,
     *,
     qb_bound: float | None = None,
-    nodes: int = 64,
+    nodes: int = 32,
     verify: bool = True,
-    check_steps: int = 1000,
+    check_steps: int = 250,
     check_tol: float = 1e-6,
 ) -> Plan:
     """Plan a rest-to-rest motion with the Beta-function base trajectory (eq. 15).
@@ -186,13 +184,17 @@ def plan_beta(
     qb_bound : float, optional
         Upper bound on |q_b| [rad]. The search for q_max never goes past it, nor past the
         model's singular limit :attr:`PDFModel.qb_singular`, nor past pi.
-    nodes : int, default 64
-        Gauss-Legendre nodes of the quadrature of q_f(T).
+    nodes : int, default 32
+        Gauss-Legendre nodes of the quadrature of q_f(T) (about 1e-13 relative at 20pi on
+        the cart-pole; a failed check retries with 4x the nodes, up to 1024).
     verify : bool, default True
         Run the independent forward simulation. With False, ``success`` reflects the root
         finder alone, ``residual`` is NaN and the message says the plan is unverified.
-    check_steps : int, default 1000
-        RK4 steps of the independent simulation of the full model (6).
+    check_steps : int, default 250
+        RK4 steps of the independent simulation of the full model (6) (error about 1e-6
+        at 20pi on the cart-pole, against a tolerance of 6e-5). A failed check is repeated
+        with 4x the steps, up to 4000, before the plan is declared failed, so that the
+        check's own discretisation never fails a good plan.
     check_tol : float, default 1e-6
         The plan succeeds if ``max|x_sim(T) - x_target| <= check_tol * max(1, |shift|)``.
 
@@ -231,7 +233,8 @@ def plan_beta(
 def _attempt(model, shift, T, qlim, why, nodes, verify, check_steps, check_tol) -> Plan:
     # Compile (once per model) before the clock starts: solve_time_s measures solving only.
     fn = _residual_fn(model, nodes)
-    _scan_fn(model, nodes, _GUARD_POINTS)
+    _rootfinder(model, nodes)
+    _scan_fn(model, nodes, 2 * _TABLE_POINTS + 1)
     t0 = time.perf_counter()
 
     def res(q: float) -> tuple[float, float, float]:
@@ -286,13 +289,18 @@ def _attempt(model, shift, T, qlim, why, nodes, verify, check_steps, check_tol) 
         )
     checker(model, "beta", _u_beta, 2, "rk4", check_steps)
     t1 = time.perf_counter()
-    xT, qb_peak, in_peak = check_final_state(
-        model, "beta", _u_beta, 2, np.array([q_max, T]), T, "rk4", check_steps
-    )
-    check_time = time.perf_counter() - t1
-    residual = xT - np.array([shift, 0.0, 0.0, 0.0])
     tol = check_tol * max(1.0, abs(shift))
-    good = bool(np.all(np.isfinite(residual)) and np.max(np.abs(residual)) <= tol)
+    steps = check_steps
+    while True:
+        xT, qb_peak, in_peak = check_final_state(
+            model, "beta", _u_beta, 2, np.array([q_max, T]), T, "rk4", steps
+        )
+        residual = xT - np.array([shift, 0.0, 0.0, 0.0])
+        good = bool(np.all(np.isfinite(residual)) and np.max(np.abs(residual)) <= tol)
+        if good or steps >= 4000:
+            break
+        steps = min(4 * steps, 4000)
+    check_time = time.perf_counter() - t1
     if good:
         message = "converged; rest-to-rest verified by independent simulation"
     else:
@@ -325,54 +333,81 @@ def _attempt(model, shift, T, qlim, why, nodes, verify, check_steps, check_tol) 
     )
 
 
+_TABLE_POINTS = 256  # q_max grid of the cached response table, per side
+_TABLE_CACHE = 64  # response tables (durations T) kept per model
+
+
+def _response_table(model: PDFModel, nodes: int, T: float, qlim: float):
+    """q_f(T; q) on a grid of q in [-qlim, qlim], cached per (model, T, limit).
+
+    q_f(T; q) does not depend on the requested shift, so one vectorised evaluation per T
+    brackets the smallest root for every shift, names the largest reachable shift, and
+    gives Newton a start inside its basin. Returns (grid >= 0, values at +grid, at -grid).
+    """
+    tables = model._cache.setdefault(("beta_table", nodes), OrderedDict())
+    key = (T, qlim)
+    tab = tables.get(key)
+    if tab is None:
+        g = np.linspace(0.0, 1.0, _TABLE_POINTS + 1) * qlim * (1.0 - 1e-9)
+        vals = _scan(model, nodes, np.concatenate([-g[:0:-1], g]), T)
+        tab = (g, vals[_TABLE_POINTS:], vals[_TABLE_POINTS::-1])
+        tables[key] = tab
+        if len(tables) > _TABLE_CACHE:
+            tables.popitem(last=False)
+    return tab
+
+
+def _rootfinder(model: PDFModel, nodes: int) -> ca.Function:
+    """CasADi Newton on the scaled residual: the whole iteration is one compiled call."""
+    key = ("beta_rootfinder", nodes)
+    rf = model._cache.get(key)
+    if rf is None:
+        q, p = ca.SX.sym("q_max"), ca.SX.sym("p", 2)  # p = (T, shift)
+        qfT, dqfT, _ = _residual_fn(model, nodes)(q, p[0])
+        g = ca.Function("g", [q, p], [(qfT - p[1]) / ca.fmax(1.0, ca.fabs(p[1])), qfT, dqfT])
+        opts = {"abstol": 1e-13, "max_iter": 50, "error_on_fail": False}
+        rf = ca.rootfinder("beta_newton", "newton", g, opts)
+        model._cache[key] = rf
+    return rf
+
+
 def _solve_q_max(model, nodes, res, shift, T, qlim, why):
-    """Root of smallest |q_max| in (-qlim, qlim) with q_f(T; q_max) = shift."""
+    """Root of smallest |q_max| in (-qlim, qlim) with q_f(T; q_max) = shift.
+
+    The sign is the one the linearised model gives for this shift. Returns
+    (q_max, iterations, ok, message).
+    """
     if shift == 0.0:
         return 0.0, 0, True, ""
-    tol = 1e-12 * max(1.0, abs(shift))
-    _, _, L = res(0.0)
-    if L == 0.0 or not math.isfinite(L):
-        return (
-            math.nan,
-            0,
-            False,
-            "the linearised model gives no fiber motion (d q_f(T)/d q_max = 0)",
-        )
-    sgn = math.copysign(1.0, shift / L)
-    q0 = shift / L
-    if abs(q0) >= qlim:
-        q0 = 0.5 * sgn * qlim
-    edge = sgn * qlim * (1.0 - 1e-9)
-    q, iters, ok = _hybrid_newton(res, shift, 0.0, edge, q0, tol, 60)
-    if not (ok and abs(q) < qlim):
-        grid = sgn * np.linspace(0.0, 1.0, 257)[1:] * abs(edge)
-        ok, q, extra = _first_crossing(model, nodes, res, shift, T, grid, tol)
-        iters += extra
-        if not ok:
-            return math.nan, iters, False, _unreachable(model, nodes, shift, T, qlim, why)
-    # Guard the "smallest |q_max|" promise: look for an earlier sign change below the root.
-    grid = np.linspace(0.0, q, _GUARD_POINTS + 2)[1:-1]
-    ok2, q2, extra = _first_crossing(model, nodes, res, shift, T, grid, tol)
-    if ok2 and abs(q2) < abs(q):
-        q, iters = q2, iters + extra
-    return q, iters, True, ""
-
-
-def _first_crossing(model, nodes, res, shift, T, grid, tol):
-    vals = _scan(model, nodes, grid, T) - shift
-    hits = np.nonzero(np.sign(vals) != -math.copysign(1.0, shift))[0]
+    g, vpos, vneg = _response_table(model, nodes, T, qlim)
+    slope = vpos[1]
+    if slope == 0.0 or not math.isfinite(slope):
+        return math.nan, 0, False, "the model gives no fiber motion (d q_f(T)/d q_max = 0)"
+    sgn = 1.0 if slope * shift > 0 else -1.0
+    v = (vpos if sgn > 0 else vneg) - shift
+    hits = np.flatnonzero(np.sign(v[1:]) != np.sign(v[0]))
     if hits.size == 0:
-        return False, math.nan, 0
-    j = hits[0]
-    lo = 0.0 if j == 0 else float(grid[j - 1])
-    hi = float(grid[j])
-    q, it, ok = _hybrid_newton(res, shift, lo, hi, 0.5 * (lo + hi), tol, 100)
-    return ok, q, it
+        return math.nan, 0, False, _unreachable(model, nodes, shift, T, qlim, why)
+    j = int(hits[0]) + 1
+    lo, hi = float(g[j - 1]), float(g[j])
+    guess = lo + (hi - lo) * v[j - 1] / (v[j - 1] - v[j]) if v[j] != v[j - 1] else hi
+    tol = 1e-11 * max(1.0, abs(shift))
+    out = _rootfinder(model, nodes)(sgn * guess, [T, shift])
+    q, qfT = float(out[0]), float(out[1])
+    if abs(qfT - shift) <= tol and lo * (1 - 1e-12) <= sgn * q <= hi * (1 + 1e-12):
+        return q, 1, True, ""
+    # Newton left the bracket or stalled: safeguarded iteration inside it.
+    q, it, ok = _hybrid_newton(res, shift, sgn * lo, sgn * hi, sgn * guess, tol, 100)
+    if not ok:
+        return math.nan, it, False, f"Newton did not converge on q_max in [{lo:g}, {hi:g}] rad"
+    return q, it + 1, True, ""
 
 
 def _unreachable(model, nodes, shift, T, qlim, why):
-    q = np.linspace(-1.0, 1.0, 2001)[1:-1] * qlim * (1 - 1e-9)
-    reach = np.nanmax(math.copysign(1.0, shift) * _scan(model, nodes, q, T))
+    # The reach is quoted to the user: recompute it with a finer quadrature than the table's,
+    # since the table's nodes are chosen for speed, not for accuracy next to a singularity.
+    g = np.linspace(-1.0, 1.0, 2 * _TABLE_POINTS + 1) * qlim * (1.0 - 1e-9)
+    reach = float(np.nanmax(math.copysign(1.0, shift) * _scan(model, 8 * nodes, g, T)))
     unit = model.coord_units[0]
     return (
         f"shift {shift:.6g} {unit} is not reachable with T = {T:g} s: the Beta plan would "
