@@ -30,8 +30,11 @@ def bench(session):
         "benchmarks",
         "--benchmark-only",
         "--benchmark-json=results/bench.json",
+        "-p",
+        "no:cacheprovider",
         *session.posargs,
     )
+    session.run("python", "benchmarks/summarize.py", "results/bench.json", "results")
 
 
 @nox.session

@@ -29,7 +29,14 @@ from numpy.polynomial import polynomial as npoly
 from .models import PDFModel
 from .plan import SINGULAR_MARGIN, Plan, check_final_state, checker, validate_problem, working_limit
 
-__all__ = ["plan_beta", "BETA_SHAPE", "beta_cost", "SINGULAR_MARGIN"]
+__all__ = [
+    "plan_beta",
+    "plan_beta_batch",
+    "BetaBatch",
+    "BETA_SHAPE",
+    "beta_cost",
+    "SINGULAR_MARGIN",
+]
 
 #: Coefficients (ascending powers of s = t/T) of the Beta shape P(s) of eq. (15); min P = -1.
 BETA_SHAPE = npoly.polymul(npoly.polymul([0, 0, 1], [1, -2, 1]), [-1, 2]) * 25 * math.sqrt(5)
@@ -337,7 +344,65 @@ _TABLE_POINTS = 256  # q_max grid of the cached response table, per side
 _TABLE_CACHE = 64  # response tables (durations T) kept per model
 
 
-def _response_table(model: PDFModel, nodes: int, T: float, qlim: float):
+@dataclass(frozen=True)
+class _Table:
+    g: np.ndarray  # |q| grid, shape (m,)
+    vpos: np.ndarray  # q_f(T; +g)
+    vneg: np.ndarray  # q_f(T; -g)
+    dpos: np.ndarray  # d q_f(T; +a) / da
+    dneg: np.ndarray  # d q_f(T; -a) / da
+
+    def __iter__(self):  # (g, vpos, vneg) for callers that need values only
+        return iter((self.g, self.vpos, self.vneg))
+
+    def runmax(self, side: float, shift_sign: float) -> np.ndarray:
+        """Running max of shift_sign * q_f(T; side * a) along a: monotone, for searchsorted."""
+        key = (side, shift_sign)
+        cache = self.__dict__.setdefault("_runmax", {})
+        if key not in cache:
+            cache[key] = np.maximum.accumulate(shift_sign * (self.vpos if side > 0 else self.vneg))
+        return cache[key]
+
+
+def _hermite_guess(lo, hi, wl, wh, dl, dh, target):
+    """Root of the cubic Hermite interpolant of w(a) on [lo, hi] at w = target (vectorised).
+
+    Error O(h^4) against O(h^2) for the secant, so one Newton step on the real residual
+    usually finishes; falls back to the secant point where the cubic misbehaves.
+    """
+    h = hi - lo
+    with np.errstate(divide="ignore", invalid="ignore"):
+        x = np.clip(np.where(wh != wl, (target - wl) / (wh - wl), 1.0), 0.0, 1.0)
+        for _ in range(3):
+            h00, h10 = 2 * x**3 - 3 * x**2 + 1, x**3 - 2 * x**2 + x
+            h01, h11 = -2 * x**3 + 3 * x**2, x**3 - x**2
+            f = h00 * wl + h10 * h * dl + h01 * wh + h11 * h * dh - target
+            df = ((6 * x**2 - 6 * x) * wl + (3 * x**2 - 4 * x + 1) * h * dl
+                  + (-6 * x**2 + 6 * x) * wh + (3 * x**2 - 2 * x) * h * dh)  # fmt: skip
+            x = np.clip(x - f / df, 0.0, 1.0)
+        secant = np.clip(np.where(wh != wl, (target - wl) / (wh - wl), 1.0), 0.0, 1.0)
+        x = np.where(np.isfinite(x), x, secant)
+    return lo + h * x
+
+
+def _hermite_guess_scalar(lo, hi, wl, wh, dl, dh, target) -> float:
+    """Scalar twin of :func:`_hermite_guess` in plain floats (numpy costs ~1 us per call)."""
+    h = hi - lo
+    secant = min(max((target - wl) / (wh - wl), 0.0), 1.0) if wh != wl else 1.0
+    x = secant
+    for _ in range(3):
+        x2, x3 = x * x, x * x * x
+        f = ((2 * x3 - 3 * x2 + 1) * wl + (x3 - 2 * x2 + x) * h * dl
+             + (-2 * x3 + 3 * x2) * wh + (x3 - x2) * h * dh - target)  # fmt: skip
+        df = ((6 * x2 - 6 * x) * (wl - wh) + (3 * x2 - 4 * x + 1) * h * dl
+              + (3 * x2 - 2 * x) * h * dh)  # fmt: skip
+        if df == 0.0 or not math.isfinite(f / df):
+            return lo + h * secant
+        x = min(max(x - f / df, 0.0), 1.0)
+    return lo + h * x
+
+
+def _response_table(model: PDFModel, nodes: int, T: float, qlim: float) -> _Table:
     """q_f(T; q) on a grid of q in [-qlim, qlim], cached per (model, T, limit).
 
     q_f(T; q) does not depend on the requested shift, so one vectorised evaluation per T
@@ -349,8 +414,12 @@ def _response_table(model: PDFModel, nodes: int, T: float, qlim: float):
     tab = tables.get(key)
     if tab is None:
         g = np.linspace(0.0, 1.0, _TABLE_POINTS + 1) * qlim * (1.0 - 1e-9)
-        vals = _scan(model, nodes, np.concatenate([-g[:0:-1], g]), T)
-        tab = (g, vals[_TABLE_POINTS:], vals[_TABLE_POINTS::-1])
+        qs = np.concatenate([-g[:0:-1], g])
+        out = _scan_fn(model, nodes, qs.size)(qs.reshape(1, -1), T)
+        vals, der = out[0].full().ravel(), out[2].full().ravel()
+        # per side, as functions of a = |q|: values and d/da
+        tab = _Table(g, vals[_TABLE_POINTS:], vals[_TABLE_POINTS::-1],
+                     der[_TABLE_POINTS:], -der[_TABLE_POINTS::-1])  # fmt: skip
         tables[key] = tab
         if len(tables) > _TABLE_CACHE:
             tables.popitem(last=False)
@@ -379,25 +448,37 @@ def _solve_q_max(model, nodes, res, shift, T, qlim, why):
     """
     if shift == 0.0:
         return 0.0, 0, True, ""
-    g, vpos, vneg = _response_table(model, nodes, T, qlim)
-    slope = vpos[1]
+    tab = _response_table(model, nodes, T, qlim)
+    g = tab.g
+    slope = tab.vpos[1]
     if slope == 0.0 or not math.isfinite(slope):
         return math.nan, 0, False, "the model gives no fiber motion (d q_f(T)/d q_max = 0)"
     sgn = 1.0 if slope * shift > 0 else -1.0
-    v = (vpos if sgn > 0 else vneg) - shift
-    hits = np.flatnonzero(np.sign(v[1:]) != np.sign(v[0]))
-    if hits.size == 0:
+    ssg = 1.0 if shift > 0 else -1.0
+    j = int(np.searchsorted(tab.runmax(sgn, ssg), abs(shift)))
+    if j >= g.size:
         return math.nan, 0, False, _unreachable(model, nodes, shift, T, qlim, why)
-    j = int(hits[0]) + 1
+    j = max(j, 1)
+    vals, ders = (tab.vpos, tab.dpos) if sgn > 0 else (tab.vneg, tab.dneg)
     lo, hi = float(g[j - 1]), float(g[j])
-    guess = lo + (hi - lo) * v[j - 1] / (v[j - 1] - v[j]) if v[j] != v[j - 1] else hi
+    wl, wh, dl, dh = float(vals[j - 1]), float(vals[j]), float(ders[j - 1]), float(ders[j])
+    a = _hermite_guess_scalar(lo, hi, wl, wh, dl, dh, shift)
     tol = 1e-11 * max(1.0, abs(shift))
-    out = _rootfinder(model, nodes)(sgn * guess, [T, shift])
-    q, qfT = float(out[0]), float(out[1])
-    if abs(qfT - shift) <= tol and lo * (1 - 1e-12) <= sgn * q <= hi * (1 + 1e-12):
-        return q, 1, True, ""
-    # Newton left the bracket or stalled: safeguarded iteration inside it.
-    q, it, ok = _hybrid_newton(res, shift, sgn * lo, sgn * hi, sgn * guess, tol, 100)
+    qfT, _, dr = res(sgn * a)
+    r = qfT - shift
+    if abs(r) <= tol:
+        return sgn * a, 1, True, ""
+    # One Newton step from an O(h^4) start. Its residual is at most 1/2 |q_f''| dq^2; the
+    # table bounds q_f'' on the bracket, so the step is accepted without another call when
+    # that bound is below tolerance (the independent check still verifies the plan).
+    step = -r / dr if dr != 0.0 else math.nan
+    q1 = sgn * a + step
+    curv = abs(dh - dl) / (hi - lo) * 4.0 + 1e-300  # generous bound on |d2 q_f(T)/dq2|
+    if math.isfinite(step) and lo <= sgn * q1 <= hi and 0.5 * curv * step * step <= tol:
+        return q1, 1, True, ""
+    # Otherwise: safeguarded Newton inside the bracket.
+    q, it, ok = _hybrid_newton(res, shift, sgn * lo, sgn * hi, q1 if math.isfinite(step)
+                               and lo <= sgn * q1 <= hi else sgn * a, tol, 100)  # fmt: skip
     if not ok:
         return math.nan, it, False, f"Newton did not converge on q_max in [{lo:g}, {hi:g}] rad"
     return q, it + 1, True, ""
@@ -414,3 +495,168 @@ def _unreachable(model, nodes, shift, T, qlim, why):
         f"need |q_max| past {why}; the largest shift reachable with this T is "
         f"{math.copysign(1.0, shift) * reach:.6g} {unit}"
     )
+
+
+@dataclass(frozen=True, eq=False)
+class BetaBatch:
+    """Many Beta plans for one model and duration, solved in one vectorised pass.
+
+    Attributes
+    ----------
+    success : ndarray of bool, shape (n,)
+    message : tuple of str, length n
+    shift, q_max, J : ndarray, shape (n,)
+        As in :class:`~pdfbench.plan.Plan` (NaN where no root was found).
+    residual : ndarray, shape (n, 4)
+        Independent-simulation error (NaN without ``verify``).
+    T : float
+    solve_time_s : float
+        Wall time of the whole batch (excluding the independent check).
+    check_time_s : float
+    """
+
+    success: np.ndarray
+    message: tuple[str, ...]
+    shift: np.ndarray
+    q_max: np.ndarray
+    J: np.ndarray
+    residual: np.ndarray
+    T: float
+    solve_time_s: float
+    check_time_s: float
+
+    def to_frame(self):
+        import pandas as pd
+
+        return pd.DataFrame({"shift": self.shift, "success": self.success, "q_max": self.q_max,
+                             "J": self.J, "residual_norm": np.max(np.abs(self.residual), axis=1),
+                             "message": self.message})  # fmt: skip
+
+
+def _mapped(model: PDFModel, what: str, fn: ca.Function, n: int) -> ca.Function:
+    """fn mapped over n columns, on two threads (the machines here have two cores)."""
+    maps = model._cache.setdefault(("beta_maps", what), OrderedDict())
+    f = maps.get(n)
+    if f is None:
+        f = maps[n] = fn.map(n, "thread", 2)
+        if len(maps) > 8:
+            maps.popitem(last=False)
+    return f
+
+
+def plan_beta_batch(
+    model: PDFModel,
+    shifts,
+    T: float = 10.0,
+    *,
+    qb_bound: float | None = None,
+    nodes: int = 32,
+    verify: bool = False,
+    check_steps: int = 250,
+    check_tol: float = 1e-6,
+) -> BetaBatch:
+    """Solve the Beta planner for many shifts at once (same model and T).
+
+    Same root selection as :func:`plan_beta`: brackets from the cached response table,
+    then one mapped CasADi Newton call for all shifts; the rare shift whose Newton leaves
+    its bracket is finished by the safeguarded scalar iteration.
+
+    Parameters
+    ----------
+    shifts : array_like, shape (n,)
+        Desired fiber shifts.
+    verify : bool, default False
+        Also run the independent RK4 simulation for every plan (one mapped call).
+
+    Raises
+    ------
+    ValueError
+        Bad arguments.
+    """
+    s = np.asarray(shifts, dtype=float).ravel()
+    if s.size == 0 or not np.all(np.isfinite(s)):
+        raise ValueError("shifts must be a non-empty array of finite numbers")
+    _, T = validate_problem(0.0, T)
+    qlim, why = working_limit(model, qb_bound)
+    fn = _residual_fn(model, nodes)
+    fmap = _mapped(model, "res", fn, s.size)
+    _scan_fn(model, nodes, 2 * _TABLE_POINTS + 1)
+    t0 = time.perf_counter()
+    tab = _response_table(model, nodes, T, qlim)
+    g = tab.g
+    sgn = np.where(tab.vpos[1] * s > 0, 1.0, -1.0)
+    a_s = np.abs(s)
+    j = np.ones(s.size, dtype=int)
+    has = np.zeros(s.size, dtype=bool)
+    # First crossing of |shift| on the chosen side: the running maximum of sign(shift) *
+    # q_f(T; q) along |q| is monotone, so a binary search per (side, sign) group finds it.
+    for side_sign in (1.0, -1.0):
+        vals = tab.vpos if side_sign > 0 else tab.vneg
+        for shift_sign in (1.0, -1.0):
+            sel = (sgn == side_sign) & (np.sign(s) == shift_sign)
+            if not sel.any():
+                continue
+            runmax = np.maximum.accumulate(shift_sign * vals)
+            k = np.searchsorted(runmax, a_s[sel], side="left")
+            has[sel] = k < g.size
+            j[sel] = np.clip(k, 1, g.size - 1)
+    has &= s != 0.0
+    pos = sgn > 0
+    V = np.where(pos, tab.vpos[j - 1], tab.vneg[j - 1]), np.where(pos, tab.vpos[j], tab.vneg[j])
+    D = np.where(pos, tab.dpos[j - 1], tab.dneg[j - 1]), np.where(pos, tab.dpos[j], tab.dneg[j])
+    lo, hi = g[j - 1], g[j]
+    q = sgn * _hermite_guess(lo, hi, V[0], V[1], D[0], D[1], s)
+    blo, bhi = sgn * lo, sgn * hi  # bracket in signed q
+    tol = 1e-11 * np.maximum(1.0, a_s)
+    curv = np.abs(D[1] - D[0]) / (hi - lo) * 4.0 + 1e-300  # as in _solve_q_max
+    ok = ~has
+    for it in range(60):  # vectorised safeguarded Newton: one mapped call per iteration
+        out = fmap(q.reshape(1, -1), T)
+        r = out[0].full().ravel() - s
+        dr = out[2].full().ravel()
+        conv = np.abs(r) <= tol
+        ok = ok | (has & conv)
+        if ok.all():
+            break
+        before = np.sign(r) == -np.sign(s)  # still short of the shift: q becomes the lower end
+        blo = np.where(before & ~conv, q, blo)
+        bhi = np.where(~before & ~conv, q, bhi)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            qn = q - r / dr
+        a_, b_ = np.minimum(blo, bhi), np.maximum(blo, bhi)
+        bad = ~np.isfinite(qn) | (qn <= a_) | (qn >= b_)
+        if it == 0:  # the step-acceptance rule of _solve_q_max: no second call needed
+            done = has & ~ok & ~bad & (0.5 * curv * (qn - q) ** 2 <= tol)
+            q = np.where(done, qn, q)
+            ok = ok | done
+            if ok.all():
+                break
+        qn = np.where(bad, 0.5 * (blo + bhi), qn)
+        q = np.where(ok, q, qn)
+    ok = ok & has | (s == 0.0)
+
+    msgs = ["converged"] * s.size
+    q[s == 0.0] = 0.0
+    for i in np.flatnonzero(~ok):
+        msgs[i] = (_unreachable(model, nodes, s[i], T, qlim, why) if not has[i]
+                   else "Newton did not converge on q_max")  # fmt: skip
+        q[i] = np.nan
+    J = 0.5 * q**2 * _C_U2 / T**3
+    solve_time = time.perf_counter() - t0
+    resid = np.full((s.size, 4), np.nan)
+    check_time = 0.0
+    if verify:
+        chk = checker(model, "beta", _u_beta, 2, "rk4", check_steps)
+        cm = _mapped(model, f"check{check_steps}", chk, s.size)
+        t1 = time.perf_counter()
+        xT = cm(np.vstack([np.nan_to_num(q), np.full(s.size, T)]), T)[0].full().T
+        check_time = time.perf_counter() - t1
+        resid = xT - np.column_stack([s, np.zeros((s.size, 3))])
+        good = np.max(np.abs(resid), axis=1) <= check_tol * np.maximum(1.0, np.abs(s))
+        for i in np.flatnonzero(ok & ~good):
+            msgs[i] = "independent simulation misses the target; use plan_beta for this shift"
+        ok = ok & good
+        resid[np.isnan(q)] = np.nan
+    else:
+        msgs = [m if m != "converged" else "converged (unverified)" for m in msgs]
+    return BetaBatch(ok, tuple(msgs), s, q, J, resid, T, solve_time, check_time)

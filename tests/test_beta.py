@@ -183,3 +183,31 @@ def test_bad_input(cartpole, args, kwargs, word):
 def test_unknown_option_is_an_error(cartpole):
     with pytest.raises(TypeError):
         plan_beta(cartpole, 1.0, tolerance=1e-3)
+
+
+def test_batch_matches_single_plans(cartpole, ballbot):
+    from pdfbench import plan_beta_batch
+
+    for m in (cartpole, ballbot):
+        shifts = np.array([0.0, 2 * PI, -6 * PI, 13.7, 20 * PI])
+        b = plan_beta_batch(m, shifts, verify=True)
+        assert b.success.all()
+        for i, s in enumerate(shifts):
+            p = plan_beta(m, s)
+            assert b.q_max[i] == pytest.approx(p.q_max, rel=1e-10, abs=1e-14)
+            assert b.J[i] == pytest.approx(p.J, rel=1e-9, abs=1e-15)
+        assert np.max(np.abs(b.residual)) <= 1e-6 * 20 * PI
+        assert list(b.to_frame().columns) == ["shift", "success", "q_max", "J", "residual_norm",
+                                              "message"]  # fmt: skip
+
+
+def test_batch_keeps_failures(cartpole):
+    from pdfbench import plan_beta_batch
+
+    b = plan_beta_batch(cartpole, [1.0, 1000.0, -2.0])
+    assert list(b.success) == [True, False, True]
+    assert "not reachable" in b.message[1] and np.isnan(b.q_max[1])
+    with pytest.raises(ValueError):
+        plan_beta_batch(cartpole, [1.0, float("nan")])
+    with pytest.raises(ValueError):
+        plan_beta_batch(cartpole, [])

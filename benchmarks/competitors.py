@@ -1,0 +1,78 @@
+"""The same problems solved the way a user without pdfbench would: the paper's BVP
+formulation with scipy.integrate.solve_bvp (a stand-in for MATLAB's bvp4c), and the
+minimum-effort OCP with python-control's control.optimal. Each returns (J, success, info).
+Both use the pdfbench model's compiled CasADi functions for the dynamics, so only the
+solution method differs."""
+
+from __future__ import annotations
+
+import numpy as np
+from numpy.polynomial import polynomial as P
+
+from pdfbench.beta import BETA_SHAPE, beta_cost
+
+_D1, _D2 = P.polyder(BETA_SHAPE), P.polyder(BETA_SHAPE, 2)
+
+
+def linear_guess(model, shift, T):
+    """q_max from the linearised model (the same start the Beta planner has)."""
+    from pdfbench.beta import _residual_fn
+
+    return shift / float(_residual_fn(model, 32)(0.0, T)[2])
+
+
+def solve_bvp_beta(model, shift, T=10.0, tol=1e-8, nodes=11):
+    """Eqs. (17) + (22): y = (q_f, q_f', q_max), q_f(0) = q_f'(0) = 0, q_f(T) = shift."""
+    from scipy.integrate import solve_bvp
+
+    def fun(t, y):
+        s = t / T
+        qm = y[2]
+        h = model.fiber_acc(
+            (qm * P.polyval(s, BETA_SHAPE)).reshape(1, -1),
+            (qm * P.polyval(s, _D1) / T).reshape(1, -1),
+            (qm * P.polyval(s, _D2) / T**2).reshape(1, -1),
+        )
+        return np.vstack([y[1], h.full().ravel(), np.zeros_like(t)])
+
+    def bc(ya, yb):
+        return np.array([ya[0], ya[1], yb[0] - shift])
+
+    t = np.linspace(0.0, T, nodes)
+    y0 = np.zeros((3, nodes))
+    y0[0] = shift * t / T
+    y0[2] = linear_guess(model, shift, T)
+    sol = solve_bvp(fun, bc, t, y0, tol=tol, max_nodes=100000)
+    q_max = float(sol.p[0]) if sol.p is not None else float(sol.y[2, 0])
+    return beta_cost(q_max, T), bool(sol.success), {"q_max": q_max, "nodes": sol.x.size}
+
+
+def python_control_ocp(model, shift, T=10.0, n_timepts=21, method="shooting"):
+    """control.optimal.solve_ocp with a quadratic input cost and a terminal equality."""
+    import control as ct
+    import control.optimal as opt
+    from scipy.optimize import LinearConstraint
+
+    def upd(t, x, u, params):
+        return model.rhs(x, u[0]).full().ravel()
+
+    sys = ct.nlsys(upd, None, states=4, inputs=1, outputs=4)
+    tp = np.linspace(0.0, T, n_timepts)
+    cost = opt.quadratic_cost(sys, np.zeros((4, 4)), np.array([[1.0]]))
+    A = np.hstack([np.eye(4), np.zeros((4, 1))])
+    xf = np.array([shift, 0.0, 0.0, 0.0])
+    # python-control starts from zero input by default; give it the linear guess's shape
+    from pdfbench import plan_beta
+
+    x_g, u_g = plan_beta(model, shift, T, verify=False).sample(tp)
+    guess = u_g.reshape(1, -1) if method == "shooting" else (x_g.T, u_g.reshape(1, -1))
+    try:
+        res = opt.solve_ocp(sys, tp, np.zeros(4), cost, terminal_constraints=[
+            LinearConstraint(A, xf, xf)], initial_guess=guess, trajectory_method=method,
+            print_summary=False)  # fmt: skip
+    except RuntimeError as e:  # its solve_ivp gives up on some iterates
+        return float("nan"), False, {"error": str(e).splitlines()[0]}
+    u = res.inputs[0]
+    J = 0.5 * float(np.trapezoid(u**2, tp))  # its input is piecewise linear in time
+    err = float(np.max(np.abs(res.states[:, -1] - xf)))
+    return J, bool(res.success), {"final_error": err}
