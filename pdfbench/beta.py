@@ -377,8 +377,12 @@ def _hermite_guess(lo, hi, wl, wh, dl, dh, target):
             h00, h10 = 2 * x**3 - 3 * x**2 + 1, x**3 - 2 * x**2 + x
             h01, h11 = -2 * x**3 + 3 * x**2, x**3 - x**2
             f = h00 * wl + h10 * h * dl + h01 * wh + h11 * h * dh - target
-            df = ((6 * x**2 - 6 * x) * wl + (3 * x**2 - 4 * x + 1) * h * dl
-                  + (-6 * x**2 + 6 * x) * wh + (3 * x**2 - 2 * x) * h * dh)  # fmt: skip
+            df = (
+                (6 * x**2 - 6 * x) * wl
+                + (3 * x**2 - 4 * x + 1) * h * dl
+                + (-6 * x**2 + 6 * x) * wh
+                + (3 * x**2 - 2 * x) * h * dh
+            )
             x = np.clip(x - f / df, 0.0, 1.0)
         secant = np.clip(np.where(wh != wl, (target - wl) / (wh - wl), 1.0), 0.0, 1.0)
         x = np.where(np.isfinite(x), x, secant)
@@ -392,10 +396,16 @@ def _hermite_guess_scalar(lo, hi, wl, wh, dl, dh, target) -> float:
     x = secant
     for _ in range(3):
         x2, x3 = x * x, x * x * x
-        f = ((2 * x3 - 3 * x2 + 1) * wl + (x3 - 2 * x2 + x) * h * dl
-             + (-2 * x3 + 3 * x2) * wh + (x3 - x2) * h * dh - target)  # fmt: skip
-        df = ((6 * x2 - 6 * x) * (wl - wh) + (3 * x2 - 4 * x + 1) * h * dl
-              + (3 * x2 - 2 * x) * h * dh)  # fmt: skip
+        f = (
+            (2 * x3 - 3 * x2 + 1) * wl
+            + (x3 - 2 * x2 + x) * h * dl
+            + (-2 * x3 + 3 * x2) * wh
+            + (x3 - x2) * h * dh
+            - target
+        )
+        df = (
+            (6 * x2 - 6 * x) * (wl - wh) + (3 * x2 - 4 * x + 1) * h * dl + (3 * x2 - 2 * x) * h * dh
+        )
         if df == 0.0 or not math.isfinite(f / df):
             return lo + h * secant
         x = min(max(x - f / df, 0.0), 1.0)
@@ -418,8 +428,13 @@ def _response_table(model: PDFModel, nodes: int, T: float, qlim: float) -> _Tabl
         out = _scan_fn(model, nodes, qs.size)(qs.reshape(1, -1), T)
         vals, der = out[0].full().ravel(), out[2].full().ravel()
         # per side, as functions of a = |q|: values and d/da
-        tab = _Table(g, vals[_TABLE_POINTS:], vals[_TABLE_POINTS::-1],
-                     der[_TABLE_POINTS:], -der[_TABLE_POINTS::-1])  # fmt: skip
+        tab = _Table(
+            g,
+            vals[_TABLE_POINTS:],
+            vals[_TABLE_POINTS::-1],
+            der[_TABLE_POINTS:],
+            -der[_TABLE_POINTS::-1],
+        )
         tables[key] = tab
         if len(tables) > _TABLE_CACHE:
             tables.popitem(last=False)
@@ -477,8 +492,15 @@ def _solve_q_max(model, nodes, res, shift, T, qlim, why):
     if math.isfinite(step) and lo <= sgn * q1 <= hi and 0.5 * curv * step * step <= tol:
         return q1, 1, True, ""
     # Otherwise: safeguarded Newton inside the bracket.
-    q, it, ok = _hybrid_newton(res, shift, sgn * lo, sgn * hi, q1 if math.isfinite(step)
-                               and lo <= sgn * q1 <= hi else sgn * a, tol, 100)  # fmt: skip
+    q, it, ok = _hybrid_newton(
+        res,
+        shift,
+        sgn * lo,
+        sgn * hi,
+        q1 if math.isfinite(step) and lo <= sgn * q1 <= hi else sgn * a,
+        tol,
+        100,
+    )
     if not ok:
         return math.nan, it, False, f"Newton did not converge on q_max in [{lo:g}, {hi:g}] rad"
     return q, it + 1, True, ""
@@ -528,9 +550,16 @@ class BetaBatch:
     def to_frame(self):
         import pandas as pd
 
-        return pd.DataFrame({"shift": self.shift, "success": self.success, "q_max": self.q_max,
-                             "J": self.J, "residual_norm": np.max(np.abs(self.residual), axis=1),
-                             "message": self.message})  # fmt: skip
+        return pd.DataFrame(
+            {
+                "shift": self.shift,
+                "success": self.success,
+                "q_max": self.q_max,
+                "J": self.J,
+                "residual_norm": np.max(np.abs(self.residual), axis=1),
+                "message": self.message,
+            }
+        )
 
 
 def _mapped(model: PDFModel, what: str, fn: ca.Function, n: int) -> ca.Function:
@@ -638,8 +667,11 @@ def plan_beta_batch(
     msgs = ["converged"] * s.size
     q[s == 0.0] = 0.0
     for i in np.flatnonzero(~ok):
-        msgs[i] = (_unreachable(model, nodes, s[i], T, qlim, why) if not has[i]
-                   else "Newton did not converge on q_max")  # fmt: skip
+        msgs[i] = (
+            _unreachable(model, nodes, s[i], T, qlim, why)
+            if not has[i]
+            else "Newton did not converge on q_max"
+        )
         q[i] = np.nan
     J = 0.5 * q**2 * _C_U2 / T**3
     solve_time = time.perf_counter() - t0

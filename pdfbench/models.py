@@ -21,7 +21,20 @@ from types import MappingProxyType
 import casadi as ca
 import numpy as np
 
-__all__ = ["PDFModel", "ParamSpec", "SYSTEMS", "build_model", "cartpole", "ballbot", "make"]
+__all__ = [
+    "PDFModel",
+    "ParamSpec",
+    "SYSTEMS",
+    "PARAMS",
+    "build_model",
+    "from_lagrangian",
+    "lagrangian_dynamics",
+    "cartpole",
+    "ballbot",
+    "hoop_pendulum",
+    "segway",
+    "make",
+]
 
 
 @dataclass(frozen=True)
@@ -167,13 +180,9 @@ def build_model(
     ah = a @ h
     ddqf = -(c_b * u + ah) / c_f
 
-    fib = ca.vertcat(q[0], dq[0])
-    for what, expr in (("fiber acceleration", ddqf), ("coefficient of q_f''", c_f)):
-        if ca.depends_on(expr, fib):
-            raise ValueError(
-                f"{name}: the {what} depends on the fiber coordinate or its rate, so the "
-                "system is not partially differentially flat in the sense of eq. (2)"
-            )
+    ddqf = _drop_fiber(name, "fiber acceleration", ddqf, q, dq, u)
+    c_f = _drop_fiber(name, "coefficient of q_f''", c_f, q, dq, u)
+    c_b = _drop_fiber(name, "coefficient of q_b''", c_b, q, dq, u)
 
     qb, dqb = q[1], dq[1]
     x = ca.vertcat(q[0], dq[0], qb, dqb)
@@ -217,6 +226,29 @@ def build_model(
         physical_input=phys,
         forward=forward,
     )
+
+
+def _drop_fiber(name, what, expr, q, dq, u):
+    """Check eq. (2): ``expr`` must not depend on q_f or q_f'; return it without them.
+
+    Symbolic derivation (from a Lagrangian, say) can leave terms that cancel only
+    numerically (``a*b - b*a``), so a structural dependence is confirmed by evaluating the
+    derivative at random states before the system is rejected.
+    """
+    fib = ca.vertcat(q[0], dq[0])
+    if not ca.depends_on(expr, fib):
+        return expr
+    jac = ca.Function("j", [q, dq, u], [ca.jacobian(expr, fib), expr])
+    rng = np.random.default_rng(12345)
+    for _ in range(64):
+        qq, dd = rng.uniform(-3, 3, 2) * (1.0, 0.5), rng.uniform(-3, 3, 2)
+        J, e = jac(qq, dd, rng.uniform(-3, 3))
+        if np.max(np.abs(J.full())) > 1e-9 * max(1.0, abs(float(e))):
+            raise ValueError(
+                f"{name}: the {what} depends on the fiber coordinate or its rate, so the "
+                "system is not partially differentially flat in the sense of eq. (2)"
+            )
+    return ca.substitute(expr, fib, ca.DM.zeros(2))
 
 
 def _first_zero(c: ca.Function, span: float = math.pi, n: int = 4001) -> float | None:
@@ -365,14 +397,190 @@ def ballbot(**params: float) -> PDFModel:
     )
 
 
+def lagrangian_dynamics(T_kin: ca.SX, V: ca.SX, q: ca.SX, dq: ca.SX) -> tuple[ca.SX, ca.SX]:
+    """M(q) and h(q, q') of d/dt(dL/dq') - dL/dq = Q from L = T - V, by CasADi AD.
+
+    Returns
+    -------
+    M : casadi.SX, shape (2, 2)
+        ``d^2 T / dq'^2``.
+    h : casadi.SX, shape (2,)
+        ``(d/dq (dT/dq')) q' - dT/dq + dV/dq`` (Coriolis, centrifugal, gravity).
+    """
+    p = ca.gradient(T_kin, dq)
+    M = ca.jacobian(p, dq)
+    h = ca.jacobian(p, q) @ dq - ca.gradient(T_kin, q) + ca.gradient(V, q)
+    return ca.simplify(M), ca.simplify(h)
+
+
+def from_lagrangian(
+    name: str,
+    T_kin: ca.SX,
+    V: ca.SX,
+    q: ca.SX,
+    dq: ca.SX,
+    B: tuple[float, float],
+    *,
+    params: Mapping[str, float] | None = None,
+    param_units: Mapping[str, str] | None = None,
+    coords: tuple[str, str] = ("q_f", "q_b"),
+    coord_units: tuple[str, str] = ("rad", "rad"),
+    input_name: str = "tau",
+    input_unit: str = "N m",
+) -> PDFModel:
+    """Build a PDF model from kinetic and potential energy.
+
+    Parameters
+    ----------
+    name : str
+        System name.
+    T_kin, V : casadi.SX
+        Kinetic and potential energy [J], expressions of ``q`` and ``dq`` with the
+        parameter values already substituted.
+    q, dq : casadi.SX, shape (2,)
+        Symbols ``(q_f, q_b)`` and their rates, as passed to ``T_kin`` and ``V``.
+    B : tuple of float, length 2
+        Generalised force of a unit input on ``(q_f, q_b)``: ``(0, 1)`` for a torque on the
+        base, ``(1, 0)`` on the fiber, ``(-1, 1)`` for a motor between the two bodies.
+    params, param_units : Mapping, optional
+        Recorded on the model (for reports); the expressions must already use them.
+
+    Returns
+    -------
+    PDFModel
+
+    Raises
+    ------
+    ValueError
+        The energies are not functions of q, dq only; the mass matrix is singular at the
+        origin; the fiber acceleration depends on q_f or q_f' (not PDF, eq. 2).
+    """
+    for nm, e in (("T_kin", T_kin), ("V", V)):
+        if not isinstance(e, ca.SX) or e.numel() != 1:
+            raise ValueError(f"{nm} must be a scalar casadi.SX expression")
+        free = ca.symvar(e)
+        allowed = {str(v) for v in ca.symvar(ca.vertcat(q, dq))}
+        extra = sorted({str(v) for v in free} - allowed)
+        if extra:
+            raise ValueError(f"{nm} depends on symbols other than q, dq: {', '.join(extra)}")
+    M, h = lagrangian_dynamics(T_kin, V, q, dq)
+    M0 = ca.Function("M0", [q], [M])(np.zeros(2)).full()
+    if abs(np.linalg.det(M0)) < 1e-14 * max(1.0, np.abs(M0).max() ** 2):
+        raise ValueError(f"{name}: the mass matrix is singular at q = 0")
+    params = dict(params or {})
+    return build_model(
+        name,
+        params,
+        dict(param_units or {}),
+        coords,
+        coord_units,
+        input_name,
+        input_unit,
+        q,
+        dq,
+        M,
+        h,
+        B,
+    )
+
+
+HOOP_PENDULUM_PARAMS: Mapping[str, ParamSpec] = MappingProxyType(
+    {
+        "M": ParamSpec(1.0, "kg", "hoop mass (thin ring, J_h = M R^2 about its axle)"),
+        "R": ParamSpec(0.3, "m", "hoop radius"),
+        "mp": ParamSpec(0.5, "kg", "pendulum mass"),
+        "l": ParamSpec(0.2, "m", "half length of the pendulum (uniform rod of length 2l)"),
+        "g": ParamSpec(9.81, "m/s^2", "gravitational acceleration"),
+    }
+)
+
+SEGWAY_PARAMS: Mapping[str, ParamSpec] = MappingProxyType(
+    {
+        "mw": ParamSpec(1.0, "kg", "wheel mass (both wheels, uniform disks)"),
+        "R": ParamSpec(0.1, "m", "wheel radius"),
+        "mb": ParamSpec(10.0, "kg", "body mass"),
+        "l": ParamSpec(0.3, "m", "axle-to-body-centre distance (uniform rod of length 2l)"),
+        "g": ParamSpec(9.81, "m/s^2", "gravitational acceleration"),
+    }
+)
+
+
+def hoop_pendulum(**params: float) -> PDFModel:
+    """Hoop-pendulum: a ring spinning on a fixed horizontal axle, a pendulum hung from
+    the axle and driven by a motor between ring and pendulum.
+
+    Fiber ``phi`` [rad] (ring angle), base ``theta`` [rad] (pendulum angle from the
+    downward vertical), motor torque ``tau`` [N m]: generalised forces ``(-tau, tau)``.
+    Defaults: a 1 kg, 0.3 m ring and a 0.5 kg, 0.4 m rod, g = 9.81 m/s^2, loosely a desk-
+    top demonstrator. Derived from its Lagrangian by :func:`from_lagrangian`.
+    """
+    p = _validate("hoop_pendulum", HOOP_PENDULUM_PARAMS, params)
+    q, dq = ca.SX.sym("q", 2), ca.SX.sym("dq", 2)
+    Jh, Jp = p["M"] * p["R"] ** 2, 4.0 / 3.0 * p["mp"] * p["l"] ** 2
+    T_kin = 0.5 * Jh * dq[0] ** 2 + 0.5 * Jp * dq[1] ** 2
+    V = -p["mp"] * p["g"] * p["l"] * ca.cos(q[1])
+    return from_lagrangian(
+        "hoop_pendulum",
+        T_kin,
+        V,
+        q,
+        dq,
+        (-1.0, 1.0),
+        params=p,
+        param_units={k: v.unit for k, v in HOOP_PENDULUM_PARAMS.items()},
+        coords=("phi", "theta"),
+        coord_units=("rad", "rad"),
+    )
+
+
+def segway(**params: float) -> PDFModel:
+    """Planar wheeled inverted pendulum (segway).
+
+    Fiber ``phi`` [rad] (wheel angle; the axle moves by R phi), base ``theta`` [rad] (body
+    pitch from the upward vertical, unstable), motor torque ``tau`` [N m] between wheel
+    and body: generalised forces ``(-tau, tau)``. Wheels roll without slipping. Defaults:
+    1 kg of wheels of radius 0.1 m, a 10 kg body with its centre 0.3 m above the axle,
+    g = 9.81 m/s^2, roughly a personal-transporter scale model.
+    """
+    p = _validate("segway", SEGWAY_PARAMS, params)
+    mw, R, mb, l, g = (p[k] for k in ("mw", "R", "mb", "l", "g"))
+    q, dq = ca.SX.sym("q", 2), ca.SX.sym("dq", 2)
+    Jw = 0.5 * mw * R**2
+    Jb = 4.0 / 3.0 * mb * l**2  # body inertia about the axle
+    c = ca.cos(q[1])
+    T_kin = (
+        0.5 * ((mw + mb) * R**2 + Jw) * dq[0] ** 2
+        + mb * R * l * c * dq[0] * dq[1]
+        + 0.5 * Jb * dq[1] ** 2
+    )
+    V = mb * g * l * c
+    return from_lagrangian(
+        "segway",
+        T_kin,
+        V,
+        q,
+        dq,
+        (-1.0, 1.0),
+        params=p,
+        param_units={k: v.unit for k, v in SEGWAY_PARAMS.items()},
+        coords=("phi", "theta"),
+        coord_units=("rad", "rad"),
+    )
+
+
 #: Registry of built-in systems: name -> factory.
 SYSTEMS: Mapping[str, Callable[..., PDFModel]] = MappingProxyType(
-    {"cartpole": cartpole, "ballbot": ballbot}
+    {"cartpole": cartpole, "ballbot": ballbot, "hoop_pendulum": hoop_pendulum, "segway": segway}
 )
 
 #: Parameter tables of the built-in systems.
 PARAMS: Mapping[str, Mapping[str, ParamSpec]] = MappingProxyType(
-    {"cartpole": CARTPOLE_PARAMS, "ballbot": BALLBOT_PARAMS}
+    {
+        "cartpole": CARTPOLE_PARAMS,
+        "ballbot": BALLBOT_PARAMS,
+        "hoop_pendulum": HOOP_PENDULUM_PARAMS,
+        "segway": SEGWAY_PARAMS,
+    }
 )
 
 

@@ -74,8 +74,9 @@ def plan_surfaces(
         ax.set_ylabel(f"desired shift [{'pi ' + uf if uf == 'rad' else 'pi m'}]")
         ax.set_zlabel(f"{name} [{unit}]")
         ax.set_title(f"{name}(t)")
-    n = SURFACE_FIGS.get((model.name, planner), "")
-    fig.suptitle(f"Fig. {n}: {model.name} {variant}, {LABELS[planner]} planner, T = {T:g} s")
+    n = SURFACE_FIGS.get((model.name, planner))
+    head = f"Fig. {n}: " if n else ""
+    fig.suptitle(f"{head}{model.name} {variant}, {LABELS[planner]} planner, T = {T:g} s")
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)
@@ -84,8 +85,12 @@ def plan_surfaces(
 def cost_vs_shift(sweeps: dict, path: Path) -> None:
     """J versus shift for both planners, with the paper's printed points."""
     plt = _plt()
-    fig, axes = plt.subplots(1, len(sweeps), figsize=(5.5 * len(sweeps), 4.2), squeeze=False)
-    for ax, (label, (system, df)) in zip(axes[0], sweeps.items(), strict=True):
+    ncol = min(3, len(sweeps))
+    nrow = math.ceil(len(sweeps) / ncol)
+    fig, axes = plt.subplots(nrow, ncol, figsize=(5.5 * ncol, 4.2 * nrow), squeeze=False)
+    for ax in axes.ravel()[len(sweeps) :]:
+        ax.set_visible(False)
+    for ax, (label, (system, df)) in zip(axes.ravel(), sweeps.items(), strict=False):
         for planner, d in df.groupby("planner"):
             ok = d[d["success"].astype(bool)]
             ax.plot(
@@ -95,10 +100,13 @@ def cost_vs_shift(sweeps: dict, path: Path) -> None:
                 ls="-" if planner == "beta" else "--",
                 label=f"{LABELS[planner]} (ours)",
             )
-        tab = PAPER_TABLES[system]
-        ks = np.array(sorted(tab))
-        ax.plot(ks, [tab[k][0] for k in ks], "s", mfc="none", color="tab:red", label="paper, OCP")
-        ax.plot(ks, [tab[k][1] for k in ks], "x", color="tab:blue", label="paper, Beta")
+        tab = PAPER_TABLES.get(system)
+        if tab is not None:
+            ks = np.array(sorted(tab))
+            ax.plot(
+                ks, [tab[k][0] for k in ks], "s", mfc="none", color="tab:red", label="paper, OCP"
+            )
+            ax.plot(ks, [tab[k][1] for k in ks], "x", color="tab:blue", label="paper, Beta")
         ax.set_xlabel("desired shift [pi " + make(system).coord_units[0] + "]")
         ax.set_ylabel("J = 1/2 int u^2 dt [rad^2/s^3]")
         ax.set_title(label)
@@ -159,7 +167,8 @@ def write_planning_figures(
             sweeps[f"{system} ({variant})"] = (system, df)
             paths.append(out / f"sweep_{tag}.csv")
             for planner in ("beta", "ocp"):
-                p = out / f"fig{SURFACE_FIGS[(system, planner)]}_{tag}_{planner}.png"
+                n = SURFACE_FIGS.get((system, planner))
+                p = out / (f"fig{n}_{tag}_{planner}.png" if n else f"surfaces_{tag}_{planner}.png")
                 plan_surfaces(
                     model,
                     planner,

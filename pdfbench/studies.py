@@ -24,6 +24,14 @@ FIG_CASES = MappingProxyType(
     }
 )
 
+#: The controller on the two systems the paper does not show (same code, unchanged).
+EXTRA_CASES = MappingProxyType(
+    {
+        "hoop_pendulum": ((1.0, 5.0, 5.0, 5.0), (math.pi, 0.0, 0.0, 0.0), 15.0),
+        "segway": ((1.0, 5.0, 5.0, 5.0), (10.0, 0.0, 0.0, 0.0), 15.0),
+    }
+)
+
 #: Plant perturbations of the mismatch study: mass factor on mp, viscous friction on
 #: (q_f, q_b), constant disturbance along the input direction.
 MISMATCH = MappingProxyType(
@@ -88,6 +96,21 @@ def figures_6_10(out: Path, figs: Path):
             }
         )
         paths += [p, out / f"fig{n}_{system}_fat.csv"]
+    for system, (K, x0, t_end) in EXTRA_CASES.items():
+        model = make(system)
+        ctrl = fat_controller(model, K, t_scale=t_end)
+        res = simulate(model, ctrl, x0, t_end)
+        p = figs / f"control_{system}_fat.png"
+        _fig(res, model, p, 6, f"{system} under FAT control, K = diag{K}")
+        rows.append(
+            {
+                "figure": "-",
+                "system": system,
+                **_row(system, res, ctrl),
+                "eigs": np.array2string(ctrl.eigs, precision=3),
+            }
+        )
+        paths.append(p)
     return rows, paths
 
 

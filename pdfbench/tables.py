@@ -23,11 +23,22 @@ VARIANTS: Mapping[str, Mapping[str, Mapping[str, float]]] = MappingProxyType(
     {
         "cartpole": {"as-printed": {}},
         "ballbot": {"as-printed": {}, "shell-hoop kc=5/3": {"kc": 5.0 / 3.0}},
+        "hoop_pendulum": {"default": {}},
+        "segway": {"default": {}},
     }
 )
 
 #: System -> output file stem.
-TABLE_FILES = MappingProxyType({"cartpole": "table1", "ballbot": "table2"})
+TABLE_FILES = MappingProxyType(
+    {
+        "cartpole": "table1",
+        "ballbot": "table2",
+        "hoop_pendulum": "table_hoop_pendulum",
+        "segway": "table_segway",
+    }
+)
+_SHIFTS_PI = (2, 4, 6, 8, 10, 12, 14, 16, 18, 20)  # the paper's ten shifts [pi]
+_NAN2 = (math.nan, math.nan)
 
 _TOL = 2e-4  # the fidelity target: relative agreement with the printed values
 
@@ -54,7 +65,7 @@ def paper_table(system: str, T: float = 10.0, repeat=None, progress: bool = True
     import pandas as pd
     from tqdm import tqdm
 
-    table = PAPER_TABLES[system]
+    table = PAPER_TABLES.get(system, dict.fromkeys(_SHIFTS_PI, _NAN2))
     rep = dict(DEFAULT_REPEAT if repeat is None else repeat)
     rows = []
     # One model per variant: compiled planner functions are cached on the model object.
@@ -98,6 +109,8 @@ def _fmt(v, spec):
 
 def to_markdown(system: str, df) -> str:
     """A self-contained Markdown report of one table."""
+    if system not in PAPER_TABLES:
+        return _markdown_new_system(system, df)
     num = "I" if system == "cartpole" else "II"
     claim = CLAIMS[system]
     out = [f"# Table {num}: {system}, J = 1/2 int u^2 dt, T = {df['T'].iloc[0]:g} s", ""]
@@ -153,6 +166,35 @@ def to_markdown(system: str, df) -> str:
             f"{d['speedup'].max():.0f} (median {np.median(d['speedup']):.0f})."
         )
         out.append("")
+    return "\n".join(out)
+
+
+def _markdown_new_system(system: str, df) -> str:
+    out = [
+        f"# {system}: both planners at the paper's ten shifts, T = {df['T'].iloc[0]:g} s",
+        "",
+        "Not in the paper; built from its Lagrangian by `pdfbench.models.from_lagrangian` "
+        "and run through the same planners and harness unchanged. `J_ocp` is the "
+        "extrapolated continuous optimum, `gap_pct` how much more the Beta plan costs.",
+        "",
+        f"Parameters: `{df['params'].iloc[0]}`",
+        "",
+        "| shift | J_ocp | J_beta | gap % | t_ocp [ms] | t_beta [ms] | speedup | "
+        "max dq_b [rad] | ok |",
+        "|---|---|---|---|---|---|---|---|---|",
+    ]
+    for r in df.itertuples():
+        out.append(
+            f"| {r.shift_pi}pi | {r.J_ocp:.6g} | {r.J_beta:.6g} | {r.gap_pct:.5f} | "
+            f"{1e3 * r.time_ocp_s:.2f} | {1e3 * r.time_beta_s:.3f} | {r.speedup:.0f} | "
+            f"{r.qb_diff_rad:.2e} | {'yes' if r.success else 'NO'} |"
+        )
+    out += [
+        "",
+        f"Max gap {df['gap_pct'].max():.5f} %; max base-motion difference "
+        f"{df['qb_diff_rad'].max():.3e} rad.",
+        "",
+    ]
     return "\n".join(out)
 
 

@@ -197,8 +197,14 @@ def test_batch_matches_single_plans(cartpole, ballbot):
             assert b.q_max[i] == pytest.approx(p.q_max, rel=1e-10, abs=1e-14)
             assert b.J[i] == pytest.approx(p.J, rel=1e-9, abs=1e-15)
         assert np.max(np.abs(b.residual)) <= 1e-6 * 20 * PI
-        assert list(b.to_frame().columns) == ["shift", "success", "q_max", "J", "residual_norm",
-                                              "message"]  # fmt: skip
+        assert list(b.to_frame().columns) == [
+            "shift",
+            "success",
+            "q_max",
+            "J",
+            "residual_norm",
+            "message",
+        ]
 
 
 def test_batch_keeps_failures(cartpole):

@@ -77,8 +77,9 @@ def test_tracking_beats_open_loop_on_mismatched_plant(ballbot):
     plant = ballbot.with_params(mp=1.3)
     kw = dict(plant=plant, reference=plan, friction=(0.05, 0.05), disturbance=0.1)
     ol = simulate(ballbot, None, (0, 0, 0, 0), 15.0, **kw)
-    fat = simulate(ballbot, fat_controller(ballbot, (1, 25, 5, 5), t_scale=15.0), (0,) * 4,
-                   15.0, **kw)  # fmt: skip
+    fat = simulate(
+        ballbot, fat_controller(ballbot, (1, 25, 5, 5), t_scale=15.0), (0,) * 4, 15.0, **kw
+    )
     assert ol.success and fat.success
     assert fat.final_norm < 0.01 * ol.final_norm
     assert np.allclose(fat.x_ref[-1], [6 * math.pi, 0, 0, 0])
@@ -86,8 +87,7 @@ def test_tracking_beats_open_loop_on_mismatched_plant(ballbot):
 
 def test_nominal_tracking_follows_plan(cartpole):
     plan = plan_beta(cartpole, 4 * math.pi)
-    r = simulate(cartpole, fat_controller(cartpole, (5, 5, 5, 5)), (0,) * 4, 10.0,
-                 reference=plan)  # fmt: skip
+    r = simulate(cartpole, fat_controller(cartpole, (5, 5, 5, 5)), (0,) * 4, 10.0, reference=plan)
     # nominal plant, exact feedforward: the error stays at integration level
     assert np.max(r.peak_state) < 1e-4
 
@@ -95,8 +95,12 @@ def test_nominal_tracking_follows_plan(cartpole):
 def test_robust_term_sgn_chatters_and_boundary_layer_smooths(cartpole):
     d = (0.05,) * 4
     sgn = simulate(cartpole, fat_controller(cartpole, (5, 5, 5, 5), delta=d), (2, 0, 0, 0), 15.0)
-    sat = simulate(cartpole, fat_controller(cartpole, (5, 5, 5, 5), delta=d, boundary_layer=0.01),
-                   (2, 0, 0, 0), 15.0)  # fmt: skip
+    sat = simulate(
+        cartpole,
+        fat_controller(cartpole, (5, 5, 5, 5), delta=d, boundary_layer=0.01),
+        (2, 0, 0, 0),
+        15.0,
+    )
     tv = [np.sum(np.abs(np.diff(r.input))) for r in (sgn, sat)]
     assert sgn.success and sat.success
     assert tv[0] > 2 * tv[1]
@@ -155,8 +159,18 @@ def test_cli_control_json():
 
 
 def test_cli_control_tracking_and_divergence():
-    r = run("control", "--system", "ballbot", "--track-shift", "6pi", "--plant-param", "mp=1.3",
-            "--disturbance", "0.1", "--json")  # fmt: skip
+    r = run(
+        "control",
+        "--system",
+        "ballbot",
+        "--track-shift",
+        "6pi",
+        "--plant-param",
+        "mp=1.3",
+        "--disturbance",
+        "0.1",
+        "--json",
+    )
     assert r.returncode == 0, r.stderr
     assert json.loads(r.stdout)["final_norm"] < 0.01
     # the unbounded t^i basis with N = 3 destabilises the ballbot: reported, exit 1

@@ -1,0 +1,179 @@
+"""The paper's Section 6 remedies for a shift the Beta shape cannot reach within a bound on
+|q_b| (the cart-pole's cos(theta) = 0 singularity, or a user limit), compared with the
+optimal control solution under the same bound.
+
+- :func:`min_duration`: the smallest T that keeps the Beta plan within the bound.
+- :func:`plan_segments`: the shift split into k consecutive rest-to-rest Beta segments.
+  With ``T_segment = T`` the motion takes k T ("splitting the shift"); with
+  ``T_segment = T / k`` it is one rest-to-rest motion of duration T whose base makes k
+  oscillations ("a base shape with more than one oscillation").
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from .beta import plan_beta
+from .ocp import plan_ocp
+from .plan import Plan, validate_problem, working_limit
+
+__all__ = ["min_duration", "plan_segments", "compare_remedies"]
+
+
+def min_duration(
+    model, shift: float, qb_bound: float | None = None, *, T_max: float = 1000.0, rtol: float = 1e-6
+) -> tuple[float, Plan]:
+    """Smallest T [s] for which the Beta plan reaches ``shift`` with |q_b| within the bound.
+
+    Bisection on T (the required amplitude falls as T grows: q_max ~ shift / T^2 in the
+    linear regime). Returns ``(T_min, plan)`` with the plan computed at ``T_min``.
+
+    Raises
+    ------
+    ValueError
+        Bad arguments, or not reachable even with ``T_max``.
+    """
+    shift, _ = validate_problem(shift, 1.0)
+    working_limit(model, qb_bound)
+
+    def ok(T):
+        return plan_beta(model, shift, T, qb_bound=qb_bound, verify=False).status != "no root"
+
+    lo, hi = 1e-3, 1.0
+    while not ok(hi):
+        lo, hi = hi, 2.0 * hi
+        if hi > T_max:
+            raise ValueError(
+                f"shift {shift:g} is not reachable within the bound even in T = {T_max:g} s"
+            )
+    if ok(lo):
+        return lo, plan_beta(model, shift, lo, qb_bound=qb_bound)
+    while hi - lo > rtol * hi:
+        mid = 0.5 * (lo + hi)
+        lo, hi = (lo, mid) if ok(mid) else (mid, hi)
+    return hi, plan_beta(model, shift, hi, qb_bound=qb_bound)
+
+
+@dataclass(frozen=True)
+class _SegmentTrajectory:
+    segment: Plan
+    k: int
+    step: float  # fiber shift per segment
+
+    @property
+    def model(self):
+        return self.segment.trajectory.model
+
+    def sample(self, t):
+        Ts = self.segment.T
+        i = np.minimum((t // Ts).astype(int), self.k - 1)
+        x, u = self.segment.sample(t - i * Ts)
+        x = x.copy()
+        x[:, 0] += i * self.step
+        return x, u
+
+
+def plan_segments(
+    model, shift: float, T_segment: float, k: int, *, qb_bound: float | None = None
+) -> Plan:
+    """k consecutive Beta segments of duration ``T_segment``, ``shift / k`` each.
+
+    Because q_f'' does not depend on q_f (PDF), every segment is the same plan shifted
+    along the fiber; it is planned and checked once. The composite residual is k times the
+    segment's fiber error (errors add along the fiber) and the segment's final rates.
+
+    Returns
+    -------
+    Plan
+        ``planner="beta-segments"``, duration ``k * T_segment``, ``J = k * J_segment``,
+        ``q_max`` of the segment.
+    """
+    if isinstance(k, bool) or not isinstance(k, int) or k < 1:
+        raise ValueError(f"k must be a positive integer, got {k!r}")
+    shift, T_segment = validate_problem(shift, T_segment)
+    seg = plan_beta(model, shift / k, T_segment, qb_bound=qb_bound)
+    res = seg.residual.copy()
+    res[0] *= k
+    traj = _SegmentTrajectory(seg, k, shift / k) if seg.trajectory is not None else None
+    return dataclasses.replace(
+        seg,
+        planner="beta-segments",
+        shift=shift,
+        T=k * T_segment,
+        J=k * seg.J,
+        residual=res,
+        trajectory=traj,
+        n_grid=seg.n_grid,
+        message=f"{k} segments of {T_segment:g} s: {seg.message}",
+        discretisation=f"{k} x ({seg.discretisation})",
+    )
+
+
+def compare_remedies(
+    model, shift: float, T: float = 10.0, qb_bound: float | None = None, k_max: int = 16
+):
+    """Every remedy for one (shift, T, bound), each beside the OCP with the same bound.
+
+    Returns
+    -------
+    pandas.DataFrame
+        Columns ``remedy``, ``success``, ``T_total``, ``J``, ``qb_peak``, ``J_ocp``
+        (OCP with the same bound and total duration), ``ocp_status``, ``note``.
+    """
+    import pandas as pd
+
+    qlim, why = working_limit(model, qb_bound)
+    rows = []
+
+    def ocp(Ttot):
+        o = plan_ocp(model, shift, Ttot, qb_bound=qlim, N=max(100, int(10 * Ttot)))
+        return (o.J if o.success else math.nan), o.status
+
+    def add(name, plan, note=""):
+        Jo, st = ocp(plan.T)
+        rows.append(
+            {
+                "remedy": name,
+                "success": plan.success,
+                "T_total": plan.T,
+                "J": plan.J,
+                "qb_peak": plan.qb_peak,
+                "J_ocp": Jo,
+                "ocp_status": st,
+                "note": note or plan.message,
+            }
+        )
+
+    add("single Beta shape", plan_beta(model, shift, T, qb_bound=qb_bound))
+    try:
+        Tmin, p = min_duration(model, shift, qb_bound)
+        add("longer T (smallest feasible)", p, f"T_min = {Tmin:.6g} s")
+    except ValueError as e:
+        rows.append({"remedy": "longer T (smallest feasible)", "success": False, "note": str(e)})
+    for label, seg_T in (
+        ("split into k segments of T each", lambda k: T),
+        ("k oscillations within T", lambda k: T / k),
+    ):
+        best = None
+        for k in range(2, k_max + 1):
+            p = plan_segments(model, shift, seg_T(k), k, qb_bound=qb_bound)
+            if p.success:
+                best = (k, p)
+                break
+        if best is None:
+            p = plan_segments(model, shift, seg_T(k_max), k_max, qb_bound=qb_bound)
+            rows.append(
+                {
+                    "remedy": label,
+                    "success": False,
+                    "T_total": p.T,
+                    "note": f"no k <= {k_max} stays within {why}: {p.message}",
+                }
+            )
+        else:
+            add(label, best[1], f"k = {best[0]}")
+    return pd.DataFrame(rows)
