@@ -286,9 +286,11 @@ def _cmd_sweep(args) -> int:
 
 
 def _cmd_tables(args) -> int:
+    from .remedies import write_remedies
     from .tables import write_tables
 
     paths = write_tables(args.out, progress=not args.no_progress, log=print)
+    paths += write_remedies(args.out)
     print("wrote " + ", ".join(str(p) for p in paths))
     return 0
 
@@ -314,7 +316,11 @@ def _cmd_control(args) -> int:
 
     model = make(args.system, **parse_params(args.param))
     plant = model.with_params(**parse_params(args.plant_param)) if args.plant_param else model
-    defaults = next(v for v in FIG_CASES.values() if v[0] == args.system)
+    from .studies import EXTRA_CASES
+
+    cases = {v[0]: v for v in FIG_CASES.values()}
+    cases.update({k: (k, *v) for k, v in EXTRA_CASES.items()})
+    defaults = cases[args.system]
     K = args.K or defaults[1]
     ref = None
     if args.track_shift is not None:
