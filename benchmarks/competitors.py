@@ -67,9 +67,16 @@ def python_control_ocp(model, shift, T=10.0, n_timepts=21, method="shooting"):
     x_g, u_g = plan_beta(model, shift, T, verify=False).sample(tp)
     guess = u_g.reshape(1, -1) if method == "shooting" else (x_g.T, u_g.reshape(1, -1))
     try:
-        res = opt.solve_ocp(sys, tp, np.zeros(4), cost, terminal_constraints=[
-            LinearConstraint(A, xf, xf)], initial_guess=guess, trajectory_method=method,
-            print_summary=False)  # fmt: skip
+        res = opt.solve_ocp(
+            sys,
+            tp,
+            np.zeros(4),
+            cost,
+            terminal_constraints=[LinearConstraint(A, xf, xf)],
+            initial_guess=guess,
+            trajectory_method=method,
+            print_summary=False,
+        )
     except RuntimeError as e:  # its solve_ivp gives up on some iterates
         return float("nan"), False, {"error": str(e).splitlines()[0]}
     u = res.inputs[0]

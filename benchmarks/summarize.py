@@ -18,8 +18,14 @@ def _load(path):
     rows = []
     for b in data["benchmarks"]:
         e = b.get("extra_info", {})
-        rows.append({**e, "name": b["name"], "median_s": b["stats"]["median"],
-                     "rounds": b["stats"]["rounds"]})  # fmt: skip
+        rows.append(
+            {
+                **e,
+                "name": b["name"],
+                "median_s": b["stats"]["median"],
+                "rounds": b["stats"]["rounds"],
+            }
+        )
     return data, rows
 
 
@@ -31,25 +37,31 @@ def main(path="results/bench.json", out="results"):
     for r in rows:
         if "shift_pi" in r and r.get("case") not in ("ocp_N",):
             by.setdefault((r["system"], r["shift_pi"]), {})[r["case"]] = r
-    md = ["# Performance: Beta planner versus optimal control and the usual tools", "",
-          "Measured with pytest-benchmark in one run on one machine (`nox -s bench`; raw "
-          "data in `results/bench.json`). Medians; the ratios are what carries over between "
-          "machines. Machines here are shared and noisy: treat the third digit as noise.", "",
-          f"Machine: {mi.get('cpu', {}).get('brand_raw', mi.get('processor', '?'))}, "
-          f"{mi.get('cpu', {}).get('count', '?')} cores, Python {mi.get('python_version')}; "
-          f"commit {data.get('commit_info', {}).get('id', '?')[:10]}; "
-          f"run {data.get('datetime', '?')}.", "",
-          "Cases: `beta` = `plan_beta` end to end, with its independent RK4 check; "
-          "`beta_unverified` = `verify=False`; `ocp` = `plan_ocp` end to end (N = 100, J "
-          "within 1e-7 of the optimum, IPOPT + CVODES check); `solve_bvp` = the paper's "
-          "formulation (17) + (22) with scipy.integrate.solve_bvp (tol 1e-8); "
-          "`python-control` = control.optimal.solve_ocp on 21 time points; `residual_eval` = "
-          "one call of the compiled residual (the cost floor).", "",
-          "| system | shift | beta [us] | beta unverified [us] | floor [us] | ocp [ms] | "
-          "solve_bvp [ms] | pc collocation [s] | pc shooting [s] | ocp/beta | "
-          "ocp/beta unverified | beta/floor | bvp/beta | pc-coll/beta | J gap bvp | "
-          "J gap pc-coll |",
-          "|" + "---|" * 16]  # fmt: skip
+    md = [
+        "# Performance: Beta planner versus optimal control and the usual tools",
+        "",
+        "Measured with pytest-benchmark in one run on one machine (`nox -s bench`; raw "
+        "data in `results/bench.json`). Medians; the ratios are what carries over between "
+        "machines. Machines here are shared and noisy: treat the third digit as noise.",
+        "",
+        f"Machine: {mi.get('cpu', {}).get('brand_raw', mi.get('processor', '?'))}, "
+        f"{mi.get('cpu', {}).get('count', '?')} cores, Python {mi.get('python_version')}; "
+        f"commit {data.get('commit_info', {}).get('id', '?')[:10]}; "
+        f"run {data.get('datetime', '?')}.",
+        "",
+        "Cases: `beta` = `plan_beta` end to end, with its independent RK4 check; "
+        "`beta_unverified` = `verify=False`; `ocp` = `plan_ocp` end to end (N = 100, J "
+        "within 1e-7 of the optimum, IPOPT + CVODES check); `solve_bvp` = the paper's "
+        "formulation (17) + (22) with scipy.integrate.solve_bvp (tol 1e-8); "
+        "`python-control` = control.optimal.solve_ocp on 21 time points; `residual_eval` = "
+        "one call of the compiled residual (the cost floor).",
+        "",
+        "| system | shift | beta [us] | beta unverified [us] | floor [us] | ocp [ms] | "
+        "solve_bvp [ms] | pc collocation [s] | pc shooting [s] | ocp/beta | "
+        "ocp/beta unverified | beta/floor | bvp/beta | pc-coll/beta | J gap bvp | "
+        "J gap pc-coll |",
+        "|" + "---|" * 16,
+    ]
     worst = {"ocp": math.inf, "ocp_u": math.inf, "floor": 0.0, "bvp": math.inf, "pc": math.inf}
     for (system, k), c in sorted(by.items()):
         t = {name: c[name]["median_s"] for name in c}
@@ -73,53 +85,85 @@ def main(path="results/bench.json", out="results"):
             f"{t['python-control shooting']:.1f} | {r_ocp:.0f} | {r_ocpu:.0f} | "
             f"{r_floor:.1f} | {r_bvp:.0f} | {r_pc:.0f} | {gb:+.1e} | {gp:+.1e} |"
         )
-    md += ["", "J gaps are relative to the Beta plan's J at the same shift (the BVP solves the "
-           "same problem, so its gap measures its accuracy; python-control solves the OCP on a "
-           "coarse grid, so a positive gap means it did not reach the optimum, which lies "
-           "0.04 % at most below the Beta plan). python-control's shooting method reported "
-           "success = " + ", ".join(str(c['python-control shooting'].get('success'))
-                                    for _, c in sorted(by.items())) + ".", ""]  # fmt: skip
+    md += [
+        "",
+        "J gaps are relative to the Beta plan's J at the same shift (the BVP solves the "
+        "same problem, so its gap measures its accuracy; python-control solves the OCP on a "
+        "coarse grid, so a positive gap means it did not reach the optimum, which lies "
+        "0.04 % at most below the Beta plan). python-control's shooting method reported "
+        "success = "
+        + ", ".join(str(c["python-control shooting"].get("success")) for _, c in sorted(by.items()))
+        + ".",
+        "",
+    ]
     batch = {r["system"]: {} for r in rows if r.get("case") in ("batch", "loop")}
     for r in rows:
         if r.get("case") in ("batch", "loop"):
             batch[r["system"]][r["case"]] = r["median_s"]
-    md += ["## Batch planning (10,000 shifts, 0..20pi, verify=False)", "",
-           "| system | plan_beta_batch [s] | loop of plan_beta [s] | per plan, batch [us] | "
-           "throughput ratio |", "|---|---|---|---|---|"]  # fmt: skip
+    md += [
+        "## Batch planning (10,000 shifts, 0..20pi, verify=False)",
+        "",
+        "| system | plan_beta_batch [s] | loop of plan_beta [s] | per plan, batch [us] | "
+        "throughput ratio |",
+        "|---|---|---|---|---|",
+    ]
     worst["batch"] = math.inf
     for system, d in batch.items():
         ratio = d["loop"] / d["batch"]
         worst["batch"] = min(worst["batch"], ratio)
-        md.append(f"| {system} | {d['batch']:.3f} | {d['loop']:.2f} | {1e6 * d['batch'] / 1e4:.1f}"
-                  f" | {ratio:.1f} |")  # fmt: skip
-    md += ["", "## Targets", "",
-           "| target | worst case measured | met |", "|---|---|---|",
-           f"| plan_beta >= 1000x faster than plan_ocp (both end to end, both verified) | "
-           f"{worst['ocp']:.0f}x | {'yes' if worst['ocp'] >= 1000 else '**no**'} |",
-           f"| same, plan_beta without its check | {worst['ocp_u']:.0f}x | "
-           f"{'yes' if worst['ocp_u'] >= 1000 else '**no**'} |",
-           f"| plan_beta within 20x of the cost floor | {worst['floor']:.1f}x | "
-           f"{'yes' if worst['floor'] <= 20 else '**no**'} |",
-           f"| plan_beta >= 100x faster than solve_bvp | {worst['bvp']:.0f}x | "
-           f"{'yes' if worst['bvp'] >= 100 else '**no**'} |",
-           f"| plan_beta >= 100x faster than python-control (collocation, its faster method) | "
-           f"{worst['pc']:.0f}x | {'yes' if worst['pc'] >= 100 else '**no**'} |",
-           f"| batch throughput >= 10x the single-plan loop | {worst['batch']:.1f}x | "
-           f"{'yes' if worst['batch'] >= 10 else '**no**'} |", ""]  # fmt: skip
-    md += ["Where a target is missed, the reason (profiled): a plan_beta call is one compiled "
-           "CasADi Newton call (about 15 us, the same as one residual evaluation: the floor is "
-           "the Python-to-CasADi call itself), plus the independent 250-step RK4 check of the "
-           "full model (about 100 us of CasADi virtual-machine time) and about 15 us of Python "
-           "(validation, building the Plan). CasADi's JIT compiles the check to about 35 us "
-           "but takes about 9 s to compile per model, so it is not the default. plan_ocp's "
-           "time is IPOPT (about 15 ms) plus its CVODES check (about 25 ms).", ""]  # fmt: skip
+        md.append(
+            f"| {system} | {d['batch']:.3f} | {d['loop']:.2f} | {1e6 * d['batch'] / 1e4:.1f}"
+            f" | {ratio:.1f} |"
+        )
+    md += [
+        "",
+        "## Targets",
+        "",
+        "| target | worst case measured | met |",
+        "|---|---|---|",
+        f"| plan_beta >= 1000x faster than plan_ocp (both end to end, both verified) | "
+        f"{worst['ocp']:.0f}x | {'yes' if worst['ocp'] >= 1000 else '**no**'} |",
+        f"| same, plan_beta without its check | {worst['ocp_u']:.0f}x | "
+        f"{'yes' if worst['ocp_u'] >= 1000 else '**no**'} |",
+        f"| plan_beta within 20x of the cost floor | {worst['floor']:.1f}x | "
+        f"{'yes' if worst['floor'] <= 20 else '**no**'} |",
+        f"| plan_beta >= 100x faster than solve_bvp | {worst['bvp']:.0f}x | "
+        f"{'yes' if worst['bvp'] >= 100 else '**no**'} |",
+        f"| plan_beta >= 100x faster than python-control (collocation, its faster method) | "
+        f"{worst['pc']:.0f}x | {'yes' if worst['pc'] >= 100 else '**no**'} |",
+        f"| batch throughput >= 10x the single-plan loop | {worst['batch']:.1f}x | "
+        f"{'yes' if worst['batch'] >= 10 else '**no**'} |",
+        "",
+    ]
+    md += [
+        "Where a target is missed, the reason (profiled with cProfile): `plan_beta` is one "
+        "evaluation of the compiled residual and its derivative at a start taken from a "
+        "cached response table (the Python-to-CasADi call costs about 15 us, which is the "
+        "cost floor itself), one Newton step accepted by a curvature bound, and about 18 us "
+        "of Python (argument checks, building the Plan). Its independent check, a 250-step "
+        "RK4 simulation of the full model, costs about 100 us of CasADi virtual-machine "
+        "time and is what keeps the verified ratio near 300x. CasADi's JIT compiles that "
+        "check to about 35 us but needs about 9 s of C compilation per model, so it is not "
+        "the default. `plan_ocp`'s time is IPOPT (about 15 ms) plus its CVODES check "
+        "(about 25 ms); solve against solve, without either check, the ratio is about "
+        "15 ms / 33 us = 450x.",
+        "",
+    ]
     scal = sorted((r for r in rows if r.get("case") == "ocp_N"), key=lambda r: r["N"])
     if scal:
-        md += ["## OCP runtime versus grid size (cart-pole, 20pi)", "",
-               "| N | time [ms] | J |", "|---|---|---|"]  # fmt: skip
+        md += [
+            "## OCP runtime versus grid size (cart-pole, 20pi)",
+            "",
+            "| N | time [ms] | J |",
+            "|---|---|---|",
+        ]
         md += [f"| {r['N']} | {1e3 * r['median_s']:.1f} | {r['J']:.10f} |" for r in scal]
-        md += ["", "Plot: `results/figures/ocp_scaling.png`; runtime of both planners versus "
-               "the shift: `results/figures/runtime_vs_shift.png`.", ""]  # fmt: skip
+        md += [
+            "",
+            "Plot: `results/figures/ocp_scaling.png`; runtime of both planners versus "
+            "the shift: `results/figures/runtime_vs_shift.png`.",
+            "",
+        ]
         import matplotlib
 
         matplotlib.use("Agg")

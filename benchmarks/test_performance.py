@@ -51,8 +51,9 @@ def test_ocp(benchmark, system, k):
 @pytest.mark.parametrize("system,k", CASES)
 def test_solve_bvp(benchmark, system, k):
     _tag(benchmark, system, k, "solve_bvp")
-    J, ok, info = benchmark.pedantic(solve_bvp_beta, (SYSTEMS[system], k * math.pi),
-                                     rounds=5, warmup_rounds=1)  # fmt: skip
+    J, ok, info = benchmark.pedantic(
+        solve_bvp_beta, (SYSTEMS[system], k * math.pi), rounds=5, warmup_rounds=1
+    )
     benchmark.extra_info.update(J=J, success=ok, **info)
 
 
@@ -61,8 +62,9 @@ def test_solve_bvp(benchmark, system, k):
 def test_python_control(benchmark, system, k, method):
     _tag(benchmark, system, k, f"python-control {method}")
     rounds = 1 if method == "shooting" else 3
-    J, ok, info = benchmark.pedantic(python_control_ocp, (SYSTEMS[system], k * math.pi),
-                                     kwargs={"method": method}, rounds=rounds)  # fmt: skip
+    J, ok, info = benchmark.pedantic(
+        python_control_ocp, (SYSTEMS[system], k * math.pi), kwargs={"method": method}, rounds=rounds
+    )
     benchmark.extra_info.update(J=J, success=ok, **info)
 
 
@@ -82,8 +84,9 @@ SHIFTS_10K = np.linspace(0.0, 20 * math.pi, 10000)
 def test_batch_10000(benchmark, system):
     benchmark.group = f"batch-{system}"
     benchmark.extra_info.update(system=system, case="batch", n=SHIFTS_10K.size)
-    b = benchmark.pedantic(plan_beta_batch, (SYSTEMS[system], SHIFTS_10K), rounds=5,
-                           warmup_rounds=1)  # fmt: skip
+    b = benchmark.pedantic(
+        plan_beta_batch, (SYSTEMS[system], SHIFTS_10K), rounds=5, warmup_rounds=1
+    )
     assert b.success.all()
 
 
@@ -105,6 +108,7 @@ def test_loop_10000(benchmark, system):
 def test_ocp_scaling(benchmark, N):
     benchmark.group = "ocp-scaling"
     benchmark.extra_info.update(system="cartpole", case="ocp_N", N=N, shift_pi=20)
-    p = benchmark.pedantic(plan_ocp, (SYSTEMS["cartpole"], 20 * math.pi), kwargs={"N": N},
-                           rounds=3, warmup_rounds=1)  # fmt: skip
+    p = benchmark.pedantic(
+        plan_ocp, (SYSTEMS["cartpole"], 20 * math.pi), kwargs={"N": N}, rounds=3, warmup_rounds=1
+    )
     benchmark.extra_info["J"] = p.J

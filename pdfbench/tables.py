@@ -201,7 +201,7 @@ def _markdown_new_system(system: str, df) -> str:
 def write_tables(
     out: str | os.PathLike = "results",
     progress: bool = True,
-    systems=("cartpole", "ballbot"),
+    systems=("cartpole", "ballbot", "hoop_pendulum", "segway"),
     log: Callable[[str], None] | None = None,
 ):
     """Write ``table1.csv``/``.md`` and ``table2.csv``/``.md`` into ``out``; return paths."""

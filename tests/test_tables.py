@@ -51,6 +51,16 @@ def test_table_II_as_printed_flagged_and_variant_reproduces(tables):
     assert t2["qb_diff_rad"].max() < 0.2
 
 
+def test_new_systems_tabulated(tables):
+    for name in ("table_hoop_pendulum", "table_segway"):
+        t = pd.read_csv(tables / f"{name}.csv")
+        assert len(t) == 10 and t["success"].all()
+        assert (t["J_ocp"] <= t["J_beta"]).all()
+        assert t["J_ocp_paper"].isna().all()
+    assert "Not in the paper" in (tables / "table_segway.md").read_text()
+    assert (tables / "remedies.md").exists()
+
+
 def test_markdown_is_self_contained(tables):
     md = (tables / "table1.md").read_text()
     assert md.startswith("# Table I") and "| 20pi |" in md and "Claim" in md
