@@ -33,6 +33,9 @@ def main(path="results/bench.json", out="results"):
     data, rows = _load(path)
     out = Path(out)
     mi = data["machine_info"]
+    from importlib.metadata import version
+
+    vers = ", ".join(f"{p} {version(p)}" for p in ("casadi", "numpy", "scipy", "control"))
     by = {}
     for r in rows:
         if "shift_pi" in r and r.get("case") not in ("ocp_N",):
@@ -47,7 +50,7 @@ def main(path="results/bench.json", out="results"):
         f"Machine: {mi.get('cpu', {}).get('brand_raw', mi.get('processor', '?'))}, "
         f"{mi.get('cpu', {}).get('count', '?')} cores, Python {mi.get('python_version')}; "
         f"commit {data.get('commit_info', {}).get('id', '?')[:10]}; "
-        f"run {data.get('datetime', '?')}.",
+        f"run {data.get('datetime', '?')}; {vers}.",
         "",
         "Cases: `beta` = `plan_beta` end to end, with its independent RK4 check; "
         "`beta_unverified` = `verify=False`; `ocp` = `plan_ocp` end to end (N = 100, J "

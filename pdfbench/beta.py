@@ -240,7 +240,6 @@ def plan_beta(
 def _attempt(model, shift, T, qlim, why, nodes, verify, check_steps, check_tol) -> Plan:
     # Compile (once per model) before the clock starts: solve_time_s measures solving only.
     fn = _residual_fn(model, nodes)
-    _rootfinder(model, nodes)
     _scan_fn(model, nodes, 2 * _TABLE_POINTS + 1)
     t0 = time.perf_counter()
 
@@ -439,20 +438,6 @@ def _response_table(model: PDFModel, nodes: int, T: float, qlim: float) -> _Tabl
         if len(tables) > _TABLE_CACHE:
             tables.popitem(last=False)
     return tab
-
-
-def _rootfinder(model: PDFModel, nodes: int) -> ca.Function:
-    """CasADi Newton on the scaled residual: the whole iteration is one compiled call."""
-    key = ("beta_rootfinder", nodes)
-    rf = model._cache.get(key)
-    if rf is None:
-        q, p = ca.SX.sym("q_max"), ca.SX.sym("p", 2)  # p = (T, shift)
-        qfT, dqfT, _ = _residual_fn(model, nodes)(q, p[0])
-        g = ca.Function("g", [q, p], [(qfT - p[1]) / ca.fmax(1.0, ca.fabs(p[1])), qfT, dqfT])
-        opts = {"abstol": 1e-13, "max_iter": 50, "error_on_fail": False}
-        rf = ca.rootfinder("beta_newton", "newton", g, opts)
-        model._cache[key] = rf
-    return rf
 
 
 def _solve_q_max(model, nodes, res, shift, T, qlim, why):

@@ -115,7 +115,20 @@ class PDFModel:
         return (f"{qf} [{uf}]", f"d{qf}/dt [{uf}/s]", f"{qb} [{ub}]", f"d{qb}/dt [{ub}/s]")
 
     def with_params(self, **params: float) -> PDFModel:
-        """Return a new model of the same system with some parameters changed."""
+        """Return a new model of the same registered system with some parameters changed.
+
+        Raises
+        ------
+        ValueError
+            Unknown parameter, or a model not built by a registered factory (a model from
+            :func:`from_lagrangian` has its parameters baked into its expressions: build a
+            new one instead).
+        """
+        if self.name not in SYSTEMS:
+            raise ValueError(
+                f"with_params works on the registered systems ({', '.join(SYSTEMS)}); "
+                f"{self.name!r} was built from expressions: build it again with new values"
+            )
         return make(self.name, **{**self.params, **params})
 
     def linearization(self) -> tuple[np.ndarray, np.ndarray]:

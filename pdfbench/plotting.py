@@ -33,6 +33,17 @@ def _plt():
     return plt
 
 
+def save(fig, path: Path, *axes) -> None:
+    """Grid and legend on ``axes``, tight layout, write the PNG, free the figure."""
+    plt = _plt()
+    for ax in axes:
+        ax.grid(alpha=0.3, which="both")
+        ax.legend(fontsize=8)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
 def plan_surfaces(
     model,
     planner: str,
@@ -77,9 +88,7 @@ def plan_surfaces(
     n = SURFACE_FIGS.get((model.name, planner))
     head = f"Fig. {n}: " if n else ""
     fig.suptitle(f"{head}{model.name} {variant}, {LABELS[planner]} planner, T = {T:g} s")
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
+    save(fig, path)  # 3-D axes: no grid or legend
 
 
 def cost_vs_shift(sweeps: dict, path: Path) -> None:
@@ -110,11 +119,7 @@ def cost_vs_shift(sweeps: dict, path: Path) -> None:
         ax.set_xlabel("desired shift [pi " + make(system).coord_units[0] + "]")
         ax.set_ylabel("J = 1/2 int u^2 dt [rad^2/s^3]")
         ax.set_title(label)
-        ax.grid(alpha=0.3)
-        ax.legend(fontsize=8)
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
+    save(fig, path, *axes.ravel()[: len(sweeps)])
 
 
 def runtime_vs_shift(sweeps: dict, path: Path) -> None:
@@ -134,11 +139,7 @@ def runtime_vs_shift(sweeps: dict, path: Path) -> None:
             )
     ax.set_xlabel("desired shift [pi fiber units]")
     ax.set_ylabel("median solve time [ms]")
-    ax.grid(alpha=0.3, which="both")
-    ax.legend(fontsize=8)
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
+    save(fig, path, ax)
 
 
 def write_planning_figures(

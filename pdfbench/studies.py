@@ -43,7 +43,7 @@ MISMATCH = MappingProxyType(
 
 
 def _fig(res, model, path: Path, fig_no: int, title: str) -> None:
-    from .plotting import _plt
+    from .plotting import _plt, save
 
     plt = _plt()
     fig, ax = plt.subplots(figsize=(7.5, 4.2))
@@ -58,11 +58,7 @@ def _fig(res, model, path: Path, fig_no: int, title: str) -> None:
     ax.set_xlabel("t [s]")
     ax.set_ylabel("state / input")
     ax.set_title(title)
-    ax.grid(alpha=0.3)
-    ax.legend(fontsize=8)
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
+    save(fig, path, ax)
 
 
 def _row(case, res, ctrl=None):
@@ -199,7 +195,7 @@ def mismatch_study():
 def tracking_study(figs: Path):
     """Track a Beta plan on a mismatched plant; compare with open-loop playback."""
     rows, paths = [], []
-    from .plotting import _plt
+    from .plotting import _plt, save
 
     for system, k, K in (
         ("cartpole", 6, (5.0, 5.0, 5.0, 5.0)),
@@ -260,13 +256,9 @@ def tracking_study(figs: Path):
             "(mp x1.3, friction, disturbance)"
         )
         for a in axes:
-            a.grid(alpha=0.3)
             a.axvline(plan.T, color="k", lw=0.5)
-        axes[0].legend(fontsize=8)
-        fig.tight_layout()
         p = figs / f"tracking_{system}.png"
-        fig.savefig(p, dpi=110)
-        plt.close(fig)
+        save(fig, p, *axes)
         paths.append(p)
     return rows, paths
 

@@ -204,7 +204,8 @@ def write_tables(
     systems=("cartpole", "ballbot", "hoop_pendulum", "segway"),
     log: Callable[[str], None] | None = None,
 ):
-    """Write ``table1.csv``/``.md`` and ``table2.csv``/``.md`` into ``out``; return paths."""
+    """Write one CSV and one Markdown table per system into ``out`` (names in
+    :data:`TABLE_FILES`: ``table1``, ``table2`` for the paper's systems); return the paths."""
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     paths = []

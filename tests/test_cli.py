@@ -103,3 +103,22 @@ def test_bad_input_exit_2_one_line(args, word):
     assert r.stdout == ""
     lines = r.stderr.strip().splitlines()
     assert len(lines) == 1 and "Traceback" not in r.stderr and word in lines[0]
+
+
+def test_failed_plan_exits_1():
+    # 20pi within |theta| <= 0.1 rad in 10 s: IPOPT proves it infeasible; a result, exit 1
+    r = run(
+        "plan",
+        "--system",
+        "cartpole",
+        "--planner",
+        "ocp",
+        "--shift",
+        "20pi",
+        "--qb-bound",
+        "0.1",
+        "--json",
+    )
+    assert r.returncode == 1, r.stderr
+    out = json.loads(r.stdout)
+    assert not out["success"] and "Infeasible" in out["status"]
