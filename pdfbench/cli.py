@@ -286,11 +286,13 @@ def _cmd_sweep(args) -> int:
 
 
 def _cmd_tables(args) -> int:
+    from .ocp import write_ocp_report
     from .remedies import write_remedies
     from .tables import write_tables
 
     paths = write_tables(args.out, progress=not args.no_progress, log=print)
     paths += write_remedies(args.out)
+    paths += write_ocp_report(args.out)
     print("wrote " + ", ".join(str(p) for p in paths))
     return 0
 
