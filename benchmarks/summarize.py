@@ -65,6 +65,8 @@ def main(path="results/bench.json", out="results"):
         "J gap pc-coll |",
         "|" + "---|" * 16,
     ]
+    ratios = [c["ocp"]["solve_time_s"] / c["beta_unverified"]["median_s"] for c in by.values()]
+    solve_ratio = (min(ratios), max(ratios))
     worst = {"ocp": math.inf, "ocp_u": math.inf, "floor": 0.0, "bvp": math.inf, "pc": math.inf}
     for (system, k), c in sorted(by.items()):
         t = {name: c[name]["median_s"] for name in c}
@@ -148,8 +150,9 @@ def main(path="results/bench.json", out="results"):
         "time and is what keeps the verified ratio near 300x. CasADi's JIT compiles that "
         "check to about 35 us but needs about 9 s of C compilation per model, so it is not "
         "the default. `plan_ocp`'s time is IPOPT (about 15 ms) plus its CVODES check "
-        "(about 25 ms); solve against solve, without either check, the ratio is about "
-        "15 ms / 33 us = 450x.",
+        "(about 25 ms); solve against solve, without either check (IPOPT's own solve time "
+        "from the last timed `plan_ocp` call against the `beta_unverified` median), the "
+        f"ratio is {solve_ratio[0]:.0f}x to {solve_ratio[1]:.0f}x.",
         "",
     ]
     scal = sorted((r for r in rows if r.get("case") == "ocp_N"), key=lambda r: r["N"])
