@@ -100,7 +100,7 @@ def _build_parser() -> argparse.ArgumentParser:
     p = _Parser(prog="pdfbench", description=__doc__.splitlines()[0])
     sub = p.add_subparsers(dest="command", required=True, parser_class=_Parser)
 
-    def common(sp, planners: bool = True):
+    def common(sp, verbose: bool = True):
         sp.add_argument("--system", required=True, choices=list(SYSTEMS))
         sp.add_argument("--T", type=_positive, default=10.0, help="duration [s] (default 10)")
         sp.add_argument(
@@ -115,7 +115,8 @@ def _build_parser() -> argparse.ArgumentParser:
             default=None,
             help="bound on |q_b| [rad] for both planners",
         )
-        sp.add_argument("--verbose", action="store_true", help="show IPOPT's output")
+        if verbose:  # a sweep's IPOPT logs would bury its table: plan only
+            sp.add_argument("--verbose", action="store_true", help="show IPOPT's output")
 
     sp = sub.add_parser("plan", help="plan one rest-to-rest motion")
     common(sp)
@@ -130,7 +131,7 @@ def _build_parser() -> argparse.ArgumentParser:
     sp.add_argument("--json", action="store_true", help="print one JSON object")
 
     sp = sub.add_parser("sweep", help="solve a range of shifts with several planners")
-    common(sp)
+    common(sp, verbose=False)
     sp.add_argument("--shifts", required=True, metavar="START:STOP:COUNT", help="e.g. 0:20pi:41")
     sp.add_argument("--planners", default="beta,ocp", help="comma-separated (default beta,ocp)")
     sp.add_argument("--out", default=None, help="directory for sweep_<system>.csv")
