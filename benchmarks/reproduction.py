@@ -39,6 +39,9 @@ def main():
     ls = [fit("cartpole", "l", 0.03, 0.2, TABLE_I, k) for k in sorted(TABLE_I) if k >= 8]
     print("cart-pole l fitted to printed Beta rows 8pi..20pi of Table I (printed l = 0.1 m):")
     print("  " + ", ".join(f"{v:.4f}" for v in ls), f"-> mean {np.mean(ls):.4f} m")
+    # J_p = mp l^2 (point mass) instead of 4/3 mp l^2 is l_eff = 0.75 l in eq. (44)
+    dev = plan_beta(models.cartpole(l=0.075), 20 * math.pi).J / TABLE_I[20][1] - 1
+    print(f"point-mass pendulum (J_p = mp l^2, i.e. l = 0.075 m): 20pi Beta row off by {dev:+.2e}")
 
 
 if __name__ == "__main__":
