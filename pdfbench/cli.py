@@ -389,9 +389,31 @@ _COMMANDS = {
 }
 
 
+_NEGATIVE = re.compile(r"^-(\d|\.\d|pi\b)")
+
+
+def _glue_negative_values(argv: Sequence[str]) -> list[str]:
+    """``--shift -3pi`` -> ``--shift=-3pi``: argparse would read "-3pi" as an option."""
+    out: list[str] = []
+    it = iter(argv)
+    for tok in it:
+        if tok.startswith("--") and "=" not in tok:
+            nxt = next(it, None)
+            if nxt is not None and _NEGATIVE.match(nxt):
+                out.append(f"{tok}={nxt}")
+                continue
+            out.append(tok)
+            if nxt is not None:
+                out.append(nxt)
+            continue
+        out.append(tok)
+    return out
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of the ``pdfbench`` command."""
     try:
+        argv = _glue_negative_values(sys.argv[1:] if argv is None else list(argv))
         args = _build_parser().parse_args(argv)
         return _COMMANDS[args.command](args)
     except (UsageError, ValueError) as e:

@@ -122,3 +122,27 @@ def test_failed_plan_exits_1():
     assert r.returncode == 1, r.stderr
     out = json.loads(r.stdout)
     assert not out["success"] and "Infeasible" in out["status"]
+
+
+@pytest.mark.parametrize("shift", ["-3pi", "-2.5", "-pi", "-.5pi"])
+def test_negative_shift_as_separate_argument(shift):
+    r = run("plan", "--system", "ballbot", "--shift", shift, "--json")
+    assert r.returncode == 0, r.stderr
+    assert json.loads(r.stdout)["shift"] == pytest.approx(parse_shift(shift))
+
+
+def test_negative_vector_and_range_arguments(tmp_path):
+    r = run(
+        "sweep",
+        "--system",
+        "cartpole",
+        "--shifts",
+        "-2pi:2pi:3",
+        "--planners",
+        "beta",
+        "--no-progress",
+    )
+    assert r.returncode == 0, r.stderr
+    r = run("control", "--system", "cartpole", "--x0", "-1,0,0,0", "--t-end", "15", "--json")
+    assert r.returncode == 0, r.stderr
+    assert json.loads(r.stdout)["x0"][0] == -1.0
