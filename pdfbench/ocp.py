@@ -17,6 +17,7 @@ N = 100 (see :func:`refinement_study`).
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import time
 from dataclasses import dataclass
@@ -179,6 +180,7 @@ def plan_ocp(
     max_iter: int = 1000,
     verbose: bool = False,
     check_tol: float = 1e-6,
+    refine: int = 2,
 ) -> Plan:
     """Minimum-effort rest-to-rest plan by multiple shooting and IPOPT.
 
@@ -207,6 +209,10 @@ def plan_ocp(
         Show IPOPT's banner and iteration log.
     check_tol : float, default 1e-6
         Tolerance of the independent CVODES simulation, relative to max(1, |shift|).
+    refine : int, default 2
+        If IPOPT converges but the independent simulation misses the target (the grid
+        is too coarse for a fast, large motion), solve again on a grid twice as fine, at
+        most this many times. ``n_grid`` reports the grid used; 0 never refines.
 
     Returns
     -------
@@ -228,8 +234,39 @@ def plan_ocp(
     for nm, v in (("tol", tol), ("check_tol", check_tol)):
         if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
             raise ValueError(f"{nm} must be positive, got {v!r}")
+    if isinstance(refine, bool) or not isinstance(refine, int) or refine < 0:
+        raise ValueError(f"refine must be a non-negative integer, got {refine!r}")
     qlim, why = working_limit(model, qb_bound)
+    args = (
+        model,
+        shift,
+        T,
+        substeps,
+        guess,
+        qb_bound,
+        float(tol),
+        max_iter,
+        verbose,
+        check_tol,
+        qlim,
+        why,
+    )
+    plan = _solve(N, *args)
+    spent = plan.solve_time_s
+    for _ in range(refine):
+        if plan.success or plan.status != "Solve_Succeeded":
+            break
+        plan = _solve(2 * plan.n_grid, *args)
+        spent += plan.solve_time_s
+        plan = dataclasses.replace(
+            plan, solve_time_s=spent, message=plan.message + f" (grid refined to N = {plan.n_grid})"
+        )
+    return plan
 
+
+def _solve(
+    N, model, shift, T, substeps, guess, qb_bound, tol, max_iter, verbose, check_tol, qlim, why
+) -> Plan:
     solver = _solver(model, N, substeps, float(tol), max_iter, verbose)
     w0, used = _guess(model, shift, T, N, guess, qb_bound)
     lbw = np.tile([-np.inf, -np.inf, -qlim, -np.inf, -np.inf], N + 1)

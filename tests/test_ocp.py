@@ -119,3 +119,15 @@ def test_quiet_by_default(cartpole, capfd):
     plan_ocp(cartpole, 2 * PI, N=30)
     out, err = capfd.readouterr()
     assert out == "" and err == ""
+
+
+def test_coarse_grid_is_refined_until_the_check_passes(ballbot):
+    # 196.7 rad in 1.667 s: N = 100 converges but misses the target in the CVODES check
+    coarse = plan_ocp(ballbot, 196.694, 1.667, refine=0)
+    assert not coarse.success and coarse.status == "Solve_Succeeded"
+    assert "refine N" in coarse.message
+    fine = plan_ocp(ballbot, 196.694, 1.667)
+    assert fine.success and fine.n_grid == 200 and "refined to N = 200" in fine.message
+    assert fine.residual_norm <= 1e-6 * 196.694
+    with pytest.raises(ValueError, match="refine"):
+        plan_ocp(ballbot, 1.0, refine=-1)
