@@ -260,20 +260,18 @@ def _attempt(model, shift, T, qlim, why, nodes, verify, check_steps, check_tol) 
         discretisation=disc,
     )
     if not ok:
-        return Plan(
-            success=False,
+        return Plan.failed(
             message=msg,
-            J=math.nan,
+            status="no root",
+            planner="beta",
+            model=model,
+            shift=shift,
+            T=T,
             q_max=math.nan,
             solve_time_s=solve_time,
-            check_time_s=0.0,
-            residual=np.full(4, math.nan),
-            status="no root",
             iterations=iters,
-            qb_peak=math.nan,
-            input_peak=math.nan,
-            trajectory=None,
-            **base,
+            n_grid=nodes,
+            discretisation=disc,
         )
     J = beta_cost(q_max, T)
     traj = _BetaTrajectory(model, q_max, T, nodes)

@@ -286,8 +286,18 @@ def _solve(
     except RuntimeError as e:  # casadi raises on evaluation errors it cannot recover from
         status, iters, converged, w = "NonIpopt_Exception_Thrown", -1, False, w0
         why_err = str(e).splitlines()[0]
-        return _failed(
-            model, shift, T, N, substeps, status, f"{why_err}", iters, time.perf_counter() - t0
+        return Plan.failed(
+            message=why_err,
+            status=status,
+            planner="ocp",
+            model=model,
+            shift=shift,
+            T=T,
+            q_max=None,
+            solve_time_s=time.perf_counter() - t0,
+            iterations=iters,
+            n_grid=N,
+            discretisation=_disc(N, substeps),
         )
     solve_time = time.perf_counter() - t0
 
@@ -348,30 +358,6 @@ def _solve(
 
 def _disc(N: int, substeps: int) -> str:
     return f"multiple shooting, {N} intervals, piecewise-linear u, RK4 x{substeps}"
-
-
-def _failed(model, shift, T, N, substeps, status, message, iters, solve_time) -> Plan:
-    return Plan(
-        success=False,
-        message=message,
-        planner="ocp",
-        system=model.name,
-        shift=shift,
-        T=T,
-        J=math.nan,
-        q_max=None,
-        solve_time_s=solve_time,
-        check_time_s=0.0,
-        residual=np.full(4, math.nan),
-        status=status,
-        iterations=iters,
-        n_grid=N,
-        discretisation=_disc(N, substeps),
-        qb_peak=math.nan,
-        input_peak=math.nan,
-        params=model.params,
-        trajectory=None,
-    )
 
 
 def refinement_study(

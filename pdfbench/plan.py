@@ -103,6 +103,45 @@ class Plan:
     params: Mapping[str, float]
     trajectory: Trajectory | None = field(repr=False, default=None)
 
+    @classmethod
+    def failed(
+        cls,
+        *,
+        message: str,
+        status: str,
+        planner: str,
+        model: PDFModel,
+        shift: float,
+        T: float,
+        q_max: float | None,
+        solve_time_s: float,
+        iterations: int,
+        n_grid: int,
+        discretisation: str,
+    ) -> Plan:
+        """A plan that produced no trajectory: every computed field NaN, no trajectory."""
+        return cls(
+            success=False,
+            message=message,
+            planner=planner,
+            system=model.name,
+            shift=shift,
+            T=T,
+            J=math.nan,
+            q_max=q_max,
+            solve_time_s=solve_time_s,
+            check_time_s=0.0,
+            residual=np.full(4, math.nan),
+            status=status,
+            iterations=iterations,
+            n_grid=n_grid,
+            discretisation=discretisation,
+            qb_peak=math.nan,
+            input_peak=math.nan,
+            params=model.params,
+            trajectory=None,
+        )
+
     @property
     def residual_norm(self) -> float:
         """Infinity norm of :attr:`residual`."""
