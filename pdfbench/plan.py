@@ -360,6 +360,7 @@ def _build_checker(model: PDFModel, u_builder: UBuilder, n_par: int, method: str
             ca.DM.zeros(4), ca.DM(grid[:-1]).T, ca.repmat(p, 1, steps), ca.repmat(T, 1, steps)
         )
         X = ca.horzcat(ca.DM.zeros(4), X)
+        pin, Tin = p, T
     elif method == "cvodes":
         # One CVODES run per segment of ``steps`` equal segments: a planned u with kinks
         # (the OCP's first-order hold) must restart the adaptive integrator at each kink, or
@@ -378,13 +379,10 @@ def _build_checker(model: PDFModel, u_builder: UBuilder, n_par: int, method: str
         seg = ca.Function("seg", [x, ca.vertcat(p, T, j)], [sim(x0=x, p=ca.vertcat(p, T, j))["xf"]])
         Pm = ca.vertcat(ca.repmat(ca.vertcat(pp, TT), 1, steps), ca.DM(np.arange(steps)).T)
         X = ca.horzcat(ca.DM.zeros(4), seg.mapaccum(steps)(ca.DM.zeros(4), Pm))
-        taus = tau_f.map(steps + 1)(X, ca.DM(grid).T, ca.repmat(pp, 1, steps + 1))
-        return ca.Function(
-            "checker", [pp, TT], [X[:, -1], ca.mmax(ca.fabs(X[2, :])), ca.mmax(ca.fabs(taus))]
-        )
+        pin, Tin = pp, TT  # the integrator call is MX, so the checker's inputs are too
     else:  # pragma: no cover - guarded by callers
         raise ValueError(f"unknown check method {method!r}")
-    taus = tau_f.map(steps + 1)(X, ca.DM(grid).T, ca.repmat(p, 1, steps + 1))
+    taus = tau_f.map(steps + 1)(X, ca.DM(grid).T, ca.repmat(pin, 1, steps + 1))
     return ca.Function(
-        "checker", [p, T], [X[:, -1], ca.mmax(ca.fabs(X[2, :])), ca.mmax(ca.fabs(taus))]
+        "checker", [pin, Tin], [X[:, -1], ca.mmax(ca.fabs(X[2, :])), ca.mmax(ca.fabs(taus))]
     )
