@@ -68,3 +68,15 @@ def test_docs_build_without_warnings(tmp_path):
     assert (tmp_path / "html" / "cli.html").exists()
     assert "--still" in (tmp_path / "html" / "cli.html").read_text()  # from the parser
     shutil.rmtree(tmp_path / "html")
+
+
+def test_license_and_citation_match_the_package_metadata():
+    import tomllib
+
+    root = Path(__file__).resolve().parents[1]
+    meta = tomllib.loads((root / "pyproject.toml").read_text())["project"]
+    assert meta["license"]["text"] == "MIT"
+    assert (root / "LICENSE").read_text().startswith("MIT License")
+    cff = (root / "CITATION.cff").read_text()
+    assert "cff-version: 1.2.0" in cff and f'version: "{meta["version"]}"' in cff
+    assert "license: MIT" in cff

@@ -60,3 +60,48 @@ def test_committed_tables_of_other_systems():
         assert len(t) == 10 and t["success"].all()
         assert (t["J_ocp"] <= t["J_beta"]).all()
         assert t["J_ocp_paper"].isna().all()
+
+
+def _md_tables(text: str) -> list[tuple[list[str], list[list[str]]]]:
+    """Every Markdown table in ``text``: (headers, rows of cells)."""
+    out, block = [], []
+    for line in [*text.splitlines(), ""]:
+        if line.startswith("|"):
+            block.append([c.strip() for c in line.strip().strip("|").split("|")])
+        elif block:
+            out.append((block[0], block[2:]))
+            block = []
+    return out
+
+
+def _cell(column: str, value) -> str:
+    from pdfbench.reports import markdown
+    from pdfbench.reports.tables import _FORMATS
+
+    f = _FORMATS.get(column, ".6g")
+    return f(value) if callable(f) else markdown.num(value, f)
+
+
+@pytest.mark.parametrize("name", ["table1", "table2", "table_inverted_cartpole", "table_segway"])
+def test_every_table_cell_is_its_own_record_field(name):
+    """A column is identified by its record field, never by its header text (two are "dev")."""
+    from pdfbench.reports.tables import _COLUMNS, _COLUMNS_NEW
+
+    rec = load(RESULTS, "tables")[name]
+    tables = _md_tables((RESULTS / f"{name}.md").read_text())
+    main = [t for t in tables if t[0][0] == "shift [pi]"]
+    assert len(main) == rec["variant"].nunique()
+    for (headers, rows), (_, d) in zip(main, rec.groupby("variant", sort=False), strict=True):
+        cols = _COLUMNS if headers == list(_COLUMNS.values()) else _COLUMNS_NEW
+        assert headers == list(cols.values())
+        assert len(rows) == len(d)
+        for row, (_, r) in zip(rows, d.iterrows(), strict=True):
+            assert row == [_cell(c, r[c]) for c in cols], (name, r["shift_pi"])
+
+
+def test_table_writer_keeps_columns_that_share_a_header():
+    from pdfbench.reports.markdown import table
+
+    df = pd.DataFrame({"a": [1.0, 2.0], "b": [3.0, 4.0]})
+    ((headers, rows),) = _md_tables(table(df, {"a": "dev", "b": "dev"}))
+    assert headers == ["dev", "dev"] and rows == [["1", "3"], ["2", "4"]]

@@ -178,10 +178,13 @@ def table(
     """
     headers = dict(columns) if isinstance(columns, Mapping) else {c: c for c in columns}
     formats = dict(formats or {})
-    cells = {}
-    for col, head in headers.items():
+    # Cells are keyed by the record column, never by the header text: two columns may
+    # share a header ("dev" beside J_ocp and beside J_beta) and must keep their own values.
+    rows = []
+    for col in headers:
         f = formats.get(col, ".6g")
         fn = f if callable(f) else (lambda v, spec=f: num(v, spec))
-        cells[head] = [fn(v).replace("|", "\\|") for v in df[col]]
-    out = pd.DataFrame(cells, columns=list(headers.values()))
-    return out.to_markdown(index=False, disable_numparse=True)
+        rows.append([fn(v).replace("|", "\\|") for v in df[col]])
+    body = [list(r) for r in zip(*rows, strict=True)] if rows else []
+    out = pd.DataFrame(body, columns=range(len(headers)))
+    return out.to_markdown(index=False, headers=list(headers.values()), disable_numparse=True)
