@@ -239,6 +239,12 @@ def _build_parser() -> argparse.ArgumentParser:
         metavar="STUDY[,STUDY...]",
         help="only these studies (" + ", ".join(STUDY_NAMES) + ")",
     )
+    sp.add_argument(
+        "--stale",
+        action="store_true",
+        help="only the studies whose code or configuration changed since their records "
+        "were computed (docstrings, comments and formatting do not count)",
+    )
     sp.add_argument("--no-progress", action="store_true", help="hide the progress display")
     sp.add_argument("--json", action="store_true", help="print one JSON object")
 
@@ -705,9 +711,18 @@ def _cmd_reproduce(args) -> int:
     output_folder(args.out)
     pipeline, _, STUDIES = _studies()
     only = None if args.only is None else [s.strip() for s in args.only.split(",") if s.strip()]
+    if only is not None and not only:
+        raise UsageError("--only names no study")
     for name in only or ():
         lookup(STUDIES, name, "study")
-    paths = pipeline.reproduce(args.out, only, show_progress=not args.no_progress)
+    if args.stale:
+        outdated = pipeline.outdated(args.out)
+        only = [n for n in (only or STUDIES) if n in outdated]
+        if not only:
+            print(f"every study under {args.out} is current", file=sys.stderr)
+    paths = (
+        pipeline.reproduce(args.out, only, show_progress=not args.no_progress) if only != [] else []
+    )
     if args.json:
         _print_json({"written": [str(p) for p in paths]})
         return 0

@@ -13,12 +13,13 @@ from pathlib import Path
 
 from .harness.files import write_atomic
 from .harness.progress import progress
+from .harness.provenance import CHECKOUT_ROOT, source_fingerprint
 from .harness.records import load, load_manifest, save
 from .reports import FIGURES, REPORTS
 from .studies import STUDIES
 from .validation import InputError, lookup
 
-__all__ = ["reproduce", "render", "rendered", "stale", "FIGURE_DIR"]
+__all__ = ["reproduce", "render", "rendered", "stale", "outdated", "FIGURE_DIR"]
 
 #: Figure folder inside a results folder.
 FIGURE_DIR = "figures"
@@ -61,7 +62,7 @@ def reproduce(
     written: list[Path] = []
     for st in progress(studies, "reproduce", enabled=show_progress):
         frames = st.compute(st.config, show_progress)
-        save(root, st.name, frames, st.config)
+        save(root, st.name, frames, st.config, extra_sources=st.sources)
         written += [root / "records" / f"{n}.csv" for n in frames]
     return written + render(root, touched=names, figures=figures)
 
@@ -150,4 +151,35 @@ def stale(results: str | os.PathLike) -> list[Path]:
     for path, text in rendered(results).items():
         if not path.exists() or path.read_text() != text:
             out.append(path)
+    return out
+
+
+def outdated(results: str | os.PathLike) -> list[str]:
+    """Studies whose records were computed by code or configuration that has since changed.
+
+    A study is outdated when the fingerprint of its computing sources and configuration
+    files (:func:`~pdfbench.harness.provenance.source_fingerprint`: docstrings, comments
+    and formatting do not count) differs from the one in its manifest entry, or when it
+    has no records yet.
+
+    Parameters
+    ----------
+    results : path
+        Results folder.
+
+    Returns
+    -------
+    list of str
+        Names of :data:`~pdfbench.studies.STUDIES`, in their order.
+    """
+    manifest = load_manifest(results)
+    out = []
+    for name in STUDIES:
+        entry = manifest.get(name)
+        if entry is None:
+            out.append(name)
+            continue
+        extra = [CHECKOUT_ROOT / e for e in entry.get("extra_sources", [])]
+        if entry["provenance"].get("source_fingerprint") != source_fingerprint(extra):
+            out.append(name)
     return out

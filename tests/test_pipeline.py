@@ -95,3 +95,94 @@ def test_report_check_cli(tmp_path):
 def test_manifest_is_json_with_provenance():
     m = json.loads((RESULTS / "manifest.json").read_text())
     assert {"tables", "ocp", "remedies", "control", "planning", "reproduction", "bench"} <= set(m)
+
+
+# -- the fingerprint counts what can change a number, nothing else -----------------------
+
+
+def _package_copy(tmp_path, monkeypatch):
+    """A copy of the package that the fingerprint reads, with two studies recorded from it."""
+    import pandas as pd
+
+    from pdfbench.harness import provenance, records
+
+    root = tmp_path / "checkout"
+    shutil.copytree(
+        ROOT / "pdfbench", root / "pdfbench", ignore=shutil.ignore_patterns("__pycache__")
+    )
+    monkeypatch.setattr(provenance, "PACKAGE_ROOT", root / "pdfbench")
+    monkeypatch.setattr(pipeline, "CHECKOUT_ROOT", root)
+    monkeypatch.setattr(records, "CHECKOUT", root)
+    out = tmp_path / "results"
+    toml = root / "pdfbench" / "studies" / "files" / "gap_over_l_and_shift.toml"
+    frame = pd.DataFrame({"x": [1.0]})
+    records.save(out, "tables", {"t": frame}, {"a": 1})
+    records.save(out, "space_gap", {"g": frame}, {"a": 1}, extra_sources=[toml])
+    return root / "pdfbench", out
+
+
+def _current(out) -> set:
+    return {"tables", "space_gap"} - set(pipeline.outdated(out))
+
+
+def test_a_docstring_comment_or_format_edit_stales_nothing(tmp_path, monkeypatch):
+    pkg, out = _package_copy(tmp_path, monkeypatch)
+    before = source_fingerprint()
+    assert _current(out) == {"tables", "space_gap"}
+    path = pkg / "planning" / "beta.py"
+    text = path.read_text()
+    edited = text.replace('"""The paper\'s Beta-function planner', '"""Edited.\n\nThe planner', 1)
+    edited = edited.replace("\ndef plan_beta(", "\n# a new comment\n\n\ndef plan_beta(", 1)
+    edited = edited.replace("_TABLE_POINTS = 256", "_TABLE_POINTS = (256)", 1)
+    assert edited != text
+    path.write_text(edited)
+    assert source_fingerprint() == before
+    assert _current(out) == {"tables", "space_gap"}
+    path.write_text(text.replace("_TABLE_POINTS = 256", "_TABLE_POINTS = 255", 1))
+    assert source_fingerprint() != before
+    assert _current(out) == set()
+
+
+def test_a_study_file_edit_stales_that_study_only(tmp_path, monkeypatch):
+    pkg, out = _package_copy(tmp_path, monkeypatch)
+    toml = pkg / "studies" / "files" / "gap_over_l_and_shift.toml"
+    text = toml.read_text()
+    toml.write_text("# only a comment\n" + text)
+    assert _current(out) == {"tables", "space_gap"}
+    lines = text.splitlines()
+    i = next(k for k, line in enumerate(lines) if line.replace(" ", "").startswith("T="))
+    lines[i] = "T = 7.5"
+    toml.write_text("\n".join(lines) + "\n")
+    assert _current(out) == {"tables"}
+
+
+def test_a_plugin_code_change_is_a_new_case(tmp_path, monkeypatch):
+    import importlib.util
+
+    from pdfbench.fingerprint import code_fingerprint
+
+    src = tmp_path / "myplugin_fp.py"
+    body = '"""A plugin."""\n\n\ndef planner(model, shift, T, *, qb_bound=None, verbose=False):\n'
+    src.write_text(body + "    return 1.0\n")
+    spec = importlib.util.spec_from_file_location("myplugin_fp", src)
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    first = code_fingerprint(mod.planner)
+    src.write_text(body.replace("A plugin.", "A documented plugin.") + "    return 1.0\n")
+    assert code_fingerprint(mod.planner) == first
+    src.write_text(body + "    return 2.0\n")
+    assert code_fingerprint(mod.planner) != first
+
+
+def test_reproduce_stale_recomputes_nothing_when_current(tmp_path):
+    out = tmp_path / "results"
+    shutil.copytree(RESULTS, out, ignore=shutil.ignore_patterns("animations", "figures"))
+    r = subprocess.run(
+        [sys.executable, "-m", "pdfbench", "reproduce", "--stale", "--out", str(out), "--json"],
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
+    assert r.returncode == 0, r.stderr
+    assert json.loads(r.stdout) == {"written": []}
+    assert "current" in r.stderr

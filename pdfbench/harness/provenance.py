@@ -10,7 +10,6 @@ from __future__ import annotations
 
 import datetime as _dt
 import glob
-import hashlib
 import os
 import platform
 import subprocess
@@ -20,10 +19,22 @@ from pathlib import Path
 
 import casadi
 
-__all__ = ["PACKAGE_ROOT", "source_files", "source_fingerprint", "provenance", "ipopt_version"]
+from ..fingerprint import digest
+
+__all__ = [
+    "PACKAGE_ROOT",
+    "CHECKOUT_ROOT",
+    "source_files",
+    "source_fingerprint",
+    "provenance",
+    "ipopt_version",
+]
 
 #: The installed (or checked-out) package folder.
 PACKAGE_ROOT = Path(__file__).resolve().parents[1]
+
+#: The folder holding the package (a checkout's root); manifests name sources from here.
+CHECKOUT_ROOT = PACKAGE_ROOT.parent
 
 #: Parts of the package that format or parse but never compute a recorded number.
 _NOT_COMPUTING = ("reports", "cli.py", "__main__.py")
@@ -52,37 +63,37 @@ def source_files(extra: Iterable[str | os.PathLike] = ()) -> list[Path]:
         if p.relative_to(PACKAGE_ROOT).parts[0] not in _NOT_COMPUTING
     ]
     for e in extra:
-        e = Path(e)
+        e = Path(e).resolve()
         files += sorted(e.rglob("*.py")) if e.is_dir() else [e]
     return sorted(set(files))
 
 
 def source_fingerprint(extra: Iterable[str | os.PathLike] = ()) -> str:
-    """SHA-256 over the names and contents of :func:`source_files`.
+    """Digest of what :func:`source_files` (and ``extra``) execute.
+
+    Python files count by their syntax tree without docstrings, TOML files by their parsed
+    content (:func:`pdfbench.fingerprint.normalised`): a docstring, comment or formatting
+    edit changes nothing, an edit that can move a number changes the fingerprint.
 
     Parameters
     ----------
     extra : iterable of path
-        As in :func:`source_files`; names of files outside the package are hashed
-        relative to their own folder's parent.
+        As in :func:`source_files` (e.g. a study's TOML file); names of files outside the
+        package are hashed relative to their own folder's parent.
 
     Returns
     -------
     str
         Hex digest (first 16 characters).
     """
-    h = hashlib.sha256()
+    named = []
     for p in source_files(extra):
         try:
             name = p.relative_to(PACKAGE_ROOT.parent)
         except ValueError:
             name = Path(p.parent.name) / p.name
-        h.update(name.as_posix().encode())
-        h.update(b"\0")
-        # Line endings normalised: a checkout on another OS fingerprints the same.
-        h.update(p.read_bytes().replace(b"\r\n", b"\n"))
-        h.update(b"\0")
-    return h.hexdigest()[:16]
+        named.append((name.as_posix(), p))
+    return digest(named)
 
 
 def _git(*args: str) -> str | None:

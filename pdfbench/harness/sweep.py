@@ -30,6 +30,7 @@ import pandas as pd
 
 from ..models import PDFModel, make
 from ..planning import PLANNERS, run_planner
+from ..planning.registry import planner_code, system_code
 from ..validation import InputError, InputTypeError, lookup
 from .engine import InterruptFlag, compute_cases, slots
 from .executors import SerialExecutor
@@ -233,8 +234,9 @@ def case_config(
     -------
     dict
         Keys ``system``, ``params``, ``T``, ``planner``, ``options``
-        (:func:`planner_options`), ``repeat``, ``shift`` and ``version``
-        (:func:`~pdfbench.harness.store.case_version`).
+        (:func:`planner_options`), ``repeat``, ``shift``, ``version``
+        (:func:`~pdfbench.harness.store.case_version`) and ``code`` (a plugin planner's
+        and plugin system's code, :func:`~pdfbench.planning.registry.planner_code`).
     """
     return {
         "system": model.name,
@@ -245,6 +247,7 @@ def case_config(
         "repeat": int(repeat),
         "shift": float(f"{float(shift):.{_SHIFT_DIGITS}g}") + 0.0,
         "version": case_version(),
+        "code": {"planner": planner_code(planner), "system": system_code(model)},
     }
 
 

@@ -41,6 +41,7 @@ import casadi as ca
 import numpy as np
 
 from ..cache import compiled
+from ..fingerprint import code_fingerprint
 from ..models import PDFModel, pdf_model
 from ..numerics import rk4_step
 from ..validation import InputError, boolean, integer, lookup, positive, real
@@ -55,6 +56,8 @@ __all__ = [
     "PLANNER_GROUP",
     "register_planner",
     "planner_source",
+    "planner_code",
+    "system_code",
     "run_planner",
     "verify_plan",
     "load_entry_points",
@@ -242,6 +245,50 @@ def planner_source(name: str) -> str:
         Unknown planner.
     """
     return lookup(_entries(), name, "planner").source
+
+
+def planner_code(name: str) -> str:
+    """What identifies a registered planner's code in a case key.
+
+    Parameters
+    ----------
+    name : str
+        A key of :data:`PLANNERS`.
+
+    Returns
+    -------
+    str
+        ``""`` for the built-ins (their code is in the package fingerprint), otherwise
+        :func:`pdfbench.fingerprint.code_fingerprint` of the planner function: its
+        distribution, version and source digest, so a changed plugin is a new case.
+
+    Raises
+    ------
+    InputError
+        Unknown planner.
+    """
+    entry = lookup(_entries(), name, "planner")
+    return "" if entry.source == "pdfbench" else code_fingerprint(entry.fn)
+
+
+def system_code(model: PDFModel) -> str:
+    """What identifies a model's own code in a case key (``""`` for pdfbench's systems).
+
+    Parameters
+    ----------
+    model : PDFModel
+        The system.
+
+    Returns
+    -------
+    str
+        :func:`pdfbench.fingerprint.code_fingerprint` of its factory where that lives
+        outside pdfbench, else ``""``.
+    """
+    fn = model.factory
+    if fn is None or getattr(fn, "__module__", "").startswith("pdfbench."):
+        return ""
+    return code_fingerprint(fn)
 
 
 def _build_step(model: PDFModel) -> ca.Function:

@@ -6,6 +6,7 @@ and ``compute(config, show_progress) -> dict[name, DataFrame]``.
 
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass
+from pathlib import Path
 from types import MappingProxyType
 
 import pandas as pd
@@ -29,12 +30,15 @@ class Study:
         Default configuration.
     compute : callable
         ``compute(config, show_progress) -> dict[str, pandas.DataFrame]``.
+    sources : tuple of Path
+        Configuration files the study reads (its TOML file), fingerprinted with its code.
     """
 
     name: str
     description: str
     config: Mapping
     compute: Callable[[Mapping, bool], dict[str, pd.DataFrame]]
+    sources: tuple[Path, ...] = ()
 
 
 #: Every study that ``pdfbench reproduce`` runs, in order (the benchmark runs under nox).
@@ -85,6 +89,7 @@ STUDIES: Mapping[str, Study] = MappingProxyType(
                     f"parameter-space study {path.name}",
                     space.load_study(path),
                     space.compute,
+                    (path,),
                 )
                 for name, path in space.FILES.items()
             ),

@@ -68,6 +68,7 @@ from ..models import SYSTEMS as BUILTIN
 from ..models import make
 from ..parsing import parse_shift, parse_shifts
 from ..planning import PLANNERS, converged_cost, plan_beta, run_planner
+from ..planning.registry import planner_code, system_code
 from ..validation import InputError, lookup
 from .control import CONTROL_DEFAULTS
 
@@ -356,6 +357,10 @@ def _case_config(cfg: Mapping, point: Mapping) -> dict:
             "T": point.get("T", 10.0),
             "shift": point["shift"],
             "version": case_version(),
+            "code": {
+                "planner": "" if planner == OPTIMUM else planner_code(planner),
+                "system": system_code(model),
+            },
         }
     adapt = point.get("adaptation", True)
     tracking = "shift" in point
@@ -380,6 +385,7 @@ def _case_config(cfg: Mapping, point: Mapping) -> dict:
         "friction": point.get("friction", [0.0, 0.0]),
         "disturbance": point.get("disturbance", 0.0),
         "version": case_version(),
+        "code": {"system": system_code(model)},
     }
 
 
