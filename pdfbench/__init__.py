@@ -14,18 +14,34 @@ from importlib.metadata import version as _version
 from . import models
 from .planning import (
     PLANNERS,
+    Collocation,
+    HermiteSimpson,
+    Method,
+    MultipleShooting,
     Plan,
+    Problem,
+    ShapeBasis,
     fast_backend,
     plan_beta,
     plan_beta_batch,
     plan_ocp,
     plan_transfer,
     run_planner,
+    solve,
+    verify,
 )
 from .plugins import SYSTEMS, register_planner, register_system, verify_plan
 
 __all__ = [
     "models",
+    "Problem",
+    "Method",
+    "solve",
+    "verify",
+    "ShapeBasis",
+    "Collocation",
+    "MultipleShooting",
+    "HermiteSimpson",
     "plan_beta",
     "plan_beta_batch",
     "fast_backend",

@@ -212,7 +212,7 @@ def test_sweep_options_come_from_the_plugin_signature():
 def test_verify_plan_passes_the_builtin_plans(cartpole):
     for p in (plan_beta(cartpole, SHIFT, 10.0), pdfbench.plan_ocp(cartpole, 6 * math.pi, 10.0)):
         assert p.success
-        v = pdfbench.verify_plan(cartpole, p, cost_tol=1e-3)
+        v = pdfbench.verify_plan(cartpole, p, tol=1e-3)
         assert v.success, v.message
         assert v.residual_norm <= 1e-6 * max(1.0, abs(p.shift))
 

@@ -145,7 +145,7 @@ def _reference(plan, t):
     grid = np.linspace(0.0, plan.T, 4001)
     xs, us = plan.sample(grid)
     taus = plan.physical_input(grid)
-    target = np.array([plan.shift, 0.0, 0.0, 0.0])
+    target = np.array(plan.xf, dtype=float)
     vals = np.column_stack([xs, us, taus])
     itp = ca.interpolant("ref", "linear", [grid], vals.T.ravel(order="F"))
     r = itp(ca.fmin(ca.fmax(t, 0.0), plan.T))

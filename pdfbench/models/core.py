@@ -17,6 +17,7 @@ whichever coordinate the input acts on.
 
 from __future__ import annotations
 
+import functools
 import math
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
@@ -112,6 +113,16 @@ class PDFModel:
     forward: ca.Function = field(repr=False)
     factory: Callable[..., PDFModel] | None = field(repr=False, default=None)
 
+    def __reduce__(self):
+        # The CasADi expressions are rebuilt by the factory, not serialised: a pickled
+        # model (or plan) is its factory and parameters, as small and as exact as that.
+        if self.factory is None:
+            raise TypeError(
+                f"the {self.name} model was built without a factory and cannot be pickled: "
+                "pass factory= to from_lagrangian or build_model"
+            )
+        return (_rebuild, (self.factory, dict(self.params)))
+
     @property
     def state_labels(self) -> tuple[str, str, str, str]:
         """Labels of the four states with units, e.g. ``"s [m]"``."""
@@ -159,6 +170,16 @@ class PDFModel:
         AB = ca.Function("AB", [x, u], [ca.jacobian(e, x), ca.jacobian(e, u)])
         A, b = AB(np.zeros(4), 0.0)
         return A.full(), b.full()
+
+
+@functools.lru_cache(maxsize=16)
+def _rebuilt(factory: Callable[..., PDFModel], params: tuple) -> PDFModel:
+    return factory(**dict(params))
+
+
+def _rebuild(factory: Callable[..., PDFModel], params: dict) -> PDFModel:
+    """The model a pickle names: ``factory(**params)``, shared by the plans loaded with it."""
+    return _rebuilt(factory, tuple(sorted(params.items())))
 
 
 def build_model(

@@ -1,5 +1,10 @@
 """Planning: the one :class:`Plan` result, the independent check, the planners and remedies.
 
+- :mod:`.problem`: the :class:`Problem` every method solves (rest-to-rest or a transfer);
+- :mod:`.methods`: the :class:`Method` protocol, :func:`solve` (validate, solve, verify,
+  retry) and the built-in methods :class:`ShapeBasis`, :class:`Collocation`,
+  :class:`MultipleShooting`, :class:`HermiteSimpson`;
+- :mod:`.verify`: the one independent check of any plan against its problem;
 - :mod:`.plan`: the frozen :class:`Plan` every planner returns;
 - :mod:`.limits`: shared argument checks and the working range of |q_b|;
 - :mod:`.check`: the independent forward simulation of the full model;
@@ -18,8 +23,19 @@ from .beta import fast_backend, largest_reachable_shift, plan_beta
 from .check import check_final_state
 from .feasibility import InputFit, input_fit, input_fit_table, with_input_limit
 from .limits import SINGULAR_MARGIN, validate_problem, working_limit
+from .methods import (
+    RETRIES,
+    Collocation,
+    HermiteSimpson,
+    Method,
+    MultipleShooting,
+    ShapeBasis,
+    candidate,
+    solve,
+)
 from .ocp import GUESSES, IPOPT_STATUS, converged_cost, plan_ocp, refinement_study
 from .plan import STATE_NAMES, Plan, Trajectory
+from .problem import COSTS, Problem
 from .registry import PLANNERS, SHARED_OPTIONS, register_planner, run_planner, verify_plan
 from .remedies import compare_remedies, min_duration, plan_segments
 from .shape import BETA_SHAPE, beta_base, beta_cost
@@ -30,8 +46,22 @@ from .transfer import (
     transfer_planner,
     transfer_refinement,
 )
+from .verify import Check, check_plan, verify
 
 __all__ = [
+    "Problem",
+    "COSTS",
+    "Method",
+    "solve",
+    "candidate",
+    "RETRIES",
+    "ShapeBasis",
+    "Collocation",
+    "MultipleShooting",
+    "HermiteSimpson",
+    "verify",
+    "check_plan",
+    "Check",
     "Plan",
     "Trajectory",
     "STATE_NAMES",

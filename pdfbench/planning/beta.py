@@ -36,7 +36,7 @@ from ..validation import boolean, integer, positive
 from . import native
 from .check import check_final_state, checker
 from .limits import MAX_SHIFT, T_RANGE, validate_problem, working_limit
-from .plan import Plan
+from .plan import ZERO_STATE, Plan, rest_target
 from .shape import BetaInput, beta_base, beta_cost
 
 __all__ = [
@@ -302,8 +302,10 @@ def plan_beta(
     # The quadrature converges exponentially while 1/cos-type singular terms stay far away;
     # close to the singular limit it needs more nodes, so a failed check buys a finer one.
     while verify and not plan.success and plan.status == "converged" and plan.n_grid < 1024:
+        if _STRUCTURAL in plan.message:
+            break  # condition (19) fails for the system: no quadrature makes the plan good
         finer = _attempt(
-            model, shift, T, qlim, why, 4 * plan.n_grid, verify, check_steps, check_tol
+            model, shift, T, qlim, why, min(4 * plan.n_grid, 1024), verify, check_steps, check_tol
         )
         elapsed = plan.solve_time_s + plan.check_time_s
         plan = dataclasses.replace(finer, solve_time_s=finer.solve_time_s + elapsed)
@@ -311,6 +313,8 @@ def plan_beta(
 
 
 _T_LO, _T_HI = T_RANGE
+#: The structural failure no finer quadrature mends (the message names it).
+_STRUCTURAL = "the symmetry condition (19) does not hold"
 _DISC = f"Beta shape eq. (15), {native.FAST_NODES}-node Gauss-Legendre"
 _VERIFIED = "converged; rest-to-rest verified by independent simulation"
 _UNVERIFIED = "converged (unverified: verify=False)"
@@ -386,9 +390,10 @@ def _fast_table(fast: native.FastBeta, T: float, qlim: float) -> tuple:
 
 #: Plan's fields; a plan built by :func:`_new_plan` must set exactly these.
 _PLAN_FIELDS = frozenset(f.name for f in dataclasses.fields(Plan))
-#: Plan takes its fields as they are (no __post_init__, no slots), so the fast path may set
-#: them directly: the frozen dataclass __init__ costs 2.5 us of the 5 us budget of a plan.
-_DIRECT = not hasattr(Plan, "__post_init__") and not hasattr(Plan, "__slots__")
+#: Plan keeps its fields in __dict__ (no slots) and its __post_init__ only fills the
+#: rest-to-rest x0 and xf, so the fast path may set every field directly (x0 and xf
+#: included): the frozen dataclass __init__ costs 2.5 us of the 5 us budget of a plan.
+_DIRECT = not hasattr(Plan, "__slots__")
 
 
 def _new_plan(fields: dict) -> Plan:
@@ -397,6 +402,8 @@ def _new_plan(fields: dict) -> Plan:
         return Plan(**fields)
     plan = _NEW(Plan)
     plan.__dict__.update(fields)
+    if "xf" not in fields:
+        plan.__dict__["xf"] = rest_target(fields["shift"])
     return plan
 
 
@@ -413,6 +420,8 @@ def _templates(model: PDFModel, nodes: int) -> tuple[dict, dict]:
         "n_grid": nodes,
         "discretisation": _DISC,
         "params": model.params,
+        "x0": ZERO_STATE,
+        "cost": "effort",
     }
     return {**common, "message": _VERIFIED}, {**common, "message": _UNVERIFIED}
 
@@ -435,6 +444,7 @@ def _fast_plan(fast, model, shift, T, qlim, verify, check_tol) -> Plan | None:
     else:
         fields = fast.templates[0 if verify else 1].copy()
     fields["shift"] = shift
+    fields["xf"] = rest_target(shift)
     fields["T"] = T
     fields["J"] = beta_cost(q, T)
     fields["q_max"] = q
@@ -532,10 +542,7 @@ def _attempt(model, shift, T, qlim, why, nodes, verify, check_steps, check_tol) 
         if not np.all(np.isfinite(residual)):
             message += " (the simulation left the representable range)"
         elif abs(dqfT) > max(tol, 1e-9 * speed):
-            message += (
-                f"; the final fiber velocity is {dqfT:.3g}, so the symmetry condition (19) "
-                "does not hold for this system"
-            )
+            message += f"; the final fiber velocity is {dqfT:.3g}, so {_STRUCTURAL} for this system"
         elif floor > tol:
             message += (
                 f": the requested motion is too fast to represent (rounding): velocities reach "
@@ -724,9 +731,10 @@ def _out_of_range(model: PDFModel, T: float, tab: _Table) -> str:
 def _solve_q_max(model, nodes, res, shift, T, qlim, why):
     """Root of smallest |q_max| in (-qlim, qlim) with q_f(T; q_max) = shift.
 
-    The sign is the one the model gives for this shift near q_max = 0. The shift is
-    refused exactly when it exceeds the response table's reach on that side, the figure
-    ``unreachable_message`` quotes. Returns (q_max, iterations, ok, message).
+    Both signs are searched: the root is the first crossing of the response table on
+    either side, the smaller in |q_max|. The shift is refused exactly when it exceeds the
+    table's reach on both sides, the figure ``unreachable_message`` quotes. Returns
+    (q_max, iterations, ok, message).
     """
     if shift == 0.0:
         return 0.0, 0, True, ""
@@ -738,7 +746,12 @@ def _solve_q_max(model, nodes, res, shift, T, qlim, why):
     if sgn is None:
         return math.nan, 0, False, "the model gives no fiber motion (d q_f(T)/d q_max = 0)"
     ssg = 1.0 if shift > 0 else -1.0
-    j = int(np.searchsorted(tab.runmax(sgn, ssg), abs(shift)))
+    # q_f(T; q_max) need not be monotone: the first crossing on either side of 0, the
+    # smaller in |q_max|, is the root (the slope's side first on a tie).
+    first = [
+        (int(np.searchsorted(tab.runmax(side, ssg), abs(shift))), side) for side in (sgn, -sgn)
+    ]
+    j, sgn = min(first, key=lambda c: c[0])
     if j >= g.size:
         return math.nan, 0, False, unreachable_message(model, nodes, shift, T, qlim, why)
     j = max(j, 1)
@@ -856,10 +869,9 @@ def largest_reachable_shift(
     """
     _, T = validate_problem(0.0, T)
     qlim, _ = working_limit(model, qb_bound)
-    sgn = _side(response_table(model, nodes, T, qlim), 1.0)
-    if sgn is None:
+    if _side(response_table(model, nodes, T, qlim), 1.0) is None:
         return math.nan
-    return max(_chain_reach(model, nodes, T, qlim, sgn, 1.0), 0.0)
+    return max(max(_chain_reach(model, nodes, T, qlim, side, 1.0) for side in (1, -1)), 0.0)
 
 
 def unreachable_message(model, nodes, shift, T, qlim, why) -> str:
@@ -867,7 +879,7 @@ def unreachable_message(model, nodes, shift, T, qlim, why) -> str:
 
     The reach quoted is the planner's own refusal threshold: the largest value of
     ``sign(shift) q_f(T; q_max)`` on its response table (same grid, the side of q_max it
-    searches), taken with every quadrature :func:`plan_beta` may retry with (``nodes``,
+    searches, both signs), taken with every quadrature :func:`plan_beta` may retry with (``nodes``,
     4x, 16x, ... past 1024) and the smallest of them, so that every shift up to it is
     bracketed by each attempt and a larger one is refused. It is rounded towards zero.
 
@@ -895,8 +907,8 @@ def unreachable_message(model, nodes, shift, T, qlim, why) -> str:
     if sgn is None:
         return "the model gives no fiber motion (d q_f(T)/d q_max = 0)"
     ssg = math.copysign(1.0, shift)
-    vals = tab.vpos if sgn > 0 else tab.vneg
-    reach = _chain_reach(model, nodes, T, qlim, sgn, ssg)
+    vals = np.concatenate([tab.vpos, tab.vneg])
+    reach = max(_chain_reach(model, nodes, T, qlim, side, ssg) for side in (1, -1))
     msg = (
         f"shift {shift:.6g} {unit} is not reachable with T = {T:g} s: the Beta plan would "
         f"need |q_max| past {why}; the largest shift reachable with this T is "

@@ -4,10 +4,19 @@ from __future__ import annotations
 
 import math
 
-from ..models import PDFModel, pdf_model
-from ..validation import bounded, optional_positive
+import numpy as np
 
-__all__ = ["validate_problem", "working_limit", "SINGULAR_MARGIN", "MAX_SHIFT", "T_RANGE"]
+from ..models import PDFModel, pdf_model
+from ..validation import InputError, InputTypeError, bounded, optional_positive, real
+
+__all__ = [
+    "bound_pair",
+    "validate_problem",
+    "working_limit",
+    "SINGULAR_MARGIN",
+    "MAX_SHIFT",
+    "T_RANGE",
+]
 
 #: Largest |shift| a planner accepts [fiber unit]. Far beyond any reachable shift; past it
 #: the relative check tolerance (1e-6 |shift|) and products such as shift * t stop meaning
@@ -97,3 +106,42 @@ def working_limit(model: PDFModel, qb_bound: float | None) -> tuple[float, str]:
             )
         lims.append((float(qb_bound), f"the bound |{qb}| <= {qb_bound:g} rad"))
     return min(lims, key=lambda p: p[0])
+
+
+def bound_pair(value: object, name: str) -> tuple[float, float]:
+    """A bound ``(lo, hi)``: exactly two reals (an infinite side is no bound), ``lo < hi``.
+
+    Parameters
+    ----------
+    value : object
+        The argument: a tuple, list or array of two numbers.
+    name : str
+        Argument name, for the message.
+
+    Returns
+    -------
+    (float, float)
+        ``(lo, hi)``.
+
+    Raises
+    ------
+    InputTypeError
+        Not a sequence of two numbers (a set, a mapping, a string, a scalar).
+    InputError
+        Not two values, NaN, ``lo >= hi``, or a pair that admits no value.
+    """
+    if not isinstance(value, (tuple, list, np.ndarray)):
+        raise InputTypeError(
+            f"{name} must be a pair (lo, hi) of numbers, got {type(value).__name__} {value!r}"
+        )
+    if len(value) != 2:
+        raise InputError(f"{name} must be a pair (lo, hi), got {len(value)} values")
+    lo = real(value[0], f"{name} lower", finite=False)
+    hi = real(value[1], f"{name} upper", finite=False)
+    if math.isnan(lo) or math.isnan(hi):
+        raise InputError(f"{name} must not hold NaN, got ({lo!r}, {hi!r})")
+    if not lo < hi:
+        raise InputError(f"{name} must have lo < hi, got ({lo:g}, {hi:g})")
+    if lo == math.inf or hi == -math.inf:
+        raise InputError(f"{name} admits no value: ({lo:g}, {hi:g})")
+    return lo, hi

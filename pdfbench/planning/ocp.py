@@ -54,12 +54,11 @@ from ..validation import (
     integer,
     lookup,
     positive,
-    real,
     vector,
 )
 from .beta import plan_beta
 from .check import PiecewiseLinearInput, check_final_state, checker
-from .limits import validate_problem, working_limit
+from .limits import bound_pair, validate_problem, working_limit
 from .plan import Plan
 
 if TYPE_CHECKING:
@@ -365,16 +364,7 @@ def _input_bounds(model: PDFModel, input_bounds) -> tuple[float, float] | None:
     if input_bounds is None:
         return None
     name = "input_bounds"
-    if isinstance(input_bounds, (str, bytes)) or not hasattr(input_bounds, "__len__"):
-        raise InputError(f"{name} must be a pair (lo, hi), got {input_bounds!r}")
-    if len(input_bounds) != 2:
-        raise InputError(f"{name} must be a pair (lo, hi), got {len(input_bounds)} values")
-    lo = real(input_bounds[0], f"{name}[0]", finite=False)
-    hi = real(input_bounds[1], f"{name}[1]", finite=False)
-    if math.isnan(lo) or math.isnan(hi):
-        raise InputError(f"{name} must not be NaN, got ({lo!r}, {hi!r})")
-    if not lo < hi:
-        raise InputError(f"{name} must have lo < hi, got ({lo:g}, {hi:g})")
+    lo, hi = bound_pair(input_bounds, name)
     if lo > 0 or hi < 0:
         raise InputError(
             f"{name} must contain 0 (the input that holds the system at rest), got "

@@ -5,17 +5,15 @@ from __future__ import annotations
 import math
 from collections.abc import Mapping
 from dataclasses import dataclass, field
-from typing import TYPE_CHECKING, Protocol
+from types import MappingProxyType
+from typing import Protocol
 
 import numpy as np
 
 from ..models import PDFModel
 from ..validation import InputError, instance, integer, vector
 
-if TYPE_CHECKING:
-    pass
-
-__all__ = ["Plan", "Trajectory", "STATE_NAMES", "successful_plan"]
+__all__ = ["Plan", "Trajectory", "STATE_NAMES", "successful_plan", "rest_target", "ZERO_STATE"]
 
 #: Column names of the state x = (q_f, q_f', q_b, q_b').
 STATE_NAMES = ("q_f", "dq_f", "q_b", "dq_b")
@@ -46,7 +44,8 @@ class Trajectory(Protocol):
 
 @dataclass(frozen=True, eq=False)
 class Plan:
-    """A rest-to-rest plan from ``x(0) = 0`` to ``x(T) = (shift, 0, 0, 0)``.
+    """A plan from ``x(0) = x0`` to ``x(T) = xf``; rest-to-rest is ``x0 = 0``,
+    ``xf = (shift, 0, 0, 0)``.
 
     Every planner returns this type with every field set; a field that does
     not apply holds None (``q_max`` for the OCP) and a failed plan holds NaN
@@ -62,7 +61,7 @@ class Plan:
     planner, system : str
         Planner (``"beta"``, ``"ocp"``) and system name.
     shift : float
-        Requested fiber displacement q_des [fiber unit].
+        Fiber displacement ``xf[0] - x0[0]`` [fiber unit] (q_des of a rest-to-rest plan).
     T : float
         Duration [s].
     J : float
@@ -74,7 +73,7 @@ class Plan:
     check_time_s : float
         Wall time of the independent check [s].
     residual : ndarray, shape (4,)
-        ``x_sim(T) - (shift, 0, 0, 0)`` from the independent simulation.
+        ``x_sim(T) - xf`` from the independent simulation.
     status : str
         Solver status (``"converged"``, IPOPT's return status, ...).
     iterations : int
@@ -89,6 +88,14 @@ class Plan:
         max |physical input| along the independent simulation [N or N m].
     params : Mapping[str, float]
         Model parameters the plan was computed with.
+    x0, xf : ndarray, shape (4,)
+        Initial and final states ``(q_f, q_f', q_b, q_b')``; default (None) the rest-to-rest
+        pair ``0`` and ``(shift, 0, 0, 0)``.
+    cost : str, default "effort"
+        What ``J`` integrates: ``"effort"`` ``1/2 int u^2 dt`` with ``u = q_b''``, or
+        ``"input"`` ``1/2 int tau^2 dt`` on the physical input.
+
+    Plans pickle (the model is rebuilt by its factory from its parameters on loading).
     """
 
     success: bool
@@ -110,6 +117,25 @@ class Plan:
     input_peak: float
     params: Mapping[str, float]
     trajectory: Trajectory | None = field(repr=False, default=None)
+    x0: np.ndarray | None = field(repr=False, default=None)
+    xf: np.ndarray | None = field(repr=False, default=None)
+    cost: str = "effort"
+
+    def __post_init__(self) -> None:
+        if self.x0 is None:
+            object.__setattr__(self, "x0", ZERO_STATE)
+        if self.xf is None:
+            object.__setattr__(self, "xf", rest_target(self.shift))
+
+    def __getstate__(self) -> dict:
+        state = dict(self.__dict__)
+        state["params"] = dict(self.params)
+        return state
+
+    def __setstate__(self, state: dict) -> None:
+        state = dict(state)
+        state["params"] = MappingProxyType(dict(state["params"]))
+        self.__dict__.update(state)
 
     @classmethod
     def failed(
@@ -126,6 +152,9 @@ class Plan:
         iterations: int,
         n_grid: int,
         discretisation: str,
+        x0: np.ndarray | None = None,
+        xf: np.ndarray | None = None,
+        cost: str = "effort",
     ) -> Plan:
         """A plan that produced no trajectory: every computed field NaN, no trajectory."""
         return cls(
@@ -148,6 +177,9 @@ class Plan:
             input_peak=math.nan,
             params=model.params,
             trajectory=None,
+            x0=x0,
+            xf=xf,
+            cost=cost,
         )
 
     @property
@@ -288,6 +320,9 @@ class Plan:
             "system": self.system,
             "planner": self.planner,
             "shift": self.shift,
+            "x0": [_num(v) for v in self.x0],
+            "xf": [_num(v) for v in self.xf],
+            "cost": self.cost,
             "T": self.T,
             "params": dict(self.params),
             "success": self.success,
@@ -304,6 +339,27 @@ class Plan:
             "qb_peak": _num(self.qb_peak),
             "input_peak": _num(self.input_peak),
         }
+
+
+#: The rest state x = 0 (read-only, shared by every rest-to-rest plan).
+ZERO_STATE = np.zeros(4)
+ZERO_STATE.flags.writeable = False
+
+
+def rest_target(shift: float) -> np.ndarray:
+    """The rest-to-rest target ``(shift, 0, 0, 0)``.
+
+    Parameters
+    ----------
+    shift : float
+        Fiber displacement.
+
+    Returns
+    -------
+    ndarray, shape (4,)
+        The final state.
+    """
+    return np.array((float(shift), 0.0, 0.0, 0.0))
 
 
 def _num(v: float) -> float | None:

@@ -15,11 +15,11 @@ A planner is a callable ``fn(model, shift, T, *, qb_bound, verbose) -> Plan``:
   bad arguments raise :class:`~pdfbench.validation.InputError`.
 
 Every plan that :func:`~pdfbench.planning.run_planner` returns has passed the independent
-check: a forward simulation of the full nonlinear model (6) under the plan's own input ``u(t)``. The
-built-in planners run it themselves (:func:`~pdfbench.planning.check_final_state`)
-and are registered with ``self_checked=True``; every other planner's plan is checked by
-:func:`verify_plan`, and a plan that misses the target is reported with
-``success=False`` and the residual in its message.
+check. The built-in planners run their own and are registered with ``self_checked=True``;
+every other planner's plan is checked by :func:`pdfbench.planning.verify.verify`, the one
+verifier of :func:`pdfbench.solve`: the full nonlinear model (6) replayed segment by segment
+under the plan's ``u(t)``, its ends, its cost, and the ``qb_bound`` it was given on a dense
+grid. A plan that fails is reported with ``success=False`` and the reason in its message.
 
 Registration: :func:`register_planner` in code, or the entry-point group
 ``pdfbench.planners`` of an installed package (name -> planner function), loaded once, on
@@ -28,27 +28,24 @@ the first lookup. A plugin that fails to load gives a one-line warning on stderr
 
 from __future__ import annotations
 
-import dataclasses
 import inspect
 import math
 import sys
-import time
 from collections.abc import Callable, Iterator, Mapping
 from dataclasses import dataclass
 from importlib.metadata import entry_points
 
-import casadi as ca
 import numpy as np
 
-from ..cache import compiled
 from ..fingerprint import code_fingerprint
 from ..models import PDFModel, pdf_model
-from ..numerics import rk4_step
-from ..validation import InputError, boolean, integer, lookup, positive, real
+from ..validation import InputError, InputTypeError, boolean, lookup, positive, real
 from .beta import plan_beta
 from .ocp import plan_ocp
 from .plan import Plan
+from .problem import Problem
 from .transfer import transfer_planner
+from .verify import verify
 
 __all__ = [
     "PLANNERS",
@@ -291,56 +288,21 @@ def system_code(model: PDFModel) -> str:
     return code_fingerprint(fn)
 
 
-def _build_step(model: PDFModel) -> ca.Function:
-    """One RK4 step of the full model (6) with u given at the step's start, middle and end."""
-    x, h = ca.SX.sym("x", 4), ca.SX.sym("h")
-    u0, um, u1 = ca.SX.sym("u0"), ca.SX.sym("um"), ca.SX.sym("u1")
-
-    def f(xx, s):  # u by the quadratic through the three samples: exact at RK4's stages
-        u = u0 * (1 - s) * (1 - 2 * s) + um * 4 * s * (1 - s) + u1 * s * (2 * s - 1)
-        return h * model.rhs(xx, u)
-
-    step = ca.Function("step", [x, u0, um, u1, h], [rk4_step(f, x, 0.0, 1.0)])
-    return step
-
-
-def _build_sim(model: PDFModel, steps: int) -> ca.Function:
-    step = compiled(model, _build_step)
-    return step.mapaccum(steps)
-
-
-def _simulate(model: PDFModel, plan: Plan, steps: int) -> tuple[np.ndarray, float]:
-    t = np.linspace(0.0, plan.T, 2 * steps + 1)
-    x, u = plan.sample(t)
-    u = np.asarray(u, dtype=float).ravel()
-    if u.shape != t.shape or not np.all(np.isfinite(u)):
-        return np.full(4, math.nan), math.nan
-    X = compiled(model, _build_sim, steps)(
-        np.zeros(4), u[0:-1:2], u[1::2], u[2::2], np.full(steps, plan.T / steps)
-    )
-    w = np.ones(t.size)  # Simpson weights on the 2 * steps intervals
-    w[1:-1:2], w[2:-1:2] = 4.0, 2.0
-    J = 0.5 * float(w @ u**2) * (t[1] - t[0]) / 3.0
-    return X[:, -1].full().ravel(), J
-
-
 def verify_plan(
     model: PDFModel,
     plan: Plan,
     *,
-    steps: int = 250,
     shift: float | None = None,
     T: float | None = None,
+    qb_bound: float | None = None,
     tol: float = 1e-6,
-    cost_tol: float = 1e-6,
 ) -> Plan:
-    """The independent check of a plan: re-simulate the full model (6) under its ``u(t)``.
+    """The independent check of any plan (:func:`pdfbench.planning.verify.verify`).
 
-    The plan's auxiliary input ``u = q_b''`` is sampled at the stages of classical RK4
-    (start, middle and end of each of ``steps`` equal steps) and the full nonlinear model is
-    integrated from rest, as the built-in planners' own check does; a failed check is
-    repeated with 4x the steps, up to 4000, so that the check's own discretisation never
-    fails a good plan. The cost is recomputed from the same samples (Simpson's rule).
+    The problem checked is the rest-to-rest one of ``shift`` (default the plan's own), or
+    the plan's own transfer ``x0 -> xf`` when it is one and no ``shift`` is given: the full
+    model (6) replayed segment by segment under the plan's ``u(t)``, its ends, its cost and
+    every bound on a dense grid.
 
     Parameters
     ----------
@@ -348,75 +310,41 @@ def verify_plan(
         The system the plan is for.
     plan : Plan
         Any plan; one with ``success=False`` is returned unchanged.
-    steps : int, default 250
-        RK4 steps of the first attempt (10 .. 4000).
     shift : float, optional
         The requested shift (default the plan's own ``shift``): the target.
     T : float, optional
         The requested duration (default the plan's own ``T``).
+    qb_bound : float, optional
+        The bound on |q_b| [rad] the plan was asked to respect.
     tol : float, default 1e-6
-        Passed if ``max|x_sim(T) - (shift, 0, 0, 0)| <= tol * max(1, |shift|)``.
-    cost_tol : float, default 1e-6
-        Passed only if the plan's ``J`` agrees with the recomputed cost within
-        ``cost_tol * max(J, 1e-12)``.
+        Tolerance on the states (relative to ``max(1, |xf - x0|)``) and on the cost.
 
     Returns
     -------
     Plan
-        The plan with ``residual`` from this simulation and ``check_time_s`` increased by
-        the check's time; on a miss, ``success=False`` and a message with the residual.
+        The plan with the check's ``residual``, peaks and ``check_time_s``; on a miss,
+        ``success=False``, status ``"check failed"`` and the reason.
 
     Raises
     ------
+    InputTypeError
+        ``plan`` is not a Plan.
     InputError
-        ``plan`` is not a Plan, or bad ``steps`` or tolerances.
+        Bad ``shift``, ``T``, ``qb_bound`` or ``tol``.
     """
     pdf_model(model)
     if not isinstance(plan, Plan):
-        raise InputError(f"plan must be a pdfbench Plan, got {type(plan).__name__}")
-    steps = integer(steps, "steps", 10, 4000)
-    shift = None if shift is None else real(shift, "shift")
-    T = None if T is None else positive(T, "T")
+        raise InputTypeError(f"plan must be a pdfbench Plan, got {type(plan).__name__}")
+    T = plan.T if T is None else positive(T, "T")
     tol = positive(tol, "tol")
-    cost_tol = positive(cost_tol, "cost_tol")
+    if shift is None and (np.any(plan.x0) or np.any(plan.xf[1:])):
+        problem = Problem(model, T, x0=plan.x0, xf=plan.xf, cost=plan.cost, qb_bound=qb_bound)
+    else:
+        s = plan.shift if shift is None else real(shift, "shift")
+        problem = Problem(model, T, shift=s, cost=plan.cost, qb_bound=qb_bound)
     if not plan.success:
         return plan
-    t0 = time.perf_counter()
-    why = None
-    if plan.trajectory is None:
-        why = "it claims success but has no trajectory"
-    elif plan.system != model.name or dict(plan.params) != dict(model.params):
-        why = f"it was computed for {plan.system} {dict(plan.params)}, not this model"
-    residual = np.full(4, math.nan)
-    if why is None:
-        target = np.array([plan.shift if shift is None else shift, 0.0, 0.0, 0.0])
-        lim = tol * max(1.0, abs(target[0]))
-        while True:
-            xT, J = _simulate(model, plan, steps)
-            residual = xT - target
-            miss = float(np.max(np.abs(residual)))
-            hit = bool(np.all(np.isfinite(residual)) and miss <= lim)
-            same = bool(abs(J - plan.J) <= cost_tol * max(abs(J), 1e-12))
-            if (hit and same) or steps >= 4000:
-                break
-            steps = min(4 * steps, 4000)
-        if not hit:
-            why = f"the independent simulation misses the target by {miss:.3g} > {lim:.3g}"
-        elif not same:
-            why = f"its cost J = {plan.J:.10g} differs from the simulated input's {J:.10g}"
-    if why is None and T is not None and not math.isclose(plan.T, T, rel_tol=1e-12):
-        why = f"it lasts T = {plan.T:g} s, not the requested {T:g} s"
-    dt = time.perf_counter() - t0
-    if why is None:
-        return dataclasses.replace(plan, residual=residual, check_time_s=plan.check_time_s + dt)
-    return dataclasses.replace(
-        plan,
-        success=False,
-        message=f"{plan.planner} plan fails the independent check: {why}",
-        status="check failed",
-        residual=residual,
-        check_time_s=plan.check_time_s + dt,
-    )
+    return verify(problem, plan, tol=tol)
 
 
 def run_planner(
@@ -457,6 +385,7 @@ def run_planner(
         Unknown planner name, or bad arguments.
     """
     entry = lookup(_entries(), name, "planner")
+    problem = Problem(model, T, shift=shift, qb_bound=qb_bound)
     plan = entry.fn(model, shift, T, qb_bound=qb_bound, verbose=verbose)
     if not isinstance(plan, Plan):
         return Plan.failed(
@@ -474,4 +403,4 @@ def run_planner(
         )
     if entry.self_checked:
         return plan
-    return verify_plan(model, plan, shift=float(shift), T=float(T))
+    return verify(problem, plan)

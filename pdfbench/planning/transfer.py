@@ -53,7 +53,7 @@ from ..validation import (
     vector,
 )
 from .check import forced_checker, forward_dynamics
-from .limits import validate_problem
+from .limits import bound_pair, validate_problem
 from .ocp import IPOPT_STATUS
 from .plan import Plan
 
@@ -257,20 +257,7 @@ class TransferTrajectory:
 
 
 def _pair(value, name: str) -> tuple[float, float]:
-    if value is None or isinstance(value, (str, bytes, Mapping)):
-        raise InputTypeError(f"{name} must be a pair (lo, hi) of numbers, got {value!r}")
-    try:
-        lo, hi = value
-    except (TypeError, ValueError):
-        raise InputError(f"{name} must be a pair (lo, hi) of numbers, got {value!r}") from None
-    lo, hi = real(lo, f"{name} lower", finite=False), real(hi, f"{name} upper", finite=False)
-    if math.isnan(lo) or math.isnan(hi):
-        raise InputError(f"{name} must not hold NaN, got ({lo!r}, {hi!r})")
-    if not lo < hi:
-        raise InputError(f"{name} must have lo < hi, got ({lo:g}, {hi:g})")
-    if lo == math.inf or hi == -math.inf:
-        raise InputError(f"{name} admits no value: ({lo:g}, {hi:g})")
-    return lo, hi
+    return bound_pair(value, name)
 
 
 def _ends(value) -> tuple[float | None, float | None]:
@@ -568,7 +555,9 @@ def _solve(model, x0, xf, T, cost, ib, pb, ends, frac, guess, tol, max_iter, che
     if bad:
         return _failed(
             model,
-            shift,
+            x0,
+            xf,
+            cost,
             T,
             N,
             disc,
@@ -584,7 +573,9 @@ def _solve(model, x0, xf, T, cost, ib, pb, ends, frac, guess, tol, max_iter, che
     except RuntimeError as e:
         return _failed(
             model,
-            shift,
+            x0,
+            xf,
+            cost,
             T,
             N,
             disc,
@@ -685,6 +676,9 @@ def _solve(model, x0, xf, T, cost, ib, pb, ends, frac, guess, tol, max_iter, che
         input_peak=in_peak,
         params=model.params,
         trajectory=traj,
+        x0=np.array(x0, dtype=float),
+        xf=np.array(xf, dtype=float),
+        cost=cost,
     )
 
 
@@ -704,8 +698,12 @@ def _active(traj: TransferTrajectory, ib, pb, model) -> list[str]:
     return out
 
 
-def _failed(model, shift, T, N, disc, status, message, solve_time=0.0) -> Plan:
+def _failed(model, x0, xf, cost, T, N, disc, status, message, solve_time=0.0) -> Plan:
+    shift = float(xf[0] - x0[0])
     return Plan.failed(
+        x0=np.array(x0, dtype=float),
+        xf=np.array(xf, dtype=float),
+        cost=cost,
         message=message,
         status=status,
         planner="transfer",

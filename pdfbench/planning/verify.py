@@ -1,0 +1,311 @@
+"""The one independent check of a plan against the problem it claims to solve.
+
+Whatever method made it, a plan passes only if all of these hold:
+
+1. **Dynamics, segment by segment.** ``[0, T]`` is cut into ``segments`` pieces; on each,
+   the full nonlinear model (6) is integrated by classical RK4 under the plan's own input
+   ``u(t)``, *from the plan's own state* at the segment's start, and must land on the
+   plan's state at its end. Replaying from the plan's states keeps the check meaningful on
+   open-loop-unstable systems (the inverted cart-pole, the upright ballbot), where one
+   replay from ``x0`` diverges from any plan; that one replay is still run and reported as
+   the plan's *open-loop sensitivity* (a number, not a verdict).
+2. **Ends.** The plan starts at ``x0`` and ends at ``xf``; the replay of the last segment
+   ends at ``xf`` too (``residual``).
+3. **Cost.** ``J`` equals the cost of the sampled input (Simpson's rule, with the rule's own
+   error estimate from halving the grid).
+4. **Bounds.** Every bound the problem states (``qb_bound``, input and position bounds) holds
+   on a dense grid, between the method's nodes as well as at them.
+
+All tolerances are relative to ``max(1, max|xf - x0|)``. A check that fails only because of
+its own discretisation is repeated with 4x the steps, up to a fixed budget.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import time
+from dataclasses import dataclass
+
+import casadi as ca
+import numpy as np
+
+from ..cache import compiled
+from ..models import PDFModel
+from ..numerics import rk4_step
+from .plan import Plan
+from .problem import Problem
+
+__all__ = ["Check", "check_plan", "verify", "judged", "BOUND_SLACK", "CHECK_STATUS"]
+
+#: Relative slack on a bound (rounding, not discretisation): ``|v| <= b (1 + BOUND_SLACK)``.
+BOUND_SLACK = 1e-9
+
+#: Status of a plan that fails the check; the reason is in its message.
+CHECK_STATUS = "check failed"
+
+_STEPS = (16, 64, 256)  # RK4 steps per segment of the successive attempts
+_DENSE = 4001  # samples of the bound and cost checks
+
+
+@dataclass(frozen=True)
+class Check:
+    """What the independent check found.
+
+    Attributes
+    ----------
+    ok : bool
+        Every condition holds.
+    why : str
+        The first condition that fails ("" when ``ok``).
+    defect : float
+        Largest end-of-segment miss of the segment-wise replay.
+    residual : ndarray, shape (4,)
+        End of the last segment's replay minus ``xf``.
+    sensitivity : float
+        ``max|x(T) - xf|`` of one open-loop replay from ``x0`` (large on unstable systems).
+    cost_error : float
+        ``|J - J_sampled|`` relative to ``max(|J|, 1e-12)``.
+    excess : dict
+        Bound name -> largest relative excess on the dense grid (only bounds exceeded).
+    qb_peak, input_peak : float
+        ``max|q_b|`` [rad] and ``max|tau|`` [N or N m] on the dense grid.
+    steps : int
+        RK4 steps per segment of the deciding attempt.
+    seconds : float
+        Wall time of the check [s].
+    """
+
+    ok: bool
+    why: str
+    defect: float
+    residual: np.ndarray
+    sensitivity: float
+    cost_error: float
+    excess: dict
+    qb_peak: float
+    input_peak: float
+    steps: int
+    seconds: float
+
+
+def _build_step(model: PDFModel) -> ca.Function:
+    """One RK4 step of the full model (6) with u given at the step's start, middle and end."""
+    x, h = ca.SX.sym("x", 4), ca.SX.sym("h")
+    u0, um, u1 = ca.SX.sym("u0"), ca.SX.sym("um"), ca.SX.sym("u1")
+
+    def f(xx, s):  # u by the quadratic through the three samples: exact at RK4's stages
+        u = u0 * (1 - s) * (1 - 2 * s) + um * 4 * s * (1 - s) + u1 * s * (2 * s - 1)
+        return h * model.rhs(xx, u)
+
+    return ca.Function("step", [x, u0, um, u1, h], [rk4_step(f, x, 0.0, 1.0)])
+
+
+def _build_segments(model: PDFModel, steps: int, segments: int) -> ca.Function:
+    return compiled(model, _build_step).mapaccum(steps).map(segments)
+
+
+def _build_chain(model: PDFModel, n: int) -> ca.Function:
+    return compiled(model, _build_step).mapaccum(n)
+
+
+def _replay(model, plan, segments, steps):
+    """Segment-wise and open-loop replays: (defects (K, 4), last end (4,), open-loop end)."""
+    n = segments * steps
+    t = np.linspace(0.0, plan.T, 2 * n + 1)
+    x, u = plan.sample(t)
+    u = np.asarray(u, dtype=float).ravel()
+    if u.shape != t.shape or not (np.all(np.isfinite(u)) and np.all(np.isfinite(x))):
+        nan = np.full(4, math.nan)
+        return np.full((segments, 4), math.nan), nan, nan
+    h = np.full(n, plan.T / n)
+    args = tuple(a.reshape(1, -1) for a in (u[0:-1:2], u[1::2], u[2::2], h))
+    starts = x[0 : 2 * n : 2 * steps].T
+    X = compiled(model, _build_segments, steps, segments)(starts, *args).full()
+    ends = X[:, steps - 1 :: steps].T
+    chain = compiled(model, _build_chain, n)(x[0], *args).full()[:, -1]
+    return ends - x[2 * steps :: 2 * steps], ends[-1], chain
+
+
+def _simpson(y: np.ndarray, dt: float) -> float:
+    w = np.ones(y.size)
+    w[1:-1:2], w[2:-1:2] = 4.0, 2.0
+    return float(w @ y) * dt / 3.0
+
+
+def _cost(problem: Problem, plan: Plan, x: np.ndarray, u: np.ndarray, t: np.ndarray):
+    """Sampled cost and its rule's error estimate (from every other sample)."""
+    if problem.cost == "input":
+        y = problem.model.physical_input.map(t.size)(x.T, u.reshape(1, -1)).full().ravel()
+    else:
+        y = u
+    y = 0.5 * y**2
+    fine = _simpson(y, t[1] - t[0])
+    coarse = _simpson(y[::2], 2 * (t[1] - t[0]))
+    return fine, abs(fine - coarse)
+
+
+def _excess(problem: Problem, x: np.ndarray, tau: np.ndarray) -> dict:
+    """Bound name -> largest relative excess on the samples (bounds that hold are left out)."""
+    model, out = problem.model, {}
+    checks = []
+    if problem.qb_bound is not None:
+        checks.append(("qb_bound", np.abs(x[:, 2]), -math.inf, problem.qb_bound))
+    if problem.input_bounds is not None:
+        checks.append(("input_bounds", tau, *problem.input_bounds))
+    for name, (lo, hi) in problem.position_bounds.items():
+        checks.append((f"position_bounds[{name!r}]", x[:, 2 * model.coords.index(name)], lo, hi))
+    for name, v, lo, hi in checks:
+        scale = max(1.0, *(abs(b) for b in (lo, hi) if math.isfinite(b)))
+        over = max(float(np.max(v)) - hi, lo - float(np.min(v)), 0.0) / scale
+        if over > BOUND_SLACK:
+            out[name] = over
+    return out
+
+
+def check_plan(problem: Problem, plan: Plan, *, segments: int = 20, tol: float = 1e-6) -> Check:
+    """Run the independent check (see the module docstring) without changing the plan.
+
+    Parameters
+    ----------
+    problem : Problem
+        What the plan claims to solve.
+    plan : Plan
+        A plan with a trajectory.
+    segments : int, default 20
+        Segments of the replay.
+    tol : float, default 1e-6
+        Tolerance on the states (relative to ``problem.scale``) and on the cost (relative).
+
+    Returns
+    -------
+    Check
+        The findings.
+    """
+    t0 = time.perf_counter()
+    why = _mismatch(problem, plan)
+    if why:
+        nan = np.full(4, math.nan)
+        return Check(False, why, math.nan, nan, math.nan, math.nan, {}, math.nan, math.nan, 0, 0.0)
+    model, lim = problem.model, tol * problem.scale
+    t = np.linspace(0.0, plan.T, _DENSE)
+    x, u = plan.sample(t)
+    u = np.asarray(u, dtype=float).ravel()
+    tau = model.physical_input.map(t.size)(x.T, u.reshape(1, -1)).full().ravel()
+    finite = bool(np.all(np.isfinite(x)) and np.all(np.isfinite(u)) and np.all(np.isfinite(tau)))
+    excess = _excess(problem, x, tau) if finite else {}
+    J, err = _cost(problem, plan, x, u, t) if finite else (math.nan, math.nan)
+    cost_error = abs(J - plan.J) / max(abs(J), 1e-12)
+    ends = max(float(np.max(np.abs(x[0] - problem.x0))), float(np.max(np.abs(x[-1] - problem.xf))))
+    for steps in _STEPS:
+        defects, last, chain = _replay(model, plan, segments, steps)
+        residual = last - problem.xf
+        defect = float(np.max(np.abs(defects)))
+        miss = max(defect, float(np.max(np.abs(residual))))
+        if np.isfinite(miss) and miss <= lim:
+            break
+    why = _why(finite, ends, miss, lim, J, plan.J, cost_error, err, tol, excess)
+    return Check(
+        ok=not why,
+        why=why,
+        defect=defect,
+        residual=residual,
+        sensitivity=float(np.max(np.abs(chain - problem.xf))),
+        cost_error=cost_error,
+        excess=excess,
+        qb_peak=float(np.max(np.abs(x[:, 2]))) if finite else math.nan,
+        input_peak=float(np.max(np.abs(tau))) if finite else math.nan,
+        steps=steps,
+        seconds=time.perf_counter() - t0,
+    )
+
+
+def _why(finite, ends, miss, lim, J, claimed, cost_error, err, tol, excess) -> str:
+    if not finite:
+        return "its trajectory is not finite"
+    if not ends <= lim:
+        return f"its trajectory does not join x0 to xf (miss {ends:.3g} > {lim:.3g})"
+    if not (np.isfinite(miss) and miss <= lim):
+        return (
+            f"the segment-wise simulation of the full model misses the plan's states by "
+            f"{miss:.3g} > {lim:.3g}"
+        )
+    if not cost_error * max(abs(J), 1e-12) <= tol * max(abs(J), 1e-12) + 2.0 * err:
+        return f"its cost J = {claimed:.10g} differs from its sampled input's {J:.10g}"
+    if excess:
+        name, over = max(excess.items(), key=lambda kv: kv[1])
+        return f"it exceeds {name} by {over:.3g} (relative) between its nodes"
+    return ""
+
+
+def verify(problem: Problem, plan: Plan, *, segments: int = 20, tol: float = 1e-6) -> Plan:
+    """``plan`` judged by :func:`check_plan`: its success, message, residual and peaks set.
+
+    Parameters
+    ----------
+    problem : Problem
+        What the plan claims to solve.
+    plan : Plan
+        Any plan; one with ``success=False`` is returned unchanged.
+    segments : int, default 20
+        Segments of the replay.
+    tol : float, default 1e-6
+        As in :func:`check_plan`.
+
+    Returns
+    -------
+    Plan
+        On a pass, ``residual``, ``qb_peak``, ``input_peak`` and ``check_time_s`` from the
+        check and the message naming the open-loop sensitivity; on a miss, ``success=False``,
+        status :data:`CHECK_STATUS` and the reason.
+    """
+    if not plan.success:
+        return plan
+    return judged(plan, check_plan(problem, plan, segments=segments, tol=tol))
+
+
+def judged(plan: Plan, found: Check) -> Plan:
+    """``plan`` with the verdict of ``found`` (see :func:`verify`).
+
+    Parameters
+    ----------
+    plan : Plan
+        The plan checked.
+    found : Check
+        What :func:`check_plan` found for it.
+
+    Returns
+    -------
+    Plan
+        As :func:`verify` returns it.
+    """
+    fields = {
+        "check_time_s": plan.check_time_s + found.seconds,
+        "residual": found.residual,
+        "qb_peak": found.qb_peak,
+        "input_peak": found.input_peak,
+    }
+    if found.why:
+        fields.update(
+            success=False,
+            status=CHECK_STATUS,
+            message=f"{plan.planner} plan fails the independent check: {found.why}",
+        )
+    else:
+        miss = max(found.defect, float(np.max(np.abs(found.residual))))
+        fields["message"] = (
+            f"{plan.message}; verified segment-wise on the full dynamics (largest miss "
+            f"{miss:.2g}; open-loop replay from x0 ends {found.sensitivity:.2g} from xf)"
+        )
+    return dataclasses.replace(plan, **fields)
+
+
+def _mismatch(problem: Problem, plan: Plan) -> str:
+    model = problem.model
+    if plan.trajectory is None:
+        return "it claims success but has no trajectory"
+    if plan.system != model.name or dict(plan.params) != dict(model.params):
+        return f"it was computed for {plan.system} {dict(plan.params)}, not this model"
+    if not math.isclose(plan.T, problem.T, rel_tol=1e-12):
+        return f"it lasts T = {plan.T:g} s, not the requested {problem.T:g} s"
+    return ""
