@@ -73,6 +73,17 @@ def test_an_interrupt_between_claim_and_commit_leaves_no_claim(tmp_path, step):
 
 
 def test_ctrl_c_acts_between_steps_and_keeps_the_case_in_hand(tmp_path):
+    # Whatever this process was started with (SIGINT ignored under nohup), the case needs
+    # Python's own handler before the flag takes over; the flag must give it back.
+    outer = signal.signal(signal.SIGINT, signal.default_int_handler)
+    try:
+        _ctrl_c_case(tmp_path)
+    finally:
+        signal.signal(signal.SIGINT, outer)
+
+
+def _ctrl_c_case(tmp_path):
+    before = signal.getsignal(signal.SIGINT)
     todo = _cases(6)
     with Store(tmp_path / "s.sqlite") as st:
 
@@ -85,7 +96,7 @@ def test_ctrl_c_acts_between_steps_and_keeps_the_case_in_hand(tmp_path):
             _run(st, todo, submit=submit, stop=stop)
         assert stop.raised
         assert _stored(st) == [0.0, 1.0, 2.0] and st.claims() == []
-    assert signal.getsignal(signal.SIGINT) is signal.default_int_handler
+    assert signal.getsignal(signal.SIGINT) is before
 
 
 def test_a_failing_case_releases_every_claim_and_raises(tmp_path):
@@ -131,3 +142,22 @@ def test_release_all_leaves_other_stores_claims(tmp_path):
         a.release_all()
         assert [c["key"] for c in a.claims()] == [todo[1].key]
         assert np.isfinite(b.claims()[0]["claimed_at"])
+
+
+def test_the_flag_restores_the_previous_handler_and_keeps_an_ignored_sigint_ignored():
+    from pdfbench.harness.engine import InterruptFlag
+
+    def mine(signum, frame):
+        pass
+
+    old = signal.signal(signal.SIGINT, mine)
+    try:
+        with InterruptFlag():
+            assert signal.getsignal(signal.SIGINT) is not mine
+        assert signal.getsignal(signal.SIGINT) is mine
+        signal.signal(signal.SIGINT, signal.SIG_IGN)
+        with InterruptFlag():
+            assert signal.getsignal(signal.SIGINT) is signal.SIG_IGN
+        assert signal.getsignal(signal.SIGINT) is signal.SIG_IGN
+    finally:
+        signal.signal(signal.SIGINT, old)

@@ -51,6 +51,7 @@ class InterruptFlag:
     def __init__(self):
         self.raised = False
         self._old = None
+        self._installed = False
 
     def _handler(self, signum, frame):
         self.raised = True
@@ -61,13 +62,20 @@ class InterruptFlag:
             raise KeyboardInterrupt
 
     def __enter__(self) -> InterruptFlag:
-        if threading.current_thread() is threading.main_thread():
+        # A process started with SIGINT ignored (nohup, a background job) keeps it ignored.
+        if (
+            threading.current_thread() is threading.main_thread()
+            and signal.getsignal(signal.SIGINT) is not signal.SIG_IGN
+        ):
             self._old = signal.signal(signal.SIGINT, self._handler)
+            self._installed = True
         return self
 
     def __exit__(self, *exc) -> bool:
-        if self._old is not None:
-            signal.signal(signal.SIGINT, self._old)
+        if self._installed:
+            # The previous handler exactly (None: one installed outside Python, the default).
+            signal.signal(signal.SIGINT, signal.SIG_DFL if self._old is None else self._old)
+            self._installed = False
         return False
 
 

@@ -72,7 +72,7 @@ def source_fingerprint(extra: Iterable[str | os.PathLike] = ()) -> str:
     """Digest of what :func:`source_files` (and ``extra``) execute.
 
     Python files count by their syntax tree without docstrings, TOML files by their parsed
-    content (:func:`pdfbench.fingerprint.normalised`): a docstring, comment or formatting
+    content (``pdfbench.fingerprint.normalised``): a docstring, comment or formatting
     edit changes nothing, an edit that can move a number changes the fingerprint.
 
     Parameters

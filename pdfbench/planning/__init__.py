@@ -1,10 +1,10 @@
 """Planning: the one :class:`Plan` result, the independent check, the planners and remedies.
 
-- :mod:`.problem`: the :class:`Problem` every method solves (rest-to-rest or a transfer);
-- :mod:`.methods`: the :class:`Method` protocol, :func:`solve` (validate, solve, verify,
+- ``problem``: the :class:`Problem` every method solves (rest-to-rest or a transfer);
+- ``methods``: the :class:`Method` protocol, :func:`solve` (validate, solve, verify,
   retry) and the built-in methods :class:`ShapeBasis`, :class:`Collocation`,
   :class:`MultipleShooting`, :class:`HermiteSimpson`;
-- :mod:`.verify`: the one independent check of any plan against its problem;
+- ``verifier``: the one independent check of any plan against its problem;
 - :mod:`.plan`: the frozen :class:`Plan` every planner returns;
 - :mod:`.limits`: shared argument checks and the working range of |q_b|;
 - :mod:`.check`: the independent forward simulation of the full model;
@@ -46,7 +46,7 @@ from .transfer import (
     transfer_planner,
     transfer_refinement,
 )
-from .verify import Check, check_plan, verify
+from .verifier import Check, check_plan, verify
 
 __all__ = [
     "Problem",

@@ -11,7 +11,7 @@ A method is any object with
   :func:`solve` tries when a candidate fails the check.
 
 :func:`solve` validates, times, runs the one independent check
-(:func:`~pdfbench.planning.verify.verify`), retries within a fixed budget (a finer
+(:func:`~pdfbench.planning.verifier.verify`), retries within a fixed budget (a finer
 discretisation, or the problem's bounds tightened by the excess the check measured between
 nodes) and returns one :class:`~pdfbench.planning.Plan`.
 """
@@ -36,7 +36,7 @@ from .ocp import IPOPT_STATUS, plan_ocp
 from .plan import Plan
 from .problem import Problem
 from .transfer import plan_transfer
-from .verify import CHECK_STATUS, check_plan, judged
+from .verifier import CHECK_STATUS, check_plan, judged
 
 __all__ = [
     "Method",
@@ -90,7 +90,7 @@ def solve(problem: Problem, method: Method, *, verify: bool = True, tol: float =
     -------
     Plan
         ``success`` only if the method converged and the check passed, within at most
-        :data:`RETRIES` further attempts. A method that raises (other than for bad input),
+        ``RETRIES`` further attempts. A method that raises (other than for bad input),
         returns something that is not a Plan, or does not support the problem gives a
         failed Plan saying so.
 

@@ -16,10 +16,10 @@ A planner is a callable ``fn(model, shift, T, *, qb_bound, verbose) -> Plan``:
 
 Every plan that :func:`~pdfbench.planning.run_planner` returns has passed the independent
 check. The built-in planners run their own and are registered with ``self_checked=True``;
-every other planner's plan is checked by :func:`pdfbench.planning.verify.verify`, the one
-verifier of :func:`pdfbench.solve`: the full nonlinear model (6) replayed segment by segment
-under the plan's ``u(t)``, its ends, its cost, and the ``qb_bound`` it was given on a dense
-grid. A plan that fails is reported with ``success=False`` and the reason in its message.
+every other planner's plan is checked by :func:`pdfbench.planning.verifier.verify`, the
+one verifier of :func:`~pdfbench.planning.methods.solve`: the full nonlinear model (6)
+replayed segment by segment under the plan's ``u(t)``, its ends, its cost, and the
+``qb_bound`` it was given on a dense grid. A plan that fails is reported with ``success=False`` and the reason in its message.
 
 Registration: :func:`register_planner` in code, or the entry-point group
 ``pdfbench.planners`` of an installed package (name -> planner function), loaded once, on
@@ -45,7 +45,7 @@ from .ocp import plan_ocp
 from .plan import Plan
 from .problem import Problem
 from .transfer import transfer_planner
-from .verify import verify
+from .verifier import verify
 
 __all__ = [
     "PLANNERS",
@@ -256,7 +256,7 @@ def planner_code(name: str) -> str:
     -------
     str
         ``""`` for the built-ins (their code is in the package fingerprint), otherwise
-        :func:`pdfbench.fingerprint.code_fingerprint` of the planner function: its
+        ``pdfbench.fingerprint.code_fingerprint`` of the planner function: its
         distribution, version and source digest, so a changed plugin is a new case.
 
     Raises
@@ -279,7 +279,7 @@ def system_code(model: PDFModel) -> str:
     Returns
     -------
     str
-        :func:`pdfbench.fingerprint.code_fingerprint` of its factory where that lives
+        ``pdfbench.fingerprint.code_fingerprint`` of its factory where that lives
         outside pdfbench, else ``""``.
     """
     fn = model.factory
@@ -297,7 +297,7 @@ def verify_plan(
     qb_bound: float | None = None,
     tol: float = 1e-6,
 ) -> Plan:
-    """The independent check of any plan (:func:`pdfbench.planning.verify.verify`).
+    """The independent check of any plan (:func:`pdfbench.planning.verifier.verify`).
 
     The problem checked is the rest-to-rest one of ``shift`` (default the plan's own), or
     the plan's own transfer ``x0 -> xf`` when it is one and no ``shift`` is given: the full

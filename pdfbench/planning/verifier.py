@@ -257,7 +257,7 @@ def verify(problem: Problem, plan: Plan, *, segments: int = 20, tol: float = 1e-
     Plan
         On a pass, ``residual``, ``qb_peak``, ``input_peak`` and ``check_time_s`` from the
         check and the message naming the open-loop sensitivity; on a miss, ``success=False``,
-        status :data:`CHECK_STATUS` and the reason.
+        status ``CHECK_STATUS`` and the reason.
     """
     if not plan.success:
         return plan
