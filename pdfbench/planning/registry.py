@@ -19,7 +19,8 @@ check. The built-in planners run their own and are registered with ``self_checke
 every other planner's plan is checked by :func:`pdfbench.planning.verifier.verify`, the
 one verifier of :func:`~pdfbench.planning.methods.solve`: the full nonlinear model (6)
 replayed segment by segment under the plan's ``u(t)``, its ends, its cost, and the
-``qb_bound`` it was given on a dense grid. A plan that fails is reported with ``success=False`` and the reason in its message.
+``qb_bound`` it was given on a dense grid. A plan that fails is reported with
+``success=False`` and the reason in its message.
 
 Registration: :func:`register_planner` in code, or the entry-point group
 ``pdfbench.planners`` of an installed package (name -> planner function), loaded once, on
