@@ -63,11 +63,33 @@ class Method(Protocol):
     name: str
 
     def supports(self, problem: Problem) -> str | None:
-        """None if the method can solve ``problem``, else one line saying why not."""
+        """None if the method can solve ``problem``, else one line saying why not.
+
+        Parameters
+        ----------
+        problem : Problem
+            The problem.
+
+        Returns
+        -------
+        str or None
+            None, or one line saying why not.
+        """
         ...
 
     def solve(self, problem: Problem) -> Plan:
-        """A candidate plan of ``problem`` (verified by :func:`solve`, not here)."""
+        """A candidate plan of ``problem`` (verified by :func:`solve`, not here).
+
+        Parameters
+        ----------
+        problem : Problem
+            The problem.
+
+        Returns
+        -------
+        Plan
+            A candidate plan (``success`` means converged; :func:`solve` verifies it).
+        """
         ...
 
 
@@ -298,7 +320,18 @@ class ShapeBasis:
         return f"ShapeBasis(name={self.name!r}, nodes={self.nodes})"
 
     def supports(self, problem: Problem) -> str | None:
-        """None for a rest-to-rest effort problem with no input or position bound."""
+        """None for a rest-to-rest effort problem with no input or position bound.
+
+        Parameters
+        ----------
+        problem : Problem
+            The problem.
+
+        Returns
+        -------
+        str or None
+            None, or one line saying why not.
+        """
         if not problem.rest_to_rest:
             return "a shape basis plans rest-to-rest motions only"
         if problem.cost != "effort":
@@ -308,7 +341,18 @@ class ShapeBasis:
         return None
 
     def solve(self, problem: Problem) -> Plan:
-        """The smallest-magnitude amplitude that reaches the shift (see the class)."""
+        """The smallest-magnitude amplitude that reaches the shift (see the class).
+
+        Parameters
+        ----------
+        problem : Problem
+            The problem.
+
+        Returns
+        -------
+        Plan
+            A candidate plan (``success`` means converged; :func:`solve` verifies it).
+        """
         model, T, shift = problem.model, problem.T, problem.shift
         t0 = time.perf_counter()
         qlim, why = working_limit(model, problem.qb_bound)
@@ -335,7 +379,13 @@ class ShapeBasis:
         )  # fmt: skip
 
     def refined(self) -> ShapeBasis:
-        """The same shape with 4x the quadrature nodes (at most 1024)."""
+        """The same shape with 4x the quadrature nodes (at most 1024).
+
+        Returns
+        -------
+        ShapeBasis
+            A new method; this one is unchanged.
+        """
         finer = object.__new__(ShapeBasis)
         finer.__dict__.update(self.__dict__)
         finer.nodes = min(4 * self.nodes, 1024)
@@ -440,18 +490,46 @@ class Collocation:
     name: str = "ocp"
 
     def supports(self, problem: Problem) -> str | None:
-        """None for a rest-to-rest effort problem (qb and input bounds allowed)."""
+        """None for a rest-to-rest effort problem (qb and input bounds allowed).
+
+        Parameters
+        ----------
+        problem : Problem
+            The problem.
+
+        Returns
+        -------
+        str or None
+            None, or one line saying why not.
+        """
         return _rest_effort_only(problem, "collocation")
 
     def solve(self, problem: Problem) -> Plan:
-        """The OCP plan on this grid."""
+        """The OCP plan on this grid.
+
+        Parameters
+        ----------
+        problem : Problem
+            The problem.
+
+        Returns
+        -------
+        Plan
+            A candidate plan (``success`` means converged; :func:`solve` verifies it).
+        """
         return plan_ocp(
             problem.model, problem.shift, problem.T, method="collocation", N=self.N,
             degree=self.degree, qb_bound=problem.qb_bound, input_bounds=problem.input_bounds,
         )  # fmt: skip
 
     def refined(self) -> Collocation:
-        """Twice the intervals."""
+        """Twice the intervals.
+
+        Returns
+        -------
+        Collocation
+            A new method; this one is unchanged.
+        """
         return dataclasses.replace(self, N=2 * (self.N or 8))
 
 
@@ -472,11 +550,33 @@ class MultipleShooting:
     name: str = "ocp"
 
     def supports(self, problem: Problem) -> str | None:
-        """None for a rest-to-rest effort problem (qb and input bounds allowed)."""
+        """None for a rest-to-rest effort problem (qb and input bounds allowed).
+
+        Parameters
+        ----------
+        problem : Problem
+            The problem.
+
+        Returns
+        -------
+        str or None
+            None, or one line saying why not.
+        """
         return _rest_effort_only(problem, "multiple shooting")
 
     def solve(self, problem: Problem) -> Plan:
-        """The OCP plan on this grid."""
+        """The OCP plan on this grid.
+
+        Parameters
+        ----------
+        problem : Problem
+            The problem.
+
+        Returns
+        -------
+        Plan
+            A candidate plan (``success`` means converged; :func:`solve` verifies it).
+        """
         return plan_ocp(
             problem.model, problem.shift, problem.T, method="shooting", N=self.N,
             substeps=self.substeps, qb_bound=problem.qb_bound,
@@ -484,7 +584,13 @@ class MultipleShooting:
         )  # fmt: skip
 
     def refined(self) -> MultipleShooting:
-        """Twice the intervals."""
+        """Twice the intervals.
+
+        Returns
+        -------
+        MultipleShooting
+            A new method; this one is unchanged.
+        """
         return dataclasses.replace(self, N=2 * (self.N or 200))
 
 
@@ -502,11 +608,33 @@ class HermiteSimpson:
     name: str = "transfer"
 
     def supports(self, problem: Problem) -> str | None:
-        """None: every problem (any states, either cost, every bound)."""
+        """None: every problem (any states, either cost, every bound).
+
+        Parameters
+        ----------
+        problem : Problem
+            The problem.
+
+        Returns
+        -------
+        str or None
+            None, or one line saying why not.
+        """
         return None
 
     def solve(self, problem: Problem) -> Plan:
-        """The transfer on this mesh; converged means IPOPT converged."""
+        """The transfer on this mesh; converged means IPOPT converged.
+
+        Parameters
+        ----------
+        problem : Problem
+            The problem.
+
+        Returns
+        -------
+        Plan
+            A candidate plan (``success`` means converged; :func:`solve` verifies it).
+        """
         pb = dict(problem.position_bounds)
         if problem.qb_bound is not None:
             qb = problem.model.coords[1]
@@ -522,5 +650,11 @@ class HermiteSimpson:
         return plan
 
     def refined(self) -> HermiteSimpson:
-        """Twice the intervals (at most 20000)."""
+        """Twice the intervals (at most 20000).
+
+        Returns
+        -------
+        HermiteSimpson
+            A new method; this one is unchanged.
+        """
         return dataclasses.replace(self, N=min(2 * self.N, 20000))

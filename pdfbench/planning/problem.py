@@ -131,7 +131,13 @@ class Problem:
         return max(1.0, float(np.max(np.abs(self.xf - self.x0))))
 
     def options(self) -> dict:
-        """The cost and bounds as keyword arguments of :class:`Problem`."""
+        """The cost and bounds as keyword arguments of :class:`Problem`.
+
+        Returns
+        -------
+        dict
+            ``cost``, ``input_bounds``, ``position_bounds`` (a dict or None), ``qb_bound``.
+        """
         return {
             "cost": self.cost,
             "input_bounds": self.input_bounds,
