@@ -608,8 +608,8 @@ def _cmd_sweep(args) -> int:
     if args.out is not None and not args.out.strip():
         raise UsageError("--out needs a directory, got ''")
     _check_executor_args(args)
-    if args.repeat is not None and args.repeat < 1:
-        raise UsageError(f"--repeat must be at least 1, got {args.repeat}")
+    if args.repeat is not None and not 1 <= args.repeat <= MAX_REPEAT:
+        raise UsageError(f"--repeat must be in 1..{MAX_REPEAT}, got {args.repeat}")
     if args.resume and args.out is None:
         raise UsageError("--resume needs --out")
     if args.out is not None:
@@ -730,9 +730,15 @@ def _cmd_reproduce(args) -> int:
     return 0
 
 
+#: Most worker processes one machine is given (far above any core count here).
+MAX_WORKERS = 1024
+#: Most timed repeats of one case.
+MAX_REPEAT = 100_000
+
+
 def _check_executor_args(args) -> None:
-    if args.workers < 1:
-        raise UsageError(f"--workers must be at least 1, got {args.workers}")
+    if not 1 <= args.workers <= MAX_WORKERS:
+        raise UsageError(f"--workers must be in 1..{MAX_WORKERS}, got {args.workers}")
     if args.scheduler is not None and args.workers != 1:
         raise UsageError("--workers and --scheduler exclude each other")
 
@@ -1016,7 +1022,11 @@ def main(argv: Sequence[str] | None = None) -> int:
     """
     try:
         args = _build_parser().parse_args(sys.argv[1:] if argv is None else list(argv))
-        return _COMMANDS[args.command](args)
+        if sys.stdout is None or sys.stdout.closed:
+            raise UsageError("standard output is closed: nowhere to write the result")
+        code = _COMMANDS[args.command](args)
+        sys.stdout.flush()  # a write error (a full disk, a closed pipe) is this run's error
+        return code
     except SystemExit as e:  # --help, --version
         return _exit_code(e.code)
     except InputError as e:  # the user's input: UsageError, parsing, API validation

@@ -63,6 +63,7 @@ COLUMNS = (
     "J",
     "q_max",
     "solve_time_s",
+    "total_time_s",
     "repeat",
     "iterations",
     "n_grid",
@@ -130,16 +131,23 @@ def _check(stop: InterruptFlag | None) -> None:
 
 def _solve_case(model, name, shift, T, n, qb_bound, stop=None):
     """(row, q_b samples or None) of one planner on one shift; see :func:`solve_row`."""
+    t0 = time.perf_counter()
     first = run_planner(name, model, shift, T, qb_bound=qb_bound)
+    totals = [time.perf_counter() - t0]
     times = [first.solve_time_s]
     for _ in range(n - 1):
         _check(stop)  # Ctrl-C acts after the current solve, not after the whole case
+        t0 = time.perf_counter()
         times.append(run_planner(name, model, shift, T, qb_bound=qb_bound).solve_time_s)
+        totals.append(time.perf_counter() - t0)
     _check(stop)
     qb = None
     if first.trajectory is not None:
         qb = first.sample(np.linspace(0.0, T, _SAMPLES))[0][:, 2]
-    return _row(model, first, statistics.median(times), n), qb
+    row = _row(model, first, statistics.median(times), n)
+    # End to end: the whole verified call, as a user pays it (the first includes any build).
+    row["total_time_s"] = statistics.median(totals[1:] if n > 1 else totals)
+    return row, qb
 
 
 def _row(model: PDFModel, plan, median_time: float, repeat: int) -> dict:
@@ -154,6 +162,7 @@ def _row(model: PDFModel, plan, median_time: float, repeat: int) -> dict:
         "J": plan.J,
         "q_max": math.nan if plan.q_max is None else plan.q_max,
         "solve_time_s": median_time,
+        "total_time_s": math.nan,
         "repeat": repeat,
         "iterations": plan.iterations,
         "n_grid": plan.n_grid,

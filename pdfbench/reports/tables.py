@@ -5,7 +5,7 @@ from __future__ import annotations
 import pandas as pd
 
 from ..harness.records import RecordSet
-from .markdown import ms, num, pct, percent, table, verdict, yes_no
+from .markdown import ms, num, pct, percent, table, us, verdict, yes_no
 
 __all__ = ["render", "render_table"]
 
@@ -28,9 +28,9 @@ _COLUMNS = {
     "gap": "gap %",
     "gap_paper": "gap % paper",
     "time_ocp_s": "t_ocp [ms]",
-    "time_beta_s": "t_beta [ms]",
+    "time_beta_s": "t_beta [us]",
     "speedup": "speedup",
-    "qb_diff_rad": "max dq_b [rad]",
+    "qb_diff_rad": "max abs(q_b,beta - q_b,ocp) [rad]",
     "success": "ok",
 }
 _NEW_SYSTEM_COLUMNS = [
@@ -41,11 +41,11 @@ _FORMATS = {
     "shift_pi": ".0f",
     "dev_ocp": "+.1e",
     "dev_beta": "+.1e",
-    "gap": pct,
-    "gap_paper": pct,
-    "time_ocp_s": ms,
-    "time_beta_s": lambda v: ms(v, ".3f"),
-    "speedup": ".0f",
+    "gap": lambda v: pct(v + 0.0, ".5f").replace("-0.00000", "0.00000"),
+    "gap_paper": lambda v: pct(v + 0.0, ".5f").replace("-0.00000", "0.00000"),
+    "time_ocp_s": lambda v: ms(v, ".3g"),
+    "time_beta_s": lambda v: us(v, ".3g"),
+    "speedup": ".3g",
     "qb_diff_rad": ".2e",
     "success": yes_no,
 }
@@ -65,9 +65,10 @@ def _intro(d: pd.DataFrame, config) -> list[str]:
             f"within the {num(config['crosscheck_tol'], 'g')} target.",
             f"**outside** the {num(config['crosscheck_tol'], 'g')} target.",
         )
-        + f" Times are medians of repeated solves in the same run (Beta: "
-        f"{config['repeat']['beta']}, OCP: {config['repeat']['ocp']} solves); `speedup` = "
-        "t_ocp / t_beta, both without their independent checks. `gap %` is how much more "
+        + f" Times are medians of repeated calls in the same run (Beta: "
+        f"{config['repeat']['beta']}, OCP: {config['repeat']['ocp']} calls), each the whole "
+        "verified call end to end (the solve and its independent check, as `pdfbench."
+        "run_planner` returns them); `speedup` = t_ocp / t_beta. `gap %` is how much more "
         "the Beta plan costs than the OCP plan.",
         "",
     ]

@@ -48,6 +48,7 @@ import concurrent.futures as cf
 import json
 import math
 import os
+import re
 import time
 import tomllib
 from collections.abc import Callable, Mapping
@@ -68,6 +69,7 @@ from ..models import SYSTEMS as BUILTIN
 from ..models import make
 from ..parsing import parse_shift, parse_shifts
 from ..planning import PLANNERS, converged_cost, plan_beta, run_planner
+from ..planning.limits import MAX_SHIFT, T_RANGE
 from ..planning.registry import planner_code, system_code
 from ..validation import InputError, lookup
 from .control import CONTROL_DEFAULTS
@@ -140,8 +142,43 @@ def _value(axis: str, v, where: str):
         n = _VECTORS[axis]
         if not isinstance(v, list) or len(v) != n:
             raise InputError(f"{where}: expected {n} numbers, got {v!r}")
-        return [_round(_number(x, where)) for x in v]
-    return _round(_number(v, where))
+        out = [_round(_number(x, where)) for x in v]
+        if axis == "friction" and min(out) < 0:
+            raise InputError(f"{where}: friction must be non-negative, got {v!r}")
+        return out
+    x = _round(_number(v, where))
+    lo, hi = _RANGES.get(axis, (-math.inf, math.inf))
+    if not lo <= x <= hi or (axis in _POSITIVE and x <= 0):
+        raise InputError(f"{where}: {axis} = {x:g} is outside {_range_text(axis, lo, hi)}")
+    return x
+
+
+#: Ranges of the scalar axes and [study] options, checked before anything is computed.
+_RANGES = {
+    "T": T_RANGE,
+    "shift": (-MAX_SHIFT, MAX_SHIFT),
+    "mass_factor": (0.0, 1e6),
+    "disturbance": (-1e12, 1e12),
+    "qb_bound": (0.0, math.inf),
+    "t_end": (0.0, 1e6),
+    "gamma": (0.0, 1e12),
+    "settle_s": (0.0, 1e6),
+}
+#: Of those, the ones that must be strictly positive.
+_POSITIVE = frozenset({"T", "mass_factor", "qb_bound", "t_end"})
+
+#: A study's name becomes file names: a plain identifier, never a path.
+_NAME = re.compile(r"[A-Za-z0-9_][A-Za-z0-9_-]{0,99}")
+
+
+def _range_text(axis: str, lo: float, hi: float) -> str:
+    left = "(" if axis in _POSITIVE else "["
+    return f"{left}{lo:g}, {hi:g}]"
+
+
+def _option(study: Mapping, key: str, default) -> float:
+    """A numeric [study] option, checked against its range."""
+    return _value(key, study.get(key, default), f"[study] {key}")
 
 
 def _grid_values(axis: str, v, where: str) -> list:
@@ -232,18 +269,21 @@ def config_of(data: Mapping, name: str) -> dict:
         raise InputError(f"[study] unknown key {sorted(unknown)[0]!r} (known: {known})")
     system = study.get("system")
     lookup(BUILTIN, system, "system")
-    cfg = {"name": str(study.get("name", name)), "kind": kind, "system": system}
-    if not cfg["name"].strip():
-        raise InputError("[study] name must not be empty")
+    cfg = {"name": study.get("name", name), "kind": kind, "system": system}
+    if not isinstance(cfg["name"], str) or not _NAME.fullmatch(cfg["name"]):
+        raise InputError(
+            f"[study] name must be a plain name of letters, digits, '_' and '-' (it names "
+            f"files), got {cfg['name']!r}"
+        )
     if kind == "planning":
         qb = study.get("qb_bound")
-        cfg["qb_bound"] = None if qb is None else _number(qb, "[study] qb_bound")
+        cfg["qb_bound"] = None if qb is None else _option(study, "qb_bound", None)
     else:
         K, x0, t_end = CONTROL_DEFAULTS.get(system, ((5.0,) * 4, (0.0,) * 4, 15.0))
         cfg["K"] = _value("x0", study.get("K", list(K)), "[study] K")
-        cfg["gamma"] = _number(study.get("gamma", 1.0), "[study] gamma")
-        cfg["settle_s"] = _number(study.get("settle_s", 5.0), "[study] settle_s")
-        cfg["t_end"] = _number(study.get("t_end", t_end), "[study] t_end")
+        cfg["gamma"] = _option(study, "gamma", 1.0)
+        cfg["settle_s"] = _option(study, "settle_s", 5.0)
+        cfg["t_end"] = _option(study, "t_end", t_end)
         cfg["mass_param"] = str(study.get("mass_param", "mp"))
         cfg["default_x0"] = list(x0)
     grid, sample = data.get("grid", {}), data.get("sample", {})

@@ -160,7 +160,9 @@ def paper_table(
         (``J_ocp / J_ocp_richardson - 1``), ``J_beta``, ``J_ocp_paper``, ``J_beta_paper`` (NaN for a
         system not in the paper), ``dev_ocp``, ``dev_beta`` (relative deviations from the
         printed values), ``gap`` (relative excess cost of the Beta plan over the
-        optimum), ``gap_paper``, ``time_ocp_s``, ``time_beta_s`` (medians), ``speedup``,
+        optimum), ``gap_paper``, ``time_ocp_s``, ``time_beta_s`` (medians of the whole verified call, end
+        to end), ``solve_ocp_s``, ``solve_beta_s`` (medians of the solve alone), ``speedup``
+        (``time_ocp_s / time_beta_s``),
         ``qb_diff_rad``, ``success``, ``params``.
     """
     printed = PAPER_TABLES.get(compared_with or COMPARED_WITH.get(system, ""), {})
@@ -194,9 +196,11 @@ def paper_table(
                 "dev_beta": rb["J"] / Jb_p - 1.0,
                 "gap": rb["J"] / ro["J"] - 1.0,
                 "gap_paper": Jb_p / Jo_p - 1.0,
-                "time_ocp_s": ro["solve_time_s"],
-                "time_beta_s": rb["solve_time_s"],
-                "speedup": ro["solve_time_s"] / rb["solve_time_s"],
+                "time_ocp_s": ro["total_time_s"],
+                "time_beta_s": rb["total_time_s"],
+                "solve_ocp_s": ro["solve_time_s"],
+                "solve_beta_s": rb["solve_time_s"],
+                "speedup": ro["total_time_s"] / rb["total_time_s"],
                 "qb_diff_rad": rb["qb_diff_rad"],
                 "residual_beta": rb["residual_norm"],
                 "residual_ocp": ro["residual_norm"],
@@ -209,7 +213,7 @@ def paper_table(
             rows[-1] |= {
                 f"J_{p}": r["J"],
                 f"gap_{p}": r["J"] / J_star - 1.0,
-                f"time_{p}_s": r["solve_time_s"],
+                f"time_{p}_s": r["total_time_s"],
                 f"success_{p}": bool(r["success"]),
             }
     return pd.DataFrame(rows)
