@@ -85,9 +85,9 @@ def _cell(column: str, value) -> str:
 @pytest.mark.parametrize("name", ["table1", "table2", "table_inverted_cartpole", "table_segway"])
 def test_every_table_cell_is_its_own_record_field(name):
     """A column is identified by its record field, never by its header text (two are "dev")."""
-    from pdfbench.reports.tables import _COLUMNS, _COLUMNS_NEW
+    from pdfbench.reports.tables import _COLUMNS, _COLUMNS_NEW, derived
 
-    rec = load(RESULTS, "tables")[name]
+    rec = derived(load(RESULTS, "tables")[name])  # ratios are recomputed from J and times
     tables = _md_tables((RESULTS / f"{name}.md").read_text())
     main = [t for t in tables if t[0][0] == "shift [pi]"]
     assert len(main) == rec["variant"].nunique()

@@ -51,7 +51,29 @@ def _order(row) -> str:
     )
 
 
+def derived(ka):
+    """The comparisons recomputed from the costs they compare (never read from the record).
+
+    Parameters
+    ----------
+    ka : pandas.DataFrame
+        The ``known_answers`` record.
+
+    Returns
+    -------
+    pandas.DataFrame
+        A copy with ``plan_vs_published``, ``estimate_vs_published`` and
+        ``plan_vs_estimate`` recomputed from ``plan_cost``, ``published`` and ``estimate``.
+    """
+    ka = ka.copy()
+    ka["plan_vs_published"] = (ka["plan_cost"] - ka["published"]) / ka["published"]
+    ka["estimate_vs_published"] = (ka["estimate"] - ka["published"]) / ka["published"]
+    ka["plan_vs_estimate"] = (ka["plan_cost"] - ka["estimate"]) / ka["estimate"]
+    return ka
+
+
 def _findings(ka, cfg) -> list[str]:
+    ka = derived(ka)
     out = []
     for _, r in ka.iterrows():
         pub_ok = abs(r["plan_vs_published"]) <= r["compare_rtol"]
@@ -174,7 +196,7 @@ def render(records: RecordSet) -> dict[str, str]:
         ``{"known_answers.md": text}``.
     """
     cfg = records.config
-    ka, ref = records["known_answers"], records["known_answers_refinement"]
+    ka, ref = derived(records["known_answers"]), records["known_answers_refinement"]
     md = [
         "# Known answers: literature problems solved by `plan_transfer`",
         "",

@@ -5,9 +5,11 @@ from __future__ import annotations
 import pandas as pd
 
 from ..harness.records import RecordSet
+from ..paper import CLAIMS
+from ..validation import InputError
 from .markdown import ms, num, pct, percent, table, us, verdict, yes_no
 
-__all__ = ["render", "render_table"]
+__all__ = ["render", "render_table", "derived"]
 
 _PAPER_NUMBERS = {"cartpole": "I", "ballbot": "II"}
 _ORIENTATION = {
@@ -45,10 +47,62 @@ _FORMATS = {
     "gap_paper": lambda v: pct(v + 0.0, ".5f").replace("-0.00000", "0.00000"),
     "time_ocp_s": lambda v: ms(v, ".3g"),
     "time_beta_s": lambda v: us(v, ".3g"),
-    "speedup": ".3g",
+    "speedup": ".0f",
     "qb_diff_rad": ".2e",
     "success": yes_no,
 }
+
+
+def derived(df: pd.DataFrame) -> pd.DataFrame:
+    """The table's summary columns recomputed from its primary quantities (J and times).
+
+    A report never trusts a stored ratio: ``gap``, ``gap_paper``, ``dev_*``, ``crosscheck``
+    and ``speedup`` are computed here from ``J_ocp``, ``J_beta``, the printed values, the
+    Richardson reference and the times, so an edited summary column cannot make the
+    report disagree with its numbers.
+
+    Parameters
+    ----------
+    df : pandas.DataFrame
+        A ``tables`` record.
+
+    Returns
+    -------
+    pandas.DataFrame
+        A copy with those columns recomputed.
+    """
+    d = df.copy()
+    d["gap"] = d["J_beta"] / d["J_ocp"] - 1
+    d["gap_paper"] = d["J_beta_paper"] / d["J_ocp_paper"] - 1
+    d["dev_ocp"] = d["J_ocp"] / d["J_ocp_paper"] - 1
+    d["dev_beta"] = d["J_beta"] / d["J_beta_paper"] - 1
+    d["crosscheck"] = d["J_ocp"] / d["J_ocp_richardson"] - 1
+    d["speedup"] = d["time_ocp_s"] / d["time_beta_s"]
+    return d
+
+
+def _quoted_claims(config) -> dict:
+    """The claims as the paper states them; a record set that quotes others is refused."""
+    for system, claim in config["claims"].items():
+        paper = config["compared_with"].get(system)
+        if paper in CLAIMS and dict(claim) != dict(CLAIMS[paper]):
+            raise InputError(
+                f"the tables records quote the paper's claim for {system} as {dict(claim)}, "
+                f"but the paper states {dict(CLAIMS[paper])}: recompute with `pdfbench tables`"
+            )
+    return config["claims"]
+
+
+def _consistent(d: pd.DataFrame) -> list[str]:
+    """A Beta plan can never cost less than the optimum: say so if the records claim it."""
+    below = d[d["J_beta"] < d["J_ocp"] * (1 - d["crosscheck_tol"])]
+    if below.empty:
+        return []
+    shifts = ", ".join(f"{num(k, '.0f')}pi" for k in below["shift_pi"])
+    return [
+        f"**Inconsistent records: J_beta is below the optimum J_ocp at {shifts}**, which no "
+        "correct optimum allows; these rows cannot be trusted."
+    ]
 
 
 def _intro(d: pd.DataFrame, config) -> list[str]:
@@ -75,7 +129,7 @@ def _intro(d: pd.DataFrame, config) -> list[str]:
 
 
 def _claims(system: str, d: pd.DataFrame, config) -> list[str]:
-    claim = config["claims"].get(system)
+    claim = _quoted_claims(config).get(system)
     if claim is None:
         return []
     gap = percent(d["gap"].max())
@@ -124,6 +178,8 @@ def render_table(system: str, df: pd.DataFrame, config) -> str:
     str
         The report.
     """
+    df = derived(df)
+    df["crosscheck_tol"] = config["crosscheck_tol"]
     T = num(df["T"].iloc[0], "g")
     paper = config["compared_with"].get(system)
     number = _PAPER_NUMBERS.get(paper)
@@ -154,6 +210,7 @@ def render_table(system: str, df: pd.DataFrame, config) -> str:
         out += [f"## Variant `{variant}`", "", f"Parameters: `{d['params'].iloc[0]}`", ""]
         cols = _COLUMNS if number else _COLUMNS_NEW
         out += [table(d, cols, _FORMATS), ""]
+        out += _consistent(d)
         if number:
             out.append(_fidelity(d, config["fidelity_tol"]))
             out += _claims(system, d, config)
