@@ -456,6 +456,9 @@ def plan_shooting(
     status, iters, converged, traj, note = out
     elapsed = time.perf_counter() - t0
     text = IPOPT_STATUS.get(status, status)
+    if st.ib and status == "Infeasible_Problem_Detected":
+        text = f"IPOPT found the constraints infeasible: {_ib_text(st)} and |q_b| <= "
+        text += f"{st.qlim:.6g} rad admit no motion to this shift in this T"
     if not converged:
         msg = f"{text} ({status}) after {iters} iterations (guess: {st.used})"
         if status in ("Infeasible_Problem_Detected", "Restoration_Failed") or st.ib:
