@@ -4,17 +4,30 @@ A compiled CasADi function depends on the model and on how it was built. The cac
 keyed by the model object (weakly: a model that is no longer used frees its functions),
 the builder function itself and its hashable arguments, so two builders can never share
 an entry by choosing the same string.
+
+The on-disk folder holds code this process will execute, so :func:`private_cache_dir`
+creates it owner-only and refuses one another user could write to (see
+:mod:`pdfbench.planning.native` for the whole trust model).
 """
 
 from __future__ import annotations
 
 import os
+import stat
 import weakref
 from collections.abc import Callable, Hashable
 from pathlib import Path
 from typing import TypeVar
 
-__all__ = ["compiled", "clear", "cache_dir", "shortcut"]
+__all__ = [
+    "compiled",
+    "clear",
+    "cache_dir",
+    "private_cache_dir",
+    "owner_only",
+    "UntrustedCacheError",
+    "shortcut",
+]
 
 R = TypeVar("R")
 
@@ -84,7 +97,7 @@ def clear() -> None:
 
 
 def cache_dir() -> Path:
-    """The user cache folder of compiled code (created on first use by its writer).
+    """The user cache folder of compiled code (see :func:`private_cache_dir` to use it).
 
     ``$PDFBENCH_CACHE_DIR`` if set, else ``$XDG_CACHE_HOME/pdfbench``, else
     ``~/.cache/pdfbench``.
@@ -100,3 +113,88 @@ def cache_dir() -> Path:
     xdg = os.environ.get("XDG_CACHE_HOME")
     base = Path(xdg).expanduser() if xdg else Path.home() / ".cache"
     return base / "pdfbench"
+
+
+class UntrustedCacheError(RuntimeError):
+    """A cache folder or file another user could have written: never executed from."""
+
+
+def owner_only(st: os.stat_result, path: str | os.PathLike) -> None:
+    """Check that a file or folder is owned by this user and writable by nobody else.
+
+    Parameters
+    ----------
+    st : os.stat_result
+        Its status (from ``os.fstat`` of the open file where there is one, so that the
+        file checked is the file read).
+    path : path
+        Its name, for the message.
+
+    Raises
+    ------
+    UntrustedCacheError
+        Owned by another user, or writable by its group or by others.
+    """
+    if not hasattr(os, "geteuid"):  # no POSIX owners (Windows): the content hash still holds
+        return
+    me = os.geteuid()
+    if st.st_uid != me:
+        raise UntrustedCacheError(f"{path} is owned by uid {st.st_uid}, not by you (uid {me})")
+    if st.st_mode & (stat.S_IWGRP | stat.S_IWOTH):
+        mode = stat.filemode(st.st_mode)
+        raise UntrustedCacheError(f"{path} is writable by group or others ({mode})")
+
+
+def _safe_ancestor(folder: Path) -> None:
+    """Refuse a parent in which another user could rename the cache folder away."""
+    st = os.stat(folder)
+    me = os.geteuid() if hasattr(os, "geteuid") else st.st_uid
+    writable = st.st_mode & (stat.S_IWGRP | stat.S_IWOTH)
+    if st.st_uid not in (me, 0):
+        raise UntrustedCacheError(
+            f"{folder} (above the cache) is owned by uid {st.st_uid}, not by you or root"
+        )
+    if writable and not st.st_mode & stat.S_ISVTX:  # sticky (/tmp): others cannot rename ours
+        mode = stat.filemode(st.st_mode)
+        raise UntrustedCacheError(
+            f"{folder} (above the cache) is writable by group or others and not sticky ({mode})"
+        )
+
+
+def private_cache_dir() -> Path:
+    """:func:`cache_dir`, created owner-only (0700 whatever the umask) and checked.
+
+    Missing folders on the way are created 0700. The folder must be a directory owned by
+    this user and writable by nobody else, and no folder above it may let another user
+    rename it (owned by this user or root, and group/other-writable only if sticky).
+
+    Returns
+    -------
+    pathlib.Path
+        The folder, with symbolic links resolved (so that later steps use the folder that
+        was checked).
+
+    Raises
+    ------
+    UntrustedCacheError
+        The folder, or one above it, fails these checks.
+    OSError
+        It cannot be created.
+    """
+    folder = cache_dir().absolute()
+    missing = [p for p in (folder, *folder.parents) if not p.exists()]
+    for p in reversed(missing):
+        try:
+            os.mkdir(p, 0o700)
+        except FileExistsError:  # made meanwhile by another process: checked below
+            continue
+        os.chmod(p, 0o700)  # explicit: a umask such as 0o200 would otherwise take bits away
+    folder = folder.resolve(strict=True)
+    st = os.stat(folder)
+    if not stat.S_ISDIR(st.st_mode):
+        raise UntrustedCacheError(f"{folder} is not a directory")
+    owner_only(st, folder)
+    if hasattr(os, "geteuid"):
+        for parent in folder.parents:
+            _safe_ancestor(parent)
+    return folder

@@ -14,11 +14,25 @@ shifts in C on two threads.
 
 The file is compiled with the system C compiler (``$PDFBENCH_CC``, ``$CC``, ``cc``,
 ``gcc`` or ``clang``) into a shared library in the user cache
-(:func:`pdfbench.cache.cache_dir`), named by a hash of the C source, the compiler
-command and the CasADi version, so a later process loads it in about a millisecond. It is
-written to a temporary file and renamed atomically, so concurrent processes never load a
-partial library. It is called through ctypes with preallocated numpy buffers: a plan costs
-one foreign call and no CasADi call.
+(:func:`pdfbench.cache.private_cache_dir`), named by :func:`cache_key` (a hash of the C
+source, the compiler, its command and flags, the CasADi version and the platform), so a
+later process loads it in about a millisecond. It is called through ctypes with
+preallocated numpy buffers: a plan costs one foreign call and no CasADi call.
+
+Trust model: loading a library runs its code, so only a library this user built is
+loaded. The cache folder is created 0700 whatever the umask; a folder, library or sidecar
+owned by another user or writable by group or others is refused (a one-line
+RuntimeWarning, and the CasADi path runs), as is a folder above the cache in which
+another user could rename it. Each library ``beta-KEY.so`` is built in a private
+temporary folder, made owner-only explicitly, hashed, loaded from there, and renamed into
+place beside its sidecar ``beta-KEY.json`` (its key, size and SHA-256, written 0600 and
+renamed atomically). A later process reads the library once through one descriptor,
+hashes those bytes and loads the file only if the sidecar names the same key and hash
+and the path still names the same inode, size and mtime; a missing or unreadable
+sidecar, a different hash (a truncated, damaged or swapped library) or a changed file
+means a fresh build that replaces it, never a load. Not covered: code running as this
+same user (it can change anything this user can), and a library damaged in place while
+a process has it loaded.
 
 Whatever the driver does not finish itself (an unreachable shift, a failed check, a
 Newton iteration that needs Brent's method, options other than the defaults) it hands back,
@@ -30,10 +44,15 @@ which path a model gets and why.
 
 from __future__ import annotations
 
+import contextlib
 import ctypes
+import errno
 import hashlib
+import json
 import os
+import platform
 import shutil
+import stat
 import subprocess
 import sys
 import tempfile
@@ -41,13 +60,14 @@ import threading
 import time
 import warnings
 from collections import OrderedDict
-from dataclasses import dataclass
+from collections.abc import Iterator
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import casadi as ca
 import numpy as np
 
-from ..cache import cache_dir
+from ..cache import UntrustedCacheError, owner_only, private_cache_dir
 from ..models import PDFModel
 from .check import rk4_parts
 from .shape import BetaInput
@@ -55,6 +75,7 @@ from .shape import BetaInput
 __all__ = [
     "FastBeta",
     "build",
+    "cache_key",
     "compiler",
     "FAST_NODES",
     "FAST_STEPS",
@@ -73,6 +94,11 @@ OUT_SIZE = 11
 #: Compiler flags. No contraction into fused multiply-adds, so that the C does the same
 #: roundings as the CasADi virtual machine and the Python driver it replaces.
 CFLAGS = ("-O2", "-fPIC", "-shared", "-pthread", "-fno-math-errno", "-ffp-contract=off")
+#: Libraries linked after the source.
+LIBS = ("-lm",)
+#: Layout of the cache (library plus sidecar), part of the key: libraries of an older
+#: layout, which have no sidecar, are never looked at.
+CACHE_FORMAT = "pdfbench-beta-2"
 
 _DRIVER = r"""
 /* ---- pdfbench driver: bracket, Newton on q_max and the independent RK4 check ---- */
@@ -465,15 +491,163 @@ def compiler() -> tuple[str | None, str]:
     return None, "no C compiler found (set PDFBENCH_CC or CC)"
 
 
-def _compile(src: str, cc: str, target: Path) -> None:
-    """Compile ``src`` to ``target`` through a temporary file renamed atomically."""
-    target.parent.mkdir(parents=True, exist_ok=True)
-    with tempfile.TemporaryDirectory(dir=target.parent, prefix=".build-") as tmp:
-        c_file = Path(tmp) / "pdfbench_beta.c"
-        c_file.write_text(src)
-        so = Path(tmp) / target.name
+def cache_key(src: str, cc: str) -> str:
+    """The name key of the library compiled from ``src`` by ``cc``.
+
+    Parameters
+    ----------
+    src : str
+        The C source (:func:`source`).
+    cc : str
+        The compiler executable (:func:`compiler`).
+
+    Returns
+    -------
+    str
+        24 hex digits of the SHA-256 of the cache layout, the source, the CasADi version,
+        the compiler (its path, the file it resolves to with its size and mtime, so an
+        upgraded compiler builds afresh), the flags and libraries, and the platform.
+    """
+    real = os.path.realpath(cc)
+    try:
+        st = os.stat(real)
+        ident = f"{real}:{st.st_size}:{st.st_mtime_ns}"
+    except OSError:
+        ident = real
+    parts = [CACHE_FORMAT, src, ca.__version__, cc, ident, " ".join(CFLAGS), " ".join(LIBS)]
+    parts += [sys.platform, platform.machine()]
+    return hashlib.sha256("\0".join(parts).encode()).hexdigest()[:24]
+
+
+def _identity(st: os.stat_result) -> tuple[int, int, int, int]:
+    return st.st_dev, st.st_ino, st.st_size, st.st_mtime_ns
+
+
+_OPEN_FLAGS = (
+    os.O_RDONLY
+    | getattr(os, "O_NOFOLLOW", 0)  # a symbolic link is refused, not followed
+    | getattr(os, "O_NONBLOCK", 0)  # a FIFO planted under the name cannot block the open
+    | getattr(os, "O_CLOEXEC", 0)
+)
+
+
+def _read_owned(path: Path) -> tuple[bytes, os.stat_result] | None:
+    """A cache file's bytes and status, both from one descriptor; None if it cannot be read.
+
+    Parameters
+    ----------
+    path : pathlib.Path
+        The library or sidecar.
+
+    Returns
+    -------
+    (bytes, os.stat_result) or None
+        None when the file is missing, unreadable or changed while read (the caller
+        rebuilds).
+
+    Raises
+    ------
+    UntrustedCacheError
+        A symbolic link, not a regular file, another user's or writable by others.
+    """
+    try:
+        fd = os.open(path, _OPEN_FLAGS)
+    except FileNotFoundError:
+        return None
+    except OSError as e:
+        if e.errno in (errno.ELOOP, errno.EMLINK):  # what O_NOFOLLOW reports on a link
+            raise UntrustedCacheError(f"{path} is a symbolic link") from None
+        return None
+    try:
+        st = os.fstat(fd)  # the checks are on the file read, not on whatever the name holds
+        if not stat.S_ISREG(st.st_mode):
+            raise UntrustedCacheError(f"{path} is not a regular file")
+        owner_only(st, path)
+        chunks = []
+        while chunk := os.read(fd, 1 << 20):
+            chunks.append(chunk)
+        after = os.fstat(fd)
+    except OSError:
+        return None
+    finally:
+        os.close(fd)
+    data = b"".join(chunks)
+    if len(data) != st.st_size or _identity(after) != _identity(st):
+        return None  # written to while read: not the file that was checked
+    return data, st
+
+
+def _verified(lib: Path, meta: Path, key: str) -> bool:
+    """Whether ``lib`` is the library its sidecar ``meta`` recorded for ``key``.
+
+    The library is read once and its bytes hashed; it counts only if the path still names
+    the same inode, size and mtime afterwards, so the file the loader opens is the one
+    hashed (only this user can write the folder, see :func:`~pdfbench.cache.private_cache_dir`).
+
+    Parameters
+    ----------
+    lib, meta : pathlib.Path
+        ``beta-KEY.so`` and ``beta-KEY.json``.
+    key : str
+        The expected key.
+
+    Returns
+    -------
+    bool
+        False: missing, unreadable, or not what the sidecar recorded (rebuild).
+
+    Raises
+    ------
+    UntrustedCacheError
+        Either file belongs to another user or is writable by others.
+    """
+    got, side = _read_owned(lib), _read_owned(meta)
+    if got is None or side is None:
+        return False
+    try:
+        rec = json.loads(side[0])
+    except ValueError:
+        return False
+    data, st = got
+    expected = {"format": CACHE_FORMAT, "key": key, "size": len(data)}
+    if not isinstance(rec, dict) or any(rec.get(k) != v for k, v in expected.items()):
+        return False
+    if rec.get("sha256") != hashlib.sha256(data).hexdigest():
+        return False
+    try:
+        return _identity(os.stat(lib, follow_symlinks=False)) == _identity(st)
+    except OSError:
+        return False
+
+
+@contextlib.contextmanager
+def _fresh_build(src: str, cc: str, folder: Path, name: str) -> Iterator[tuple[Path, str, int]]:
+    """Compile ``src`` in a private temporary folder of ``folder``, made owner-only.
+
+    Parameters
+    ----------
+    src : str
+        The C source.
+    cc : str
+        The compiler.
+    folder : pathlib.Path
+        The checked cache folder (the temporary folder is inside it, so the rename into
+        place is atomic).
+    name : str
+        The library's file name.
+
+    Yields
+    ------
+    (pathlib.Path, str, int)
+        The library (removed with the folder unless renamed away), its SHA-256 and size.
+    """
+    with tempfile.TemporaryDirectory(dir=folder, prefix=".build-") as tmp:
+        os.chmod(tmp, 0o700)  # mkdtemp's mode already, stated rather than relied on
+        Path(tmp, "pdfbench_beta.c").write_text(src)
+        # relative names, run inside the folder: no temporary path reaches the output
         proc = subprocess.run(
-            [cc, *CFLAGS, "-o", str(so), str(c_file), "-lm"],
+            [cc, *CFLAGS, "-o", name, "pdfbench_beta.c", *LIBS],
+            cwd=tmp,
             capture_output=True,
             text=True,
             timeout=600,
@@ -482,7 +656,45 @@ def _compile(src: str, cc: str, target: Path) -> None:
             raise RuntimeError(
                 f"{cc} failed ({proc.returncode}): {proc.stderr.strip()[-2000:] or proc.stdout}"
             )
-        os.replace(so, target)  # atomic: another process sees no file or the whole file
+        so = Path(tmp, name)
+        os.chmod(so, 0o700)  # the compiler's mode follows the umask (0777 under umask 0)
+        got = _read_owned(so)
+        if got is None:
+            raise RuntimeError(f"{cc} wrote no readable library")
+        yield so, hashlib.sha256(got[0]).hexdigest(), len(got[0])
+
+
+def _install(so: Path, digest: str, size: int, key: str, lib: Path, meta: Path) -> None:
+    """Write the sidecar (0600, exclusive) and rename library and sidecar into place.
+
+    Each rename is atomic, so another process sees no file or a whole one; between the
+    two it may see a new library with an old sidecar, which fails the hash and rebuilds.
+
+    Parameters
+    ----------
+    so : pathlib.Path
+        The library just built, in its private build folder.
+    digest : str
+        Its SHA-256 (hex).
+    size : int
+        Its size [bytes].
+    key : str
+        Its :func:`cache_key`.
+    lib, meta : pathlib.Path
+        Where the library and its sidecar go.
+    """
+    record = {"format": CACHE_FORMAT, "key": key, "sha256": digest, "size": size}
+    tmp_meta = so.with_suffix(".json")
+    flags = os.O_WRONLY | os.O_CREAT | os.O_EXCL | getattr(os, "O_NOFOLLOW", 0)
+    fd = os.open(tmp_meta, flags, 0o600)
+    try:
+        os.fchmod(fd, 0o600)  # whatever the umask
+        with os.fdopen(fd, "w", closefd=False) as f:
+            json.dump(record, f, sort_keys=True)
+    finally:
+        os.close(fd)
+    os.replace(so, lib)
+    os.replace(tmp_meta, meta)
 
 
 @dataclass
@@ -497,14 +709,18 @@ class FastBeta:
         Whether this process compiled it (False: loaded from the cache).
     build_time_s : float
         Source generation, compilation (if any) and loading [s].
+    loaded_from : pathlib.Path or None
+        The file actually loaded when it is not :attr:`path`: a library compiled now is
+        loaded from its private build folder before it is renamed to :attr:`path`.
     """
 
     path: Path
     compiled_now: bool
     build_time_s: float
+    loaded_from: Path | None = field(default=None, repr=False)
 
     def __post_init__(self) -> None:
-        lib = ctypes.CDLL(str(self.path))
+        lib = ctypes.CDLL(str(self.loaded_from or self.path))
         self._lib = lib
         d, i, vp = ctypes.c_double, ctypes.c_int, ctypes.c_void_p
         #: The C entry point (shift, T, table, m, verify, check_tol, out) -> 0 done / 1 not.
@@ -658,15 +874,22 @@ def build(model: PDFModel, residual: ca.Function) -> FastBeta | str:
     if cc is None:
         return why
     try:
+        folder = private_cache_dir()
         src = source(model, residual)
-        key = hashlib.sha256(
-            "\0".join([src, ca.__version__, cc, " ".join(CFLAGS), sys.platform]).encode()
-        ).hexdigest()[:24]
-        target = cache_dir() / f"beta-{key}.so"
-        now = not target.exists()
-        if now:
-            _compile(src, cc, target)
-        return FastBeta(target, now, time.perf_counter() - t0)
+        key = cache_key(src, cc)
+        lib, meta = folder / f"beta-{key}.so", folder / f"beta-{key}.json"
+        if _verified(lib, meta, key):
+            return FastBeta(lib, False, time.perf_counter() - t0)
+        # missing, damaged or not what the sidecar recorded: compile afresh, never load it
+        with _fresh_build(src, cc, folder, lib.name) as (so, digest, size):
+            fast = FastBeta(lib, True, 0.0, loaded_from=so)  # the file just hashed
+            _install(so, digest, size, key, lib, meta)
+        fast.build_time_s = time.perf_counter() - t0
+        return fast
+    except UntrustedCacheError as e:  # another user could have written it: never executed
+        msg = f"refused the compiled-code cache: {e}"
+        warnings.warn(f"pdfbench: {msg}; plan_beta uses CasADi", RuntimeWarning, stacklevel=3)
+        return msg
     except Exception as e:  # a broken compiler or cache: reported, and the reference path runs
         msg = f"compilation of the fast path failed: {type(e).__name__}: {e}"
         warnings.warn(f"pdfbench: {msg}; plan_beta uses CasADi", RuntimeWarning, stacklevel=3)
