@@ -90,3 +90,12 @@ def test_own_planner_example_is_registered_and_verified(outputs):
     out, _ = outputs
     name, success = out[3].split()[:2]
     assert (name, success) == ("mine", "True") and "mine" in PLANNERS
+
+
+def test_core_example_plans_a_new_shape_and_a_transfer(outputs):
+    out, envs = outputs
+    env = envs[4]
+    first, second = out[4].splitlines()
+    assert first.split()[0] == "True" and float(first.split()[1]) > 0
+    assert second == "True"
+    assert env["mine"].planner == "sine3" and env["best"].success
