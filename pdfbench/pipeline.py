@@ -14,7 +14,7 @@ from pathlib import Path
 from .harness.files import write_atomic
 from .harness.progress import progress
 from .harness.provenance import CHECKOUT_ROOT, source_fingerprint
-from .harness.records import load, load_manifest, save
+from .harness.records import audit, load, load_manifest, save
 from .reports import FIGURES, REPORTS
 from .studies import STUDIES
 from .validation import InputError, lookup
@@ -146,7 +146,20 @@ def stale(results: str | os.PathLike) -> list[Path]:
     -------
     list of Path
         The stale or missing reports; empty when results/ is current.
+
+    Raises
+    ------
+    InputError
+        A record file that is missing, empty, or does not match its manifest entry (every
+        study's records are checked, also those no report reads), or a study whose records
+        carry no integrity record at all (saved by an older pdfbench: recompute it).
     """
+    unverified = audit(results)
+    if unverified:
+        raise InputError(
+            f"records of {', '.join(unverified)} in {results} carry no integrity record "
+            f"(saved by an older pdfbench): run `pdfbench reproduce --only {unverified[0]}`"
+        )
     out = []
     for path, text in rendered(results).items():
         if not path.exists() or path.read_text() != text:

@@ -186,3 +186,9 @@ def test_reproduce_stale_recomputes_nothing_when_current(tmp_path):
     assert r.returncode == 0, r.stderr
     assert json.loads(r.stdout) == {"written": []}
     assert "current" in r.stderr
+
+
+def test_every_committed_record_is_verified_against_its_manifest():
+    from pdfbench.harness.records import audit
+
+    assert audit(RESULTS) == []
