@@ -3,7 +3,10 @@
 from __future__ import annotations
 
 import math
+import os
+from collections.abc import Sequence
 from dataclasses import dataclass
+from pathlib import Path
 from typing import TYPE_CHECKING
 
 import casadi as ca
@@ -11,7 +14,8 @@ import numpy as np
 
 from ..models import PDFModel, pdf_model
 from ..numerics import rk4
-from ..planning.plan import successful_plan
+from ..planning.io import decode_field, encode_real, read_archive, write_archive
+from ..planning.plan import plot_axes, plot_labels, successful_plan
 from ..validation import (
     InputError,
     bounded,
@@ -36,6 +40,25 @@ SIM_METHODS = ("auto", "cvodes", "rk4")
 #: and Fig. 10 (ballbot, 10 s) at 7.3e-3 against a threshold of 0.063; the ballbot with the
 #: unbounded t^i basis (53-77 rad) and the pseudo-inverse design (6.28) do not converge.
 TOL = (0.01, 0.01)
+
+#: Format name of a saved :class:`SimResult`.
+SIM_FORMAT = "pdfbench-sim"
+#: The fields of a SimResult kept as JSON in its file, with their kinds (see
+#: ``pdfbench.planning.io.decode_field``), and its arrays with their dimensions.
+SIM_FIELDS = {
+    "success": "bool",
+    "message": "str",
+    "final_state": "vec4",
+    "final_error": "vec4",
+    "final_norm": "real",
+    "peak_input": "real",
+    "peak_state": "vec4",
+    "dhat_peak": "real",
+    "controller": "str",
+    "converged": "bool",
+    "tol": "real",
+}
+SIM_ARRAYS = {"t": 1, "x": 2, "x_ref": 2, "u": 1, "input": 1, "dhat": 3}
 
 
 @dataclass(frozen=True, eq=False)
@@ -73,6 +96,11 @@ class SimResult:
         max |x_j - x_ref,j| over the run.
     dhat_peak : float
         max |dhat|.
+    controller : str
+        Description of the controller (or of the open-loop input).
+
+    Results pickle, and :meth:`save` / :meth:`load` write and read them as one ``.npz``
+    file without pickle.
     """
 
     success: bool
@@ -136,6 +164,115 @@ class SimResult:
             "dhat_peak": self.dhat_peak,
             "controller": self.controller,
         }
+
+    def save(self, path: str | os.PathLike) -> Path:
+        """Write the run to one ``.npz`` file, a documented format read without pickle.
+
+        The format is that of ``pdfbench.planning.io`` with format name
+        ``"pdfbench-sim"`` (``format_version`` 1): the JSON ``fields`` hold every field
+        but the time series (``success``, ``message``, ``final_state``, ``final_error``,
+        ``final_norm``, ``peak_input``, ``peak_state``, ``dhat_peak``, ``controller``,
+        ``converged``, ``tol``); the arrays are ``t`` (n,) [s], ``x`` and ``x_ref``
+        (n, 4), ``u`` (n,) [rad/s^2], ``input`` (n,) [N or N m] and ``dhat`` (n, 4, N + 1),
+        exactly as simulated.
+
+        Parameters
+        ----------
+        path : str or os.PathLike
+            The file to write (exactly this name; ``.npz`` is customary).
+
+        Returns
+        -------
+        pathlib.Path
+            The file written.
+
+        Raises
+        ------
+        InputError
+            The file cannot be written.
+        """
+        fields = {}
+        for name, kind in SIM_FIELDS.items():
+            v = getattr(self, name)
+            if kind == "vec4":
+                fields[name] = [encode_real(a) for a in np.asarray(v, dtype=float).ravel()]
+            else:
+                fields[name] = encode_real(v) if kind == "real" else v
+        arrays = {k: getattr(self, k) for k in SIM_ARRAYS}
+        return write_archive(path, SIM_FORMAT, fields, arrays)
+
+    @classmethod
+    def load(cls, path: str | os.PathLike) -> SimResult:
+        """Read a run written by :meth:`save`; every field comes back bit for bit.
+
+        Parameters
+        ----------
+        path : str or os.PathLike
+            The file.
+
+        Returns
+        -------
+        SimResult
+            The run.
+
+        Raises
+        ------
+        InputError
+            A missing file, not an ``.npz``, another format, a newer format version ("written
+            by a newer pdfbench: format version 3 > 1"), or a damaged file: arrays of
+            inconsistent shapes, non-finite times or states (a ValueError, in one line).
+        """
+        meta, arrays = read_archive(path, SIM_FORMAT, SIM_ARRAYS)
+        fields = {n: decode_field(meta["fields"], n, k, path) for n, k in SIM_FIELDS.items()}
+        n = arrays["t"].size
+        want = {"t": (n,), "x": (n, 4), "x_ref": (n, 4), "u": (n,), "input": (n,)}
+        bad = [k for k, shape in want.items() if arrays[k].shape != shape]
+        if n < 1 or bad or arrays["dhat"].shape[:2] != (n, 4):
+            what = ", ".join(bad or ["dhat"]) if n else "t"
+            raise InputError(f"{str(path)!r} is damaged: {what} of the wrong shape for {n} times")
+        finite = np.all(np.isfinite(arrays["t"])) and np.all(np.isfinite(arrays["x"]))
+        if not finite or np.any(np.diff(arrays["t"]) <= 0):
+            raise InputError(f"{str(path)!r} is damaged: t or x non-finite, or t not increasing")
+        return cls(**fields, **arrays)
+
+    def plot(self, ax: Sequence | None = None, model: PDFModel | None = None) -> np.ndarray:
+        """Draw the four states (the reference dashed) and the physical input against time.
+
+        Parameters
+        ----------
+        ax : sequence of 5 matplotlib Axes, optional
+            Where to draw, top to bottom; default a new figure of 5 stacked axes.
+        model : PDFModel, optional
+            The system simulated, for labels with units (``model.state_labels``, its input's
+            name and unit); without it the labels are ``q_f``, ``dq_f/dt``, ... and
+            ``input``, as a run does not record its system.
+
+        Returns
+        -------
+        ndarray of 5 matplotlib.axes.Axes
+            The axes drawn on.
+
+        Raises
+        ------
+        InputError
+            ``ax`` is not 5 Axes.
+        InputTypeError
+            ``model`` is not a PDFModel.
+        """
+        if model is not None:
+            pdf_model(model)
+        axes = plot_axes(ax, 5)
+        labels = plot_labels(model)
+        for j in range(4):
+            axes[j].plot(self.t, self.x[:, j], label="simulated")
+            axes[j].plot(self.t, self.x_ref[:, j], "--", label="reference")
+            axes[j].set_ylabel(labels[j])
+        axes[0].legend(loc="best", fontsize="small")
+        axes[4].plot(self.t, self.input)
+        axes[4].set_ylabel(labels[5])
+        axes[4].set_xlabel("t [s]")
+        axes[0].set_title(self.message if len(self.message) <= 80 else self.message[:77] + "...")
+        return axes
 
 
 def _reference(plan, t):

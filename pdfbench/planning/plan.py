@@ -3,8 +3,10 @@
 from __future__ import annotations
 
 import math
-from collections.abc import Mapping
+import os
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
+from pathlib import Path
 from types import MappingProxyType
 from typing import Protocol
 
@@ -95,7 +97,8 @@ class Plan:
         What ``J`` integrates: ``"effort"`` ``1/2 int u^2 dt`` with ``u = q_b''``, or
         ``"input"`` ``1/2 int tau^2 dt`` on the physical input.
 
-    Plans pickle (the model is rebuilt by its factory from its parameters on loading).
+    Plans pickle (the model is rebuilt by its factory from its parameters on loading), and
+    :meth:`save` / :meth:`load` write and read them as one ``.npz`` file without pickle.
     """
 
     success: bool
@@ -306,6 +309,107 @@ class Plan:
 
         return animate_plans([self, *others], path, **options)
 
+    def save(self, path: str | os.PathLike) -> Path:
+        """Write the plan to one ``.npz`` file, a documented format read without pickle.
+
+        The file holds every field as JSON metadata (format ``"pdfbench-plan"``,
+        ``format_version`` 1) and the motion sampled at 8 points in each of at least 256
+        segments that end at the planner's breakpoints: ``t``, ``x``, ``u`` and ``tau``
+        (the docstring of ``pdfbench.planning.io`` describes the format).
+
+        Parameters
+        ----------
+        path : str or os.PathLike
+            The file to write (exactly this name; ``.npz`` is customary).
+
+        Returns
+        -------
+        pathlib.Path
+            The file written.
+
+        Raises
+        ------
+        InputError
+            The file cannot be written.
+        """
+        from .io import save_plan
+
+        return save_plan(self, path)
+
+    @classmethod
+    def load(cls, path: str | os.PathLike) -> Plan:
+        """Read a plan written by :meth:`save`.
+
+        The model is rebuilt by ``pdfbench.models.make(system, **params)`` (a plugin's
+        system must be registered first). The loaded plan's :meth:`sample` interpolates the
+        stored samples with a degree-7 polynomial per segment, the segments ending at the
+        planner's breakpoints: for every built-in planner it reproduces the original's
+        ``sample()`` between the samples to rounding, about 1e-14 relative to the state's
+        size (measured on 300001 times: 1e-14 for a 1 m cart-pole Beta plan, 1e-15 for the
+        OCP and transfer plans, 4e-13 for a 20 pi Beta plan) and ``u`` to 1e-14 [rad/s^2].
+        A trajectory of another planner with kinks it does not declare (a ``breakpoints``
+        attribute) is reproduced less well near them (1e-8 in x, 3e-5 in u for a transfer
+        plan sampled as if it were smooth).
+
+        Parameters
+        ----------
+        path : str or os.PathLike
+            The file.
+
+        Returns
+        -------
+        Plan
+            Every field as saved (floats bit for bit); its trajectory a
+            ``pdfbench.planning.io.SampledTrajectory`` (None for a failed plan).
+
+        Raises
+        ------
+        InputError
+            A missing file, not an ``.npz``, another format, a newer format version ("written
+            by a newer pdfbench: format version 3 > 1"), a damaged file, or a system this
+            installation does not know (a ValueError, in one line).
+        """
+        from .io import load_plan
+
+        return load_plan(path, cls)
+
+    def plot(self, ax: Sequence | None = None, n: int = 1001) -> np.ndarray:
+        """Draw ``q_f``, ``q_b``, ``u`` and the physical input against time.
+
+        Parameters
+        ----------
+        ax : sequence of 4 matplotlib Axes, optional
+            Where to draw, top to bottom; default a new figure of 4 stacked axes.
+        n : int, default 1001
+            Uniform sample times on ``[0, T]`` (2 .. 1000000).
+
+        Returns
+        -------
+        ndarray of 4 matplotlib.axes.Axes
+            The axes drawn on, labelled with units (``u`` in [rad/s^2], the base
+            coordinate's unit per s^2).
+
+        Raises
+        ------
+        InputError
+            A plan without a trajectory, ``ax`` not 4 Axes, or ``n`` out of range.
+        """
+        if self.trajectory is None:
+            raise InputError(f"this {self.planner} plan has no trajectory: {self.message}")
+        tt = np.linspace(0.0, self.T, integer(n, "n", 2, 1_000_000))
+        x, u = self.sample(tt)
+        m = self.trajectory.model
+        axes = plot_axes(ax, 4)
+        labels = plot_labels(m)
+        tau = self.physical_input(tt)
+        rows = ((x[:, 0], labels[0]), (x[:, 2], labels[2]), (u, labels[4]), (tau, labels[5]))
+        for a, (y, label) in zip(axes, rows, strict=True):
+            a.plot(tt, y)
+            a.set_ylabel(label)
+        axes[0].set_title(f"{self.system}, {self.planner}: shift {self.shift:g}, T = {self.T:g} s")
+        axes[-1].set_xlabel("t [s]")
+        return axes
+
     def summary(self) -> dict:
         """Scalar facts of the plan as a JSON-ready dict (no trajectory).
 
@@ -364,6 +468,64 @@ def rest_target(shift: float) -> np.ndarray:
 
 def _num(v: float) -> float | None:
     return None if v is None or not math.isfinite(v) else float(v)
+
+
+def plot_labels(model: PDFModel | None) -> tuple[str, ...]:
+    """Axis labels with units: the four states, ``u`` and the physical input.
+
+    Parameters
+    ----------
+    model : PDFModel or None
+        The system; None gives the coordinate-free names (``q_f``, ...) without units but
+        for ``u`` [rad/s^2].
+
+    Returns
+    -------
+    tuple of 6 str
+        Labels of ``q_f``, ``q_f'``, ``q_b``, ``q_b'``, ``u`` and the physical input.
+    """
+    if model is None:
+        return ("q_f", "dq_f/dt", "q_b", "dq_b/dt", "u = d2q_b/dt2 [rad/s^2]", "input")
+    qb, ub = model.coords[1], model.coord_units[1]
+    u = f"u = d2{qb}/dt2 [{ub}/s^2]"
+    return (*model.state_labels, u, f"{model.input_name} [{model.input_unit}]")
+
+
+def plot_axes(ax: Sequence | None, k: int) -> np.ndarray:
+    """``ax`` as an array of ``k`` Axes, or ``k`` new stacked axes sharing their time axis.
+
+    Parameters
+    ----------
+    ax : sequence of Axes or None
+        Given axes, top to bottom.
+    k : int
+        How many.
+
+    Returns
+    -------
+    ndarray of matplotlib.axes.Axes, shape (k,)
+        The axes.
+
+    Raises
+    ------
+    InputError
+        ``ax`` is not a sequence of ``k`` Axes.
+    """
+    # Imported here: `import pdfbench` and the planners never need matplotlib (~0.3 s).
+    from matplotlib.axes import Axes
+
+    if ax is None:
+        import matplotlib.pyplot as plt
+
+        _fig, axes = plt.subplots(k, 1, sharex=True, figsize=(7.0, 1.8 * k), layout="constrained")
+        return np.asarray(axes, dtype=object).reshape(k)
+    try:
+        axes = np.asarray(ax, dtype=object).ravel()
+    except (TypeError, ValueError):
+        raise InputError(f"ax must be a sequence of {k} matplotlib Axes") from None
+    if axes.size != k or not all(isinstance(a, Axes) for a in axes):
+        raise InputError(f"ax must be a sequence of {k} matplotlib Axes, got {axes.size} items")
+    return axes
 
 
 def successful_plan(value: object, name: str, model=None) -> Plan:
