@@ -182,7 +182,11 @@ def private_cache_dir() -> Path:
         It cannot be created.
     """
     folder = cache_dir().absolute()
-    missing = [p for p in (folder, *folder.parents) if not p.exists()]
+    missing = []
+    for p in (folder, *folder.parents):  # up to the first folder that exists
+        if p.exists():
+            break
+        missing.append(p)
     for p in reversed(missing):
         try:
             os.mkdir(p, 0o700)
