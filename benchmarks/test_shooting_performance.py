@@ -5,9 +5,10 @@ The solver is built before the clock (``warmup_rounds``: plan_shooting's cache);
 time pytest-benchmark measures is the whole ``plan_shooting`` call (Beta guess, IPOPT, the
 exact peak of |q_b|, the plan). Every case records, beside it: ``J``, ``dev`` (J relative
 to the continuous optimum J* of ``converged_cost``, the Richardson limit of RK4 shooting at
-N = 200 and 400), ``iterations``, ``solver_s`` (IPOPT's own time, from its statistics) and
-``dev_collocation`` (J relative to the default ``plan_ocp``). The targets are asserted on
-the median: the measurement *is* the target.
+N = 200 and 400), ``dev_collocation`` (J relative to the default ``plan_ocp``),
+``iterations``, ``nlp_eval_s`` (time in the NLP's function evaluations, from IPOPT's
+statistics) and ``median_s``. The targets are asserted on the median: the measurement *is*
+the target.
 """
 
 import math
@@ -37,7 +38,7 @@ def _ref(system, k):
 
 
 def _solver_seconds(m) -> float:
-    """IPOPT's own wall time in the last solve (the unconstrained NLP the table cases use)."""
+    """Time in NLP function evaluations of the last solve (the NLP the table cases use)."""
     solver = shooting_mod._solver(m, 8, 7, 16, "free", 1e-10, 200, False)
     st = solver.stats()
     keys = [k for k in st if k.startswith("t_wall_nlp")]

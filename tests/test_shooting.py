@@ -178,6 +178,7 @@ def test_tables_are_exact():
     # The node integration matrix integrates polynomials of degree < nodes exactly.
     f = tb.tau**5
     np.testing.assert_allclose(tb.Q1 @ f, tb.tau**6 / 6, atol=1e-15)
+    np.testing.assert_allclose(tb.Q2 @ f, tb.tau**7 / 42, atol=1e-15)
 
 
 @pytest.mark.parametrize(

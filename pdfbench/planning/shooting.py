@@ -23,8 +23,14 @@ PDF structure instead of integrating an ODE:
   ``nodes = 2 degree + 2`` is, on every built-in system and table shift).
 
 What remains is the error of restricting ``u`` to piecewise polynomials, which for a smooth
-optimum is of the order of the squared best-approximation error: with ``N = 8``,
-``degree = 7`` J is within about 1e-11 relative of the continuous optimum.
+optimum is of the order of the squared best-approximation error; and since the interval maps
+are exact, J of the restricted problem is an upper bound of the continuous optimum (up to
+rounding). With ``N = 8``, ``degree = 7`` J agrees with the default collocation plan to
+about 1e-12 relative on all six built-in systems and with the Richardson limit of
+:func:`~pdfbench.planning.ocp.converged_cost` to 3e-11 (that limit's own accuracy) at every
+table shift of the cart-pole and the ballbot. With an *active* bound the optimum has
+junctions where ``u`` is not smooth and the error is algebraic in ``N`` (cart-pole, 20 pi,
+``qb_bound = 0.3``: 1 % above the optimum at ``N = 8``, 0.02 % at ``N = 32``): refine ``N``.
 
 Bounds. ``|q_b| <= limit`` is enforced at the interval ends (bounds on the shooting
 variables) and at the quadrature nodes of every interval (linear constraints); the physical
@@ -89,6 +95,7 @@ class _Tables:
     I1: np.ndarray  # (d+2, d+1) Legendre coefficients of int_0^sigma P_j
     I2: np.ndarray  # (d+3, d+1) Legendre coefficients of the double integral
     Q1: np.ndarray  # (n, n) int_0^tau_i l_m (Lagrange basis of the nodes)
+    Q2: np.ndarray  # (n, n) int_0^tau_i (tau_i - s) l_m(s) ds
     gram: np.ndarray  # (d+1,) int_0^1 P_j^2 = 1 / (2 j + 1)
     L2P: np.ndarray  # (d+2, d+2) Legendre to power-series coefficients (in x)
 
@@ -110,9 +117,10 @@ def shooting_tables(degree: int, nodes: int) -> _Tables:
         ``tau``, ``w`` (n,) nodes and weights on [0, 1]; ``V``, ``A1``, ``A2`` (n, d+1)
         the basis, its integral and its double integral (from 0) at the nodes; ``e1``,
         ``e2`` (d+1,) the same integrals over the whole interval; ``I1`` (d+2, d+1) and
-        ``I2`` (d+3, d+1) their Legendre coefficients; ``Q1`` (n, n) the integral from 0
-        to each node of the Lagrange basis of the nodes; ``gram`` (d+1,) ``1/(2j+1)``;
-        ``L2P`` (d+2, d+2) the change from Legendre to power-series coefficients.
+        ``I2`` (d+3, d+1) their Legendre coefficients; ``Q1`` and ``Q2`` (n, n) the
+        integral and double integral from 0 to each node of the Lagrange basis of the
+        nodes; ``gram`` (d+1,) ``1/(2j+1)``; ``L2P`` (d+2, d+2) the change from Legendre
+        to power-series coefficients.
     """
     d, n = integer(degree, "degree", 0, 20), integer(nodes, "nodes", 2, 128)
     x, wx = leg.leggauss(n)
@@ -129,11 +137,14 @@ def shooting_tables(degree: int, nodes: int) -> _Tables:
     Q1 = leg.legvander(x, n) @ np.column_stack(
         [leg.legint(B[:, m], m=1, lbnd=-1, scl=0.5) for m in range(n)]
     )
+    Q2 = leg.legvander(x, n + 1) @ np.column_stack(
+        [leg.legint(B[:, m], m=2, lbnd=-1, scl=0.5) for m in range(n)]
+    )
     gram = 1.0 / (2 * np.arange(d + 1) + 1.0)
     L2P = np.zeros((d + 2, d + 2))
     for j in range(d + 2):
         L2P[: j + 1, j] = leg.leg2poly(np.eye(d + 2)[j])[: j + 1]
-    return _Tables(tau, w, V, A1, A2, e1, e2, I1, I2, Q1, gram, L2P)
+    return _Tables(tau, w, V, A1, A2, e1, e2, I1, I2, Q1, Q2, gram, L2P)
 
 
 # --------------------------------------------------------------------------------------
@@ -167,7 +178,7 @@ def _interval_map(model: PDFModel, tb: _Tables, X, c, h):
         dqb + h * ca.dot(ca.DM(tb.e1), c),
     )
     dqfn = dqf + h * ca.mtimes(ca.DM(tb.Q1), a)
-    qfn = qf + h * ca.DM(tb.tau) * dqf  # tau never depends on q_f (PDF); kept for shape
+    qfn = qf + h * ca.DM(tb.tau) * dqf + h**2 * ca.mtimes(ca.DM(tb.Q2), a)
     xn = ca.horzcat(qfn, dqfn, qbn, dqbn).T  # (4, n)
     return end, qbn, xn, u.T
 
@@ -223,6 +234,11 @@ def _build_propagate(model: PDFModel, N: int, d: int, n: int) -> ca.Function:
     for k in range(N):
         X.append(_interval_map(model, tb, X[-1], C[:, k], T / N)[0])
     return ca.Function("shooting_propagate", [C, T], [ca.horzcat(*X)])
+
+
+def _fiber_map(model: PDFModel, size: int) -> ca.Function:
+    """``fiber_acc`` mapped over ``size`` points (built once per model and size)."""
+    return model.fiber_acc.map(size)
 
 
 # --------------------------------------------------------------------------------------
@@ -310,7 +326,7 @@ class ShootingTrajectory:
         tb = shooting_tables(self.cs.shape[1] - 1, self.nodes)
         n = tb.tau.size
         qbq, dqbq, uq = self._base(np.repeat(k, n), (sig[:, None] * tb.tau[None, :]).ravel())
-        a = self.model.fiber_acc.map(qbq.size)(qbq[None], dqbq[None], uq[None]).full()
+        a = compiled(self.model, _fiber_map, qbq.size)(qbq[None], dqbq[None], uq[None]).full()
         a = a.reshape(k.size, n)
         X, hs = self.xs[k], self.T / self.cs.shape[0] * sig
         dqf = X[:, 1] + hs * (a @ tb.w)
@@ -445,16 +461,20 @@ def plan_shooting(
     InputError
         A bad argument (a ValueError); InputTypeError (also a TypeError) for a wrong type.
     """
-    from .methods import candidate  # lazily: methods may import this module
-
     t0 = time.perf_counter()
     st = _setup(model, shift, T, N, degree, nodes, qb_bound, input_bounds)
     tol, max_iter = positive(tol, "tol"), integer(max_iter, "max_iter", 1, 1_000_000)
     verbose = boolean(verbose, "verbose")
     out = _solve(st, (float(tol), max_iter, verbose))
+    return _plan(st, out, t0)
+
+
+def _plan(st: _Setup, out: tuple, t0: float) -> Plan:
+    """The candidate plan of a converged solve, or a failed plan saying why not."""
+    from .methods import candidate  # lazily: methods may import this module
+
     disc = f"multiple shooting, {st.N} intervals, Legendre u of degree {st.d}, {st.n}-node fiber"
     status, iters, converged, traj, note = out
-    elapsed = time.perf_counter() - t0
     text = IPOPT_STATUS.get(status, status)
     if st.ib and status == "Infeasible_Problem_Detected":
         text = f"IPOPT found the constraints infeasible: {_ib_text(st)} and |q_b| <= "
@@ -462,17 +482,19 @@ def plan_shooting(
     if not converged:
         msg = f"{text} ({status}) after {iters} iterations (guess: {st.used})"
         if status in ("Infeasible_Problem_Detected", "Restoration_Failed") or st.ib:
-            msg += f"; the working limit is {st.why}" + (f"; {_ib_text(st)}" if st.ib else "")
+            msg += f"; the working limit is {st.why}"
+            if st.ib and _ib_text(st) not in text:
+                msg += f"; {_ib_text(st)} may be too tight for this shift in this T"
         return Plan.failed(
             message=msg, status=status, planner="ocp", model=st.model, shift=st.problem.shift,
-            T=st.problem.T, q_max=None, solve_time_s=elapsed, iterations=iters, n_grid=st.N,
-            discretisation=disc,
+            T=st.problem.T, q_max=None, solve_time_s=time.perf_counter() - t0,
+            iterations=iters, n_grid=st.N, discretisation=disc,
         )  # fmt: skip
     tb = shooting_tables(st.d, st.n)
     J = 0.5 * (st.problem.T / st.N) * float(np.sum(traj.cs**2 * tb.gram[None, :]))
     return candidate(
         st.problem, "ocp", traj, J, status=status, iterations=iters, n_grid=st.N,
-        discretisation=disc, solve_time_s=elapsed, qb_peak=traj.qb_peak(),
+        discretisation=disc, solve_time_s=time.perf_counter() - t0, qb_peak=traj.qb_peak(),
         message=f"{text} after {iters} iterations (guess: {st.used}){note}",
     )  # fmt: skip
 
