@@ -98,6 +98,7 @@ def test_plan_pickles(ballbot):
     t = np.linspace(0.0, 10.0, 33)
     np.testing.assert_allclose(q.sample(t)[0], p.sample(t)[0], rtol=0, atol=1e-15)
     assert q.J == p.J
+    np.testing.assert_allclose(p.trajectory.breakpoints, np.linspace(0.0, 10.0, 9))
 
 
 def test_qb_bound_holds_between_nodes(cartpole):

@@ -272,6 +272,11 @@ class ShootingTrajectory:
     cs: np.ndarray
     nodes: int
 
+    @property
+    def breakpoints(self) -> np.ndarray:
+        """Interval ends, shape (N+1,) [s]: where ``u`` may jump (for ``Plan.save``)."""
+        return np.linspace(0.0, self.T, self.cs.shape[0] + 1)
+
     def _split(self, t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Interval index (m,) and normalised time in it (m,) of times ``t`` (m,)."""
         N = self.cs.shape[0]
