@@ -30,12 +30,11 @@ from .methods import (
     Method,
     MultipleShooting,
     ShapeBasis,
-    candidate,
     solve,
 )
 from .ocp import GUESSES, IPOPT_STATUS, converged_cost, plan_ocp, refinement_study
 from .plan import STATE_NAMES, Plan, Trajectory
-from .problem import COSTS, Problem
+from .problem import COSTS, Problem, candidate
 from .registry import PLANNERS, SHARED_OPTIONS, register_planner, run_planner, verify_plan
 from .remedies import compare_remedies, min_duration, plan_segments
 from .shape import BETA_SHAPE, beta_base, beta_cost

@@ -21,7 +21,6 @@ from __future__ import annotations
 import dataclasses
 import math
 import time
-from collections.abc import Callable
 from typing import Protocol, runtime_checkable
 
 import casadi as ca
@@ -34,7 +33,8 @@ from ..validation import InputError, InputTypeError, instance, integer
 from .limits import working_limit
 from .ocp import IPOPT_STATUS, plan_ocp
 from .plan import Plan
-from .problem import Problem
+from .problem import Problem, candidate
+from .shooting import plan_shooting
 from .transfer import plan_transfer
 from .verifier import CHECK_STATUS, check_plan, judged
 
@@ -207,72 +207,27 @@ def _tightened(problem: Problem, target: Problem, excess: dict) -> Problem:
     return Problem(problem.model, problem.T, x0=problem.x0, xf=problem.xf, **opts)
 
 
-def candidate(problem: Problem, planner: str, trajectory, J: float, **fields) -> Plan:
-    """A converged, unverified plan of ``problem``: what a method's ``solve`` returns.
-
-    Parameters
-    ----------
-    problem : Problem
-        The problem solved.
-    planner : str
-        The method's name.
-    trajectory : Trajectory
-        The motion (``sample(t) -> (x (n, 4), u (n,))``).
-    J : float
-        Its cost, as ``problem.cost`` defines it.
-    **fields
-        Any other :class:`Plan` field (``q_max``, ``iterations``, ``n_grid``,
-        ``discretisation``, ``message``, ``status``, ``solve_time_s``).
-
-    Returns
-    -------
-    Plan
-        ``success=True``, the check's fields NaN until :func:`solve` runs it.
-    """
-    base = {
-        "success": True,
-        "message": "converged",
-        "planner": planner,
-        "system": problem.model.name,
-        "shift": problem.shift,
-        "T": problem.T,
-        "J": float(J),
-        "q_max": None,
-        "solve_time_s": math.nan,
-        "check_time_s": 0.0,
-        "residual": np.full(4, math.nan),
-        "status": "converged",
-        "iterations": 0,
-        "n_grid": 0,
-        "discretisation": planner,
-        "qb_peak": math.nan,
-        "input_peak": math.nan,
-        "params": problem.model.params,
-        "trajectory": trajectory,
-        "x0": problem.x0,
-        "xf": problem.xf,
-        "cost": problem.cost,
-    }
-    return Plan(**{**base, **fields})
-
-
-# -- ShapeBasis: q_b(t) = a shape(t / T), the amplitude by one root finder -----------------
+# -- ShapeBasis: q_b(t) = sum_j c_j shape_j(t / T) -----------------------------------------
 
 
 class ShapeBasis:
-    """Rest-to-rest plans whose base motion is ``q_b(t) = a * shape(t / T)``.
+    """Rest-to-rest plans whose base motion is ``q_b(t) = sum_j c_j shape_j(t / T)``.
 
-    The shape is any function of a CasADi scalar ``tau`` in [0, 1] with
+    Each shape is a function of a CasADi scalar ``tau`` in [0, 1] with
     ``shape = shape' = 0`` at both ends. Because the fiber acceleration of a PDF system
-    does not depend on the fiber state, ``q_f(T; a)`` is one quadrature, and the amplitude
-    ``a`` is the smallest-magnitude root of ``q_f(T; a) = shift`` on either side within the
-    working limit of ``|q_b|`` (bracketed on a grid, then Brent's method). The paper's Beta
-    planner is ``ShapeBasis(lambda s: 25 * 5 ** 0.5 * s**2 * (s - 1)**2 * (2 * s - 1))``.
+    does not depend on the fiber state, ``q_f(T; c)`` is one quadrature. With one shape the
+    amplitude is the smallest-magnitude root of ``q_f(T; a) = shift`` on either side within
+    the working limit of ``|q_b|`` (bracketed on a grid, then Brent's method): the paper's
+    Beta planner is ``ShapeBasis(lambda s: 25 * 5 ** 0.5 * s**2 * (s - 1)**2 * (2 * s - 1))``.
+    With several shapes (a basis, as python-control's ``BasisFamily``) the coefficients
+    minimise the effort ``1/2 int u^2 dt = c' G c / (2 T^3)`` subject to
+    ``q_f(T; c) = shift``, by Newton's method on the KKT system started from the first
+    shape's root.
 
     Parameters
     ----------
-    shape : callable
-        ``shape(tau) -> casadi.SX``, a scalar expression of ``tau``.
+    shape : callable or sequence of callables
+        ``shape(tau) -> casadi.SX``, a scalar expression of ``tau`` (or several).
     name : str, default "shape"
         The planner name its plans carry.
     nodes : int, default 64
@@ -283,41 +238,42 @@ class ShapeBasis:
     Raises
     ------
     InputError
-        The shape is not a scalar expression of tau, is identically zero, or does not
+        A shape that is not a scalar expression of tau, is identically zero, or does not
         vanish with its slope at both ends.
     """
 
-    def __init__(self, shape: Callable, name: str = "shape", *, nodes: int = 64, grid: int = 256):
-        if not callable(shape):
-            raise InputTypeError(f"shape must be callable, got {type(shape).__name__}")
+    def __init__(self, shape, name: str = "shape", *, nodes: int = 64, grid: int = 256):
+        shapes = list(shape) if isinstance(shape, (list, tuple)) else [shape]
+        if not shapes or not all(callable(f) for f in shapes):
+            raise InputTypeError("shape must be a callable or a non-empty sequence of them")
         if not isinstance(name, str) or not name:
             raise InputTypeError(f"name must be a non-empty string, got {name!r}")
-        self.name, self.nodes = name, integer(nodes, "nodes", 8, 1024)
+        self.name, self.k = name, len(shapes)
+        self.nodes = integer(nodes, "nodes", 8, 1024)
         self.grid = integer(grid, "grid", 16, 100_000)
-        tau = ca.SX.sym("tau")
-        try:
-            S = ca.SX(shape(tau))
-        except Exception as e:
-            raise InputError(f"shape({name}) is not a CasADi expression of tau: {e}") from None
-        if S.numel() != 1:
-            raise InputError(f"shape must return a scalar, got shape {S.shape}")
-        dS = ca.jacobian(S, tau)
-        self._S = ca.Function("shape", [tau], [S, dS, ca.jacobian(dS, tau)])
-        ends = np.array([float(v) for e in (0.0, 1.0) for v in self._S(e)[:2]])
+        self._S = _shape_function(shapes, name)
         s = np.linspace(0.0, 1.0, 4001)
-        vals = np.asarray(self._S.map(s.size)(s.reshape(1, -1))[0]).ravel()
-        self.peak = float(np.max(np.abs(vals)))
-        if not self.peak > 0 or not np.isfinite(self.peak):
-            raise InputError("shape must be finite and not identically zero on [0, 1]")
-        if np.max(np.abs(ends)) > 1e-12 * self.peak:
-            raise InputError("shape and its slope must vanish at tau = 0 and tau = 1 (rest)")
-        g, w = np.polynomial.legendre.leggauss(self.nodes)
-        self._tau, self._w = 0.5 * (g + 1.0), 0.5 * w
-        dd = np.asarray(self._S.map(self.nodes)(self._tau.reshape(1, -1))[2]).ravel()
-        self._c_u2 = float(self._w @ dd**2)  # int_0^1 shape''(tau)^2 dtau
+        vals = np.asarray(self._S.map(s.size)(s.reshape(1, -1))[0])
+        peaks = np.max(np.abs(vals), axis=1)
+        if not np.all(np.isfinite(peaks)) or not np.all(peaks > 0):
+            raise InputError("every shape must be finite and not identically zero on [0, 1]")
+        ends = np.array([np.asarray(v).ravel() for e in (0.0, 1.0) for v in self._S(e)[:2]])
+        if np.max(np.abs(ends)) > 1e-12 * float(np.max(peaks)):
+            raise InputError("each shape and its slope must vanish at tau = 0 and 1 (rest)")
+        self.peak = float(peaks[0])
+        self._quadrature(self.nodes)
+
+    def _quadrature(self, nodes: int) -> None:
+        g, w = np.polynomial.legendre.leggauss(nodes)
+        self.nodes, self._tau, self._w = nodes, 0.5 * (g + 1.0), 0.5 * w
+        dd = np.asarray(self._S.map(nodes)(self._tau.reshape(1, -1))[2])  # (k, nodes)
+        self._G = (dd * self._w) @ dd.T  # G_ij = int_0^1 shape_i'' shape_j'' dtau
 
     def __repr__(self) -> str:
-        return f"ShapeBasis(name={self.name!r}, nodes={self.nodes})"
+        return f"ShapeBasis(name={self.name!r}, k={self.k}, nodes={self.nodes})"
+
+    def __getstate__(self) -> dict:
+        return dict(self.__dict__)  # the CasADi shape function pickles; the callables are gone
 
     def supports(self, problem: Problem) -> str | None:
         """None for a rest-to-rest effort problem with no input or position bound.
@@ -335,13 +291,13 @@ class ShapeBasis:
         if not problem.rest_to_rest:
             return "a shape basis plans rest-to-rest motions only"
         if problem.cost != "effort":
-            return "a shape basis minimises nothing; it plans the effort cost's problem only"
+            return "a shape basis minimises the effort cost only"
         if problem.input_bounds or problem.position_bounds:
             return "a shape basis takes qb_bound only, not input or position bounds"
         return None
 
     def solve(self, problem: Problem) -> Plan:
-        """The smallest-magnitude amplitude that reaches the shift (see the class).
+        """The coefficients (see the class): a root, then the KKT Newton for several shapes.
 
         Parameters
         ----------
@@ -356,30 +312,38 @@ class ShapeBasis:
         model, T, shift = problem.model, problem.T, problem.shift
         t0 = time.perf_counter()
         qlim, why = working_limit(model, problem.qb_bound)
-        res = compiled(model, _shape_residual, self)
-        amax = qlim / self.peak * (1.0 - 1e-9)
-        a, iters = _smallest_root(res, T, shift, amax, self.grid)
-        elapsed = time.perf_counter() - t0
-        disc = f"shape basis {self.name}, {self.nodes}-node Gauss-Legendre"
+        first = compiled(model, _first_residual, self)
+        a, iters = _smallest_root(first, T, shift, qlim / self.peak * (1.0 - 1e-9), self.grid)
+        disc = f"shape basis {self.name} ({self.k} shapes), {self.nodes}-node Gauss-Legendre"
+        fail = {"solve_time_s": time.perf_counter() - t0, "discretisation": disc}
         if a is None:
-            return dataclasses.replace(
-                _failed(problem, self.name, "no root", ""),
-                message=(
-                    f"shift {shift:g} is not reachable with q_b = a * {self.name}(t/T) in "
-                    f"T = {T:g} s within |q_b| <= {qlim:.6g} rad ({why})"
-                ),
-                solve_time_s=elapsed,
-                discretisation=disc,
+            text = (
+                f"shift {shift:g} is not reachable with q_b = a * {self.name}(t/T) in "
+                f"T = {T:g} s within |q_b| <= {qlim:.6g} rad ({why})"
             )
-        traj = _ShapeTrajectory(model, self, a, T)
-        J = 0.5 * a * a * self._c_u2 / T**3
+            return dataclasses.replace(_failed(problem, self.name, "no root", text), **fail)
+        c = np.zeros(self.k)
+        c[0] = a
+        if self.k > 1:
+            c, more, ok = _kkt_newton(compiled(model, _kkt_function, self), self._G, T, shift, c)
+            iters += more
+            if not ok:
+                text = f"Newton on the KKT system did not converge in {more} iterations"
+                return dataclasses.replace(_failed(problem, self.name, "no root", text), **fail)
+        traj = _ShapeTrajectory(model, self, c, T)
+        peak = float(np.max(np.abs(traj._point(np.linspace(0.0, 1.0, 4001))[0])))
+        if peak > qlim * (1.0 + 1e-12):
+            text = f"the optimal coefficients reach |q_b| = {peak:.6g} rad, past {why}"
+            return dataclasses.replace(_failed(problem, self.name, "no root", text), **fail)
+        J = 0.5 * float(c @ self._G @ c) / T**3
         return candidate(
-            problem, self.name, traj, J, q_max=a, iterations=iters, n_grid=self.nodes,
-            discretisation=disc, solve_time_s=elapsed, qb_peak=abs(a) * self.peak,
+            problem, self.name, traj, J, q_max=float(c[0]), iterations=iters,
+            n_grid=self.nodes, discretisation=disc, solve_time_s=time.perf_counter() - t0,
+            qb_peak=peak,
         )  # fmt: skip
 
     def refined(self) -> ShapeBasis:
-        """The same shape with 4x the quadrature nodes (at most 1024).
+        """The same shapes with 4x the quadrature nodes (at most 1024).
 
         Returns
         -------
@@ -388,35 +352,104 @@ class ShapeBasis:
         """
         finer = object.__new__(ShapeBasis)
         finer.__dict__.update(self.__dict__)
-        finer.nodes = min(4 * self.nodes, 1024)
-        g, w = np.polynomial.legendre.leggauss(finer.nodes)
-        finer._tau, finer._w = 0.5 * (g + 1.0), 0.5 * w
+        finer._quadrature(min(4 * self.nodes, 1024))
         return finer
 
 
-def _fiber_h(model: PDFModel, basis: ShapeBasis, a, T, tau):
-    """Fiber acceleration at normalised times ``tau`` (row) of the plan of amplitude a."""
-    S, dS, ddS = basis._S.map(tau.shape[1])(tau)
-    return model.fiber_acc.map(tau.shape[1])(a * S, a * dS / T, a * ddS / T**2)
+def _shape_function(shapes, name: str) -> ca.Function:
+    """tau -> (S, S', S''), each of shape (k,), from the shapes' CasADi expressions."""
+    tau = ca.SX.sym("tau")
+    exprs = []
+    for f in shapes:
+        try:
+            e = ca.SX(f(tau))
+        except Exception as err:  # a user's shape: its error is the message
+            raise InputError(f"shape of {name} is not a CasADi expression of tau: {err}") from None
+        if e.numel() != 1:
+            raise InputError(f"each shape must return a scalar, got shape {e.shape}")
+        exprs.append(e)
+    S = ca.vertcat(*exprs)
+    dS = ca.jacobian(S, tau)
+    return ca.Function("shape", [tau], [S, dS, ca.jacobian(dS, tau)], {"cse": True})
 
 
-def _shape_residual(model: PDFModel, basis: ShapeBasis) -> ca.Function:
+def _fiber_h(model: PDFModel, basis: ShapeBasis, c, T, tau):
+    """Fiber acceleration at normalised times ``tau`` (row) of the plan with coefficients c."""
+    n = tau.shape[1]
+    S, dS, ddS = basis._S.map(n)(tau)
+    cT = c.T if isinstance(c, ca.SX) else ca.DM(c).T
+    return model.fiber_acc.map(n)(cT @ S, cT @ dS / T, cT @ ddS / T**2)
+
+
+def _qf_T(model: PDFModel, basis: ShapeBasis, c, T):
+    h = _fiber_h(model, basis, c, T, ca.DM(basis._tau).T)
+    return T**2 * ca.dot(ca.DM(basis._w * (1.0 - basis._tau)), h.T)
+
+
+def _first_residual(model: PDFModel, basis: ShapeBasis) -> ca.Function:
+    """(a, T) -> q_f(T) of ``a * shape_1``."""
     a, T = ca.SX.sym("a"), ca.SX.sym("T")
-    tau = ca.DM(basis._tau).T
-    h = _fiber_h(model, basis, a, T, tau)
-    qfT = T**2 * ca.dot(ca.DM(basis._w * (1.0 - basis._tau)), h.T)
-    return ca.Function("shape_residual", [a, T], [qfT])
+    c = ca.vertcat(a, ca.SX.zeros(basis.k - 1))
+    return ca.Function("shape_residual", [a, T], [_qf_T(model, basis, c, T)])
 
 
-def _shape_fiber(model: PDFModel, basis: ShapeBasis) -> ca.Function:
-    """(a, T, t) -> x(t), u(t): the fiber by quadrature on [0, t], the base in closed form."""
-    a, T, t = ca.SX.sym("a"), ca.SX.sym("T"), ca.SX.sym("t")
-    h = _fiber_h(model, basis, a, T, ca.DM(basis._tau).T * (t / T))
-    qf = t**2 * ca.dot(ca.DM(basis._w * (1.0 - basis._tau)), h.T)
-    dqf = t * ca.dot(ca.DM(basis._w), h.T)
-    S, dS, ddS = basis._S(t / T)
-    x = ca.vertcat(qf, dqf, a * S, a * dS / T)
-    return ca.Function("shape_motion", [a, T, t], [x, a * ddS / T**2])
+def _kkt_function(model: PDFModel, basis: ShapeBasis) -> ca.Function:
+    """(c, T) -> (q_f(T; c), its gradient (k,), its Hessian (k, k))."""
+    c, T = ca.SX.sym("c", basis.k), ca.SX.sym("T")
+    g = _qf_T(model, basis, c, T)
+    grad, hess = ca.hessian(g, c)[::-1]
+    return ca.Function("shape_kkt", [c, T], [g, grad, hess])
+
+
+def _kkt_newton(kkt: ca.Function, G: np.ndarray, T: float, shift: float, c: np.ndarray):
+    """Newton on min c'Gc/(2T^3) s.t. q_f(T; c) = shift, with backtracking on the residual."""
+    k, Gs = c.size, G / T**3
+
+    def resid(c, lam):
+        g, a, H = (np.asarray(v) for v in kkt(c, T))
+        a = a.ravel()
+        return np.concatenate([Gs @ c + lam * a, [g.item() - shift]]), a, H
+
+    r, a, H = resid(c, 0.0)
+    lam = -float(a @ (Gs @ c)) / float(a @ a)  # the least-squares multiplier at the start
+    r[:k] += lam * a
+    scale = np.concatenate([np.full(k, max(np.linalg.norm(Gs @ c), 1e-300)), [max(1, abs(shift))]])
+    for it in range(1, 51):
+        if np.all(np.abs(r) <= 1e-12 * scale):
+            return c, it - 1, True
+        K = np.block([[Gs + lam * H, a[:, None]], [a[None, :], np.zeros((1, 1))]])
+        try:
+            dz = np.linalg.solve(K, -r)
+        except np.linalg.LinAlgError:
+            return c, it, False
+        m0, step = np.linalg.norm(r / scale), 1.0
+        while step > 1e-6:
+            cn, ln = c + step * dz[:k], lam + step * dz[k]
+            rn, an, Hn = resid(cn, ln)
+            if np.all(np.isfinite(rn)) and np.linalg.norm(rn / scale) < (1 - 1e-4 * step) * m0:
+                break
+            step *= 0.5
+        else:
+            return c, it, False
+        c, lam, r, a, H = cn, ln, rn, an, Hn
+    return c, 50, bool(np.all(np.abs(r) <= 1e-12 * scale))
+
+
+def _shape_point(model: PDFModel, basis: ShapeBasis) -> ca.Function:
+    """(c, T, tau) -> (q_b, q_b', u, q_f''): the base and the fiber acceleration at t = tau T."""
+    c, T, tau = ca.SX.sym("c", basis.k), ca.SX.sym("T"), ca.SX.sym("tau")
+    S, dS, ddS = basis._S(tau)
+    qb, dqb, u = ca.dot(c, S), ca.dot(c, dS) / T, ca.dot(c, ddS) / T**2
+    out = ca.vertcat(qb, dqb, u, model.fiber_acc(qb, dqb, u))
+    return ca.Function("shape_point", [c, T, tau], [out], {"cse": True})
+
+
+#: Uniform breakpoints of a ShapeBasis trajectory's fiber quadrature, and nodes per piece.
+_PIECES, _PIECE_NODES = 64, 10
+_G, _W = (
+    0.5 * (v + (1.0 if k == 0 else 0.0))
+    for k, v in enumerate(np.polynomial.legendre.leggauss(_PIECE_NODES))
+)
 
 
 def _smallest_root(res: ca.Function, T: float, shift: float, amax: float, n: int):
@@ -445,19 +478,35 @@ def _smallest_root(res: ca.Function, T: float, shift: float, amax: float, n: int
 
 
 class _ShapeTrajectory:
-    """A ShapeBasis plan's motion, evaluated on demand."""
+    """A ShapeBasis plan's motion, evaluated on demand (it pickles with its basis).
 
-    def __init__(self, model: PDFModel, basis: ShapeBasis, a: float, T: float) -> None:
-        self.model, self.basis, self.a, self.T = model, basis, a, T
+    The fiber follows by Gauss-Legendre quadrature piece by piece between the requested
+    times and ``_PIECES`` uniform breakpoints (``_PIECE_NODES`` nodes a piece), accumulated:
+    ``q_f'(t_{i+1}) = q_f'(t_i) + int h`` and ``q_f(t_{i+1}) = q_f(t_i) + dt q_f'(t_i) +
+    int (t_{i+1} - s) h(s) ds``, exact to rounding for the smooth integrands of a shape.
+    """
 
-    def __getstate__(self):
-        raise TypeError("a ShapeBasis plan holds a CasADi shape and does not pickle")
+    def __init__(self, model: PDFModel, basis: ShapeBasis, c: np.ndarray, T: float) -> None:
+        self.model, self.basis, self.c, self.T = model, basis, np.asarray(c, float), T
+
+    def _point(self, tau: np.ndarray) -> np.ndarray:
+        fn = compiled(self.model, _shape_point, self.basis).map(tau.size)
+        return fn(self.c, self.T, tau.reshape(1, -1)).full()
 
     def sample(self, t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         t = np.asarray(t, dtype=float).ravel()
-        fn = compiled(self.model, _shape_fiber, self.basis).map(t.size)
-        x, u = fn(self.a, self.T, t.reshape(1, -1))
-        return x.full().T, u.full().ravel()
+        grid = np.union1d(np.linspace(0.0, self.T, _PIECES + 1), np.clip(t, 0.0, self.T))
+        dt = np.diff(grid)
+        s = (grid[:-1, None] + dt[:, None] * _G[None, :]).ravel()
+        acc = self._point(s / self.T)[3].reshape(dt.size, _PIECE_NODES)
+        dv = dt * (acc @ _W)
+        dq = dt**2 * (acc @ (_W * (1.0 - _G)))
+        v = np.concatenate([[0.0], np.cumsum(dv)])
+        q = np.concatenate([[0.0], np.cumsum(dt * v[:-1] + dq)])
+        at = np.searchsorted(grid, np.clip(t, 0.0, self.T))
+        base = self._point(t / self.T)
+        x = np.column_stack([q[at], v[at], base[0], base[1]])
+        return x, base[2].copy()
 
 
 # -- the optimal-control methods, on the existing transcriptions ----------------------------
@@ -535,18 +584,23 @@ class Collocation:
 
 @dataclasses.dataclass(frozen=True)
 class MultipleShooting:
-    """Minimum-effort OCP by multiple shooting (RK4 substeps, piecewise-linear u) and IPOPT.
+    """Minimum-effort OCP by multiple shooting and IPOPT (``planning.shooting.plan_shooting``).
+
+    The control is a Legendre polynomial of ``degree`` on each of ``N`` intervals; each
+    interval's end state is exact (the base by integrating the polynomial, the fiber by
+    Gauss-Legendre quadrature of its acceleration, the PDF structure), so J is within
+    about 1e-11 of the continuous optimum at the tables' shifts with N = 8.
 
     Parameters
     ----------
-    N : int, optional
-        Shooting intervals (default: :func:`~pdfbench.planning.plan_ocp`'s).
-    substeps : int, default 4
-        RK4 steps per interval.
+    N : int, default 8
+        Shooting intervals.
+    degree : int, default 7
+        Degree of the control polynomial on each interval.
     """
 
-    N: int | None = None
-    substeps: int = 4
+    N: int = 8
+    degree: int = 7
     name: str = "ocp"
 
     def supports(self, problem: Problem) -> str | None:
@@ -577,10 +631,9 @@ class MultipleShooting:
         Plan
             A candidate plan (``success`` means converged; :func:`solve` verifies it).
         """
-        return plan_ocp(
-            problem.model, problem.shift, problem.T, method="shooting", N=self.N,
-            substeps=self.substeps, qb_bound=problem.qb_bound,
-            input_bounds=problem.input_bounds,
+        return plan_shooting(
+            problem.model, problem.shift, problem.T, N=self.N, degree=self.degree,
+            qb_bound=problem.qb_bound, input_bounds=problem.input_bounds,
         )  # fmt: skip
 
     def refined(self) -> MultipleShooting:
@@ -591,7 +644,7 @@ class MultipleShooting:
         MultipleShooting
             A new method; this one is unchanged.
         """
-        return dataclasses.replace(self, N=2 * (self.N or 200))
+        return dataclasses.replace(self, N=2 * self.N)
 
 
 @dataclasses.dataclass(frozen=True)

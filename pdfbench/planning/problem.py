@@ -11,9 +11,9 @@ import numpy as np
 from ..models import PDFModel, pdf_model
 from ..validation import InputError, InputTypeError, bounded, lookup, optional_positive, vector
 from .limits import MAX_SHIFT, T_RANGE, bound_pair
-from .plan import ZERO_STATE, rest_target
+from .plan import ZERO_STATE, Plan, rest_target
 
-__all__ = ["Problem", "COSTS"]
+__all__ = ["Problem", "COSTS", "candidate"]
 
 #: The costs a problem may state: name -> what J integrates.
 COSTS = MappingProxyType(
@@ -202,3 +202,52 @@ def _inside(model, x0, xf, pb, qb) -> None:
                 raise InputError(f"{label} has |q_b| = {abs(x[2]):g} > qb_bound = {qb:g}")
     if not math.isfinite(float(np.max(np.abs(xf - x0)))):
         raise InputError("x0 and xf must be finite")
+
+
+def candidate(problem: Problem, planner: str, trajectory, J: float, **fields) -> Plan:
+    """A converged, unverified plan of ``problem``: what a method's ``solve`` returns.
+
+    Parameters
+    ----------
+    problem : Problem
+        The problem solved.
+    planner : str
+        The method's name.
+    trajectory : Trajectory
+        The motion (``sample(t) -> (x (n, 4), u (n,))``).
+    J : float
+        Its cost, as ``problem.cost`` defines it.
+    **fields
+        Any other :class:`Plan` field (``q_max``, ``iterations``, ``n_grid``,
+        ``discretisation``, ``message``, ``status``, ``solve_time_s``).
+
+    Returns
+    -------
+    Plan
+        ``success=True``, the check's fields NaN until :func:`solve` runs it.
+    """
+    base = {
+        "success": True,
+        "message": "converged",
+        "planner": planner,
+        "system": problem.model.name,
+        "shift": problem.shift,
+        "T": problem.T,
+        "J": float(J),
+        "q_max": None,
+        "solve_time_s": math.nan,
+        "check_time_s": 0.0,
+        "residual": np.full(4, math.nan),
+        "status": "converged",
+        "iterations": 0,
+        "n_grid": 0,
+        "discretisation": planner,
+        "qb_peak": math.nan,
+        "input_peak": math.nan,
+        "params": problem.model.params,
+        "trajectory": trajectory,
+        "x0": problem.x0,
+        "xf": problem.xf,
+        "cost": problem.cost,
+    }
+    return Plan(**{**base, **fields})

@@ -68,7 +68,7 @@ from .beta import plan_beta
 from .limits import bound_pair, validate_problem, working_limit
 from .ocp import IPOPT_STATUS
 from .plan import Plan
-from .problem import Problem
+from .problem import Problem, candidate
 from .shape import beta_base
 
 __all__ = ["plan_shooting", "shooting_tables", "ShootingTrajectory", "DENSE", "TIGHTEN"]
@@ -476,7 +476,6 @@ def plan_shooting(
 
 def _plan(st: _Setup, out: tuple, t0: float) -> Plan:
     """The candidate plan of a converged solve, or a failed plan saying why not."""
-    from .methods import candidate  # lazily: methods may import this module
 
     disc = f"multiple shooting, {st.N} intervals, Legendre u of degree {st.d}, {st.n}-node fiber"
     status, iters, converged, traj, note = out

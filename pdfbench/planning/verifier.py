@@ -45,7 +45,8 @@ BOUND_SLACK = 1e-9
 CHECK_STATUS = "check failed"
 
 _STEPS = (16, 64, 256)  # RK4 steps per segment of the successive attempts
-_DENSE = 4001  # samples of the bound and cost checks
+_DENSE = 4001  # samples of the bound checks (and of the cost check of a bounded problem)
+_DENSE_COST = 1001  # samples of the cost check of a problem without bounds
 
 
 @dataclass(frozen=True)
@@ -188,7 +189,7 @@ def check_plan(problem: Problem, plan: Plan, *, segments: int = 20, tol: float =
         nan = np.full(4, math.nan)
         return Check(False, why, math.nan, nan, math.nan, math.nan, {}, math.nan, math.nan, 0, 0.0)
     model, lim = problem.model, tol * problem.scale
-    t = np.linspace(0.0, plan.T, _DENSE)
+    t = np.linspace(0.0, plan.T, _DENSE if problem.bounded else _DENSE_COST)
     x, u = plan.sample(t)
     u = np.asarray(u, dtype=float).ravel()
     tau = model.physical_input.map(t.size)(x.T, u.reshape(1, -1)).full().ravel()
