@@ -34,6 +34,7 @@ from .plugins import SYSTEMS, register_planner, register_system, verify_plan
 
 __all__ = [
     "models",
+    "animate",
     "Problem",
     "Method",
     "solve",
@@ -55,6 +56,38 @@ __all__ = [
     "register_system",
     "verify_plan",
 ]
+
+
+def animate(plans, path, **options):
+    """Draw systems moving along plans, side by side, to a file.
+
+    A thin wrapper of :func:`pdfbench.reports.animate.animate_plans`, which see. It lives
+    here, above every layer, so that a :class:`Plan` never imports the report code.
+
+    Parameters
+    ----------
+    plans : Plan or sequence of Plan
+        One plan, or several drawn beside each other (e.g. the Beta and the OCP plan).
+    path : str or os.PathLike
+        ``.gif`` (Pillow), ``.mp4`` (needs ffmpeg) or, with ``still=t``, ``.png``.
+    **options
+        ``geometry``, ``fps``, ``frames``, ``dpi``, ``still`` of ``animate_plans``.
+
+    Returns
+    -------
+    pathlib.Path
+        The file written.
+
+    Raises
+    ------
+    InputError
+        As ``animate_plans`` (a plan without a trajectory, a bad path or option).
+    """
+    # On demand: the drawing code pulls in matplotlib (~0.45 s) that planning never needs.
+    from .reports.animate import animate_plans
+
+    return animate_plans([plans] if isinstance(plans, Plan) else list(plans), path, **options)
+
 
 try:
     __version__ = _version("pdfbench")

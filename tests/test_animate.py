@@ -128,7 +128,7 @@ def test_side_by_side_gif_and_still(tmp_path, plans):
     with Image.open(gif) as im:
         assert im.format == "GIF" and im.n_frames == 4
         assert im.size[0] > im.size[1]  # two panels side by side
-    png = beta.animate(tmp_path / "s.png", ocp, still=2.0, dpi=30)
+    png = pdfbench.animate([beta, ocp], tmp_path / "s.png", still=2.0, dpi=30)
     with Image.open(png) as im:
         assert im.format == "PNG"
 

@@ -279,36 +279,6 @@ class Plan:
 
         return pd.DataFrame(cols)
 
-    def animate(self, path, *others: Plan, **options):
-        """Draw the system moving along this plan (and ``others`` side by side) to a file.
-
-        A thin wrapper of :func:`pdfbench.reports.animate.animate_plans`, which see.
-
-        Parameters
-        ----------
-        path : str or os.PathLike
-            ``.gif`` (Pillow), ``.mp4`` (needs ffmpeg) or, with ``still=t``, ``.png``.
-        *others : Plan
-            More plans drawn beside this one, e.g. the OCP's plan of the same problem.
-        **options
-            ``geometry``, ``fps``, ``frames``, ``dpi``, ``still`` of ``animate_plans``.
-
-        Returns
-        -------
-        pathlib.Path
-            The file written.
-
-        Raises
-        ------
-        InputError
-            As ``animate_plans`` (a plan without a trajectory, a bad path or option).
-        """
-        # Imported here, not at the top: pdfbench.reports pulls in pandas and matplotlib's
-        # figure code (~0.45 s), which `import pdfbench` and `pdfbench plan` never need.
-        from ..reports.animate import animate_plans
-
-        return animate_plans([self, *others], path, **options)
-
     def save(self, path: str | os.PathLike) -> Path:
         """Write the plan to one ``.npz`` file, a documented format read without pickle.
 

@@ -160,9 +160,9 @@ def paper_table(
         (``J_ocp / J_ocp_richardson - 1``), ``J_beta``, ``J_ocp_paper``, ``J_beta_paper`` (NaN for a
         system not in the paper), ``dev_ocp``, ``dev_beta`` (relative deviations from the
         printed values), ``gap`` (relative excess cost of the Beta plan over the
-        optimum), ``gap_paper``, ``time_ocp_s``, ``time_beta_s`` (medians of the whole verified call, end
-        to end), ``solve_ocp_s``, ``solve_beta_s`` (medians of the solve alone), ``speedup``
-        (``time_ocp_s / time_beta_s``),
+        optimum), ``gap_paper``, ``time_ocp_s``, ``time_beta_s`` (medians of the whole
+        verified call, end to end), ``solve_ocp_s``, ``solve_beta_s`` (medians of the solve
+        alone), ``speedup`` (``time_ocp_s / time_beta_s``),
         ``qb_diff_rad``, ``success``, ``params``.
     """
     printed = PAPER_TABLES.get(compared_with or COMPARED_WITH.get(system, ""), {})
