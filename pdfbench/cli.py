@@ -313,8 +313,8 @@ def _build_parser() -> argparse.ArgumentParser:
         "--tol",
         type=_positive,
         default=None,
-        help="converged if ||x(t_end) - target|| <= tol (default 1%% of the "
-        "initial error, at least 0.01); exit 1 otherwise",
+        help="converged if every state ends within tol of its target, in the states' "
+        "units (default 0.01 m or rad, and per second); exit 1 otherwise",
     )
     sp.add_argument("--verbose", action="store_true", help="show solver messages on stderr")
     sp.add_argument("--json", action="store_true", help="print one JSON object")
@@ -865,7 +865,7 @@ def _cmd_control(args) -> int:
             reference=ref,
             tol=TOL if args.tol is None else args.tol,
         )
-    converged, tol = res.converged, res.tol
+    converged = res.converged
     if args.json:
         out = res.summary()
         out.update(
@@ -884,7 +884,7 @@ def _cmd_control(args) -> int:
             f"  ||x(t_end) - target|| = {res.final_norm:.3g}, max |{model.input_name}| = "
             f"{res.peak_input:.3g} {model.input_unit}, max |dhat| = {res.dhat_peak:.3g}"
         )
-        print(f"  {'converged' if converged else 'NOT converged'} (tol {tol:.3g})")
+        print(f"  {'converged' if converged else 'NOT converged'}: {res.message}")
     return 0 if converged else 1
 
 

@@ -1,6 +1,29 @@
+"""Shared fixtures, and the fast tier (``python -m pytest -m fast``).
+
+The fast tier is a developer's loop, under a minute on two cores: whole modules that run
+in seconds (``FAST_MODULES``) plus single tests marked ``@pytest.mark.fast`` elsewhere.
+It never replaces the default run, which CI executes in full.
+"""
+
 import pytest
 
 from pdfbench import models
+
+#: Test modules that run in seconds in full: every test in them is in the fast tier.
+FAST_MODULES = {
+    "test_docstrings.py",
+    "test_engine.py",
+    "test_layers.py",
+    "test_render_verdicts.py",
+    "test_verdicts.py",
+    "test_models.py",
+}
+
+
+def pytest_collection_modifyitems(config, items):
+    for item in items:
+        if item.path.name in FAST_MODULES:
+            item.add_marker(pytest.mark.fast)
 
 
 @pytest.fixture(scope="session")

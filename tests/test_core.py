@@ -91,6 +91,7 @@ def test_simulate_tracks_a_transfer_plan_to_its_own_final_state(cp):
     assert np.max(np.abs(res.x[-1] - plan.xf)) <= 1e-3
 
 
+@pytest.mark.fast
 @pytest.mark.parametrize(("shift", "q_max"), [(0.5, 1.3915), (1.0, 1.4423), (-1.5, -1.4729)])
 def test_plan_beta_finds_the_root_on_the_other_side(cp, shift, q_max):
     # The printed cart-pole with T = 0.6669566 s: q_f(T; q_max) is not monotone, and these
@@ -133,6 +134,7 @@ def test_plans_pickle(cp, planner):
     assert np.allclose(back.sample(t)[0], plan.sample(t)[0], rtol=0, atol=1e-14)
 
 
+@pytest.mark.fast
 def test_problem_validates_once(cp):
     with pytest.raises(InputError, match="not both"):
         Problem(cp, 1.0, shift=1.0, xf=(1, 0, 0, 0))
@@ -154,6 +156,7 @@ def test_problem_validates_once(cp):
         p.T = 3.0
 
 
+@pytest.mark.fast
 def test_unsupported_problems_are_refused_in_one_line(cp, sine_cubed):
     plan = solve(Problem(cp, 2.0, x0=(0.1, 0, 0, 0), xf=(1, 0, 0, 0)), sine_cubed)
     assert not plan.success and plan.status == "unsupported"
@@ -195,6 +198,7 @@ class _Liar:
         return pdfbench.planning.candidate(problem, "liar", Line(), beta.J)
 
 
+@pytest.mark.fast
 def test_a_method_that_raises_or_lies_gives_a_failed_plan(cp):
     plan = solve(Problem(cp, 2.0, shift=1.0), _Raises())
     assert not plan.success and plan.message == "raises raised RuntimeError: boom"
@@ -204,6 +208,7 @@ def test_a_method_that_raises_or_lies_gives_a_failed_plan(cp):
         solve(Problem(cp, 2.0, shift=1.0), object())
 
 
+@pytest.mark.fast
 def test_shape_basis_refuses_a_shape_that_does_not_rest():
     with pytest.raises(InputError, match="vanish"):
         ShapeBasis(lambda s: s * (1 - s))
@@ -211,6 +216,7 @@ def test_shape_basis_refuses_a_shape_that_does_not_rest():
         ShapeBasis(lambda s: 0 * s)
 
 
+@pytest.mark.fast
 def test_the_verifier_catches_a_wrong_final_state(cp):
     plan = pdfbench.plan_beta(cp, 1.0, 3.0)
     wrong = pdfbench.verify(Problem(cp, 3.0, shift=1.1), plan)

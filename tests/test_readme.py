@@ -44,11 +44,15 @@ def test_first_example_plans_verified_and_costs_more_than_the_optimum(outputs):
 
 
 def test_control_example_converges(outputs):
-    _, envs = outputs
+    out, envs = outputs
     env = envs[1]
     assert (env["ctrl"].eigs.real < 0).all()
     assert env["res"].final_norm < 1e-3
     assert env["trk"].final_error.shape == (4,)
+    # The README's tracking example says whether it converged, by the stated tolerance.
+    trk = env["trk"]
+    assert trk.converged == bool((abs(trk.final_error) <= trk.tol).all())
+    assert out[1].splitlines()[-1].startswith(f"{trk.converged} ")
 
 
 def test_own_system_example_plans_and_stabilises(outputs):

@@ -82,6 +82,7 @@ def _cell(column: str, value) -> str:
     return f(value) if callable(f) else markdown.num(value, f)
 
 
+@pytest.mark.fast
 @pytest.mark.parametrize("name", ["table1", "table2", "table_inverted_cartpole", "table_segway"])
 def test_every_table_cell_is_its_own_record_field(name):
     """A column is identified by its record field, never by its header text (two are "dev")."""
@@ -99,6 +100,7 @@ def test_every_table_cell_is_its_own_record_field(name):
             assert row == [_cell(c, r[c]) for c in cols], (name, r["shift_pi"])
 
 
+@pytest.mark.fast
 def test_table_writer_keeps_columns_that_share_a_header():
     from pdfbench.reports.markdown import table
 

@@ -40,8 +40,9 @@ def test_table_fidelity_sentence_follows_deviations(rec):
     t = rec["tables"]
     assert "Fidelity: every row within" in tables.render(t)["table1.md"]
 
-    def worse(df):
-        df.loc[df.index[-1], "dev_beta"] = 10 * t.config["fidelity_tol"]
+    def worse(df):  # the primary quantity: the report computes the deviation from it
+        i = df.index[-1]
+        df.loc[i, "J_beta"] = df.loc[i, "J_beta_paper"] * (1 + 10 * t.config["fidelity_tol"])
         return df
 
     md = tables.render(_altered(t, "table1", worse))["table1.md"]
@@ -54,8 +55,8 @@ def test_table_gap_claim_follows_gap(rec):
     md = tables.render(t)["table1.md"]
     assert "more than the optimum: measured" in md and "**holds**" in md
 
-    def bigger(df):
-        df["gap"] = 2 * claim / 100
+    def bigger(df):  # the primary quantity: the report computes the gap from it
+        df["J_beta"] = df["J_ocp"] * (1 + 2 * claim / 100)
         return df
 
     md2 = tables.render(_altered(t, "table1", bigger))["table1.md"]
@@ -149,7 +150,9 @@ def test_design_stability_follows_eigenvalues(rec):
 
     def flip(df):
         df["max_re_eig"] = -df["max_re_eig"].abs() - 1.0
-        df["converged"] = True
+        for j in range(4):  # every state on target: the report computes "converged" itself
+            df[f"error_{j}"] = 0.0
+        df["t_final"] = df["t_end"]
         return df
 
     md = _text(control.render(_altered(c, "control_design", flip)))
@@ -171,7 +174,7 @@ def test_figure_convergence_follows_records(rec):
     c = rec["control"]
 
     def diverge(df):
-        df["converged"] = False
+        df["error_0"] = 10.0  # the fiber far from its target: not converged, by the report
         return df
 
     md = _text(control.render(_altered(c, "control_figs", diverge)))

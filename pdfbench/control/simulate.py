@@ -5,7 +5,7 @@ from __future__ import annotations
 import math
 import os
 from collections.abc import Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING
 
@@ -34,12 +34,10 @@ __all__ = ["SimResult", "simulate", "SIM_METHODS", "TOL"]
 #: Integrators of :func:`simulate`.
 SIM_METHODS = ("auto", "cvodes", "rk4")
 
-#: Default convergence tolerance of :func:`simulate`, ``(tol_abs, tol_rel)``: a run converged
-#: if ``||x(t_end) - x_target|| <= max(tol_abs, tol_rel ||x0 - x_target||)``, 1 % of the
-#: initial error and never below 0.01. The paper's Fig. 6 (cart-pole, 15 s) ends at 2.5e-6
-#: and Fig. 10 (ballbot, 10 s) at 7.3e-3 against a threshold of 0.063; the ballbot with the
-#: unbounded t^i basis (53-77 rad) and the pseudo-inverse design (6.28) do not converge.
-TOL = (0.01, 0.01)
+#: Default convergence tolerance of :func:`simulate`, one absolute tolerance per state in
+#: that state's own units: a run converged if ``|x_i(t_end) - target_i| <= TOL[i]`` for
+#: every state ``x = (q_f, q_f', q_b, q_b')``: 0.01 m (or rad) and 0.01 m/s (or rad/s).
+TOL = (0.01, 0.01, 0.01, 0.01)
 
 #: Format name of a saved :class:`SimResult`.
 SIM_FORMAT = "pdfbench-sim"
@@ -56,7 +54,7 @@ SIM_FIELDS = {
     "dhat_peak": "real",
     "controller": "str",
     "converged": "bool",
-    "tol": "real",
+    "tol": "vec4",
 }
 SIM_ARRAYS = {"t": 1, "x": 2, "x_ref": 2, "u": 1, "input": 1, "dhat": 3}
 
@@ -71,9 +69,10 @@ class SimResult:
         True only if the run integrated to ``t_end`` and converged; the message says why
         not (integrator failure: what was computed up to then is kept) or how far it ended.
     converged : bool
-        ``final_norm <= tol``: the state ended within ``tol`` of the target.
-    tol : float
-        The convergence threshold on ``||x(t_end) - x_target||_2`` that was applied.
+        ``|final_error_i| <= tol_i`` for every state: the run ended within ``tol`` of the
+        target in each state.
+    tol : ndarray, shape (4,)
+        The absolute tolerance per state that was applied, in the states' units.
     t : ndarray, shape (n,)
         Output times [s].
     x : ndarray, shape (n, 4)
@@ -119,7 +118,7 @@ class SimResult:
     dhat_peak: float
     controller: str
     converged: bool = False
-    tol: float = math.nan
+    tol: np.ndarray = field(default_factory=lambda: np.full(4, math.nan))
 
     def to_frame(self) -> pd.DataFrame:
         """The run as a table.
@@ -154,7 +153,7 @@ class SimResult:
             "success": self.success,
             "message": self.message,
             "converged": self.converged,
-            "tol": self.tol,
+            "tol": [float(v) for v in self.tol],
             "t_end": float(self.t[-1]),
             "final_state": self.final_state.tolist(),
             "final_error": self.final_error.tolist(),
@@ -345,10 +344,9 @@ def simulate(
         when the law contains sgn.
     rtol, atol : float
         Relative and absolute tolerances of CVODES.
-    tol : float or (float, float), default TOL
-        Convergence tolerance: ``(tol_abs, tol_rel)``, converged if
-        ``||x(t_end) - target|| <= max(tol_abs, tol_rel * ||x0 - target||)``; a single
-        number is an absolute threshold.
+    tol : float or sequence of 4 floats, default TOL
+        Absolute convergence tolerance per state, in the states' units: converged if
+        ``|x_i(t_end) - target_i| <= tol_i`` for every state (one number: the same for all).
 
     Returns
     -------
@@ -389,7 +387,7 @@ def simulate(
     x = ca.SX.sym("x", 4)
     D = ca.SX.sym("D", 4, max(nb, 1))
     x_ref, u_ref, tau_ref, target = _reference(reference, t)
-    threshold = _threshold(tol, x0, target)
+    threshold = _tolerance(tol)
     e = x - x_ref
     if controller is None:
         u = ca.SX(0.0)
@@ -466,19 +464,9 @@ def simulate(
     dh = Z[:, 5:].reshape(n, max(nb, 1), 4).transpose(0, 2, 1) if nb else np.zeros((n, 4, 0))
     err_final = X[-1] - target
     final_norm = float(np.linalg.norm(err_final))
-    converged = bool(success and final_norm <= threshold)
+    converged = bool(success and np.all(np.abs(err_final) <= threshold))
     if success:
-        how = f"||x(t_end) - target|| = {final_norm:.3g}"
-        if converged:
-            message = f"converged: {how} <= tol {threshold:.3g} at t_end = {ts[-1]:g} s"
-        else:
-            success = False
-            message = (
-                f"did not converge: integrated to t_end = {ts[-1]:g} s but ended at {how} "
-                f"> tol {threshold:.3g}"
-            )
-            if final_norm > 1e3 * max(1.0, float(np.linalg.norm(x0 - target))):
-                message += " (the loop diverged)"
+        success, message = converged, _verdict(err_final, threshold, ts[-1], x0, target)
     desc = "open loop (planned physical input)" if controller is None else controller.describe()
     return SimResult(
         success=success,
@@ -501,15 +489,40 @@ def simulate(
     )
 
 
-def _threshold(tol, x0: np.ndarray, target: np.ndarray) -> float:
-    """Absolute convergence threshold from ``tol = (tol_abs, tol_rel)`` or a number."""
-    pair = np.atleast_1d(np.asarray(tol, dtype=float)) if _is_real_seq(tol) else None
-    if pair is None or pair.size not in (1, 2) or not np.all(np.isfinite(pair)):
-        raise InputError(f"tol must be a number or (tol_abs, tol_rel), finite, got {tol!r}")
-    if np.any(pair < 0) or (pair[0] <= 0 and (pair.size == 1 or pair[1] <= 0)):
-        raise InputError(f"tol must be non-negative and not all zero, got {tol!r}")
-    rel = pair[1] if pair.size == 2 else 0.0
-    return float(max(pair[0], rel * np.linalg.norm(x0 - target)))
+def _tolerance(tol) -> np.ndarray:
+    """The absolute tolerance per state, shape (4,), from one number or four."""
+    arr = np.atleast_1d(np.asarray(tol, dtype=float)) if _is_real_seq(tol) else None
+    if arr is None or arr.size not in (1, 4) or not np.all(np.isfinite(arr)):
+        raise InputError(
+            f"tol must be a number or 4 numbers (one per state, in its units), got {tol!r}"
+        )
+    if np.any(arr <= 0):
+        raise InputError(f"tol must be positive, got {tol!r}")
+    out = np.broadcast_to(arr, (4,)).astype(float)
+    out.flags.writeable = False
+    return out
+
+
+#: State names in messages.
+_STATES = ("q_f", "q_f'", "q_b", "q_b'")
+
+
+def _verdict(err: np.ndarray, tol: np.ndarray, t_end: float, x0, target) -> str:
+    """The message of a run that reached t_end: converged, or which state missed by how much."""
+    ratio = np.abs(err) / tol
+    worst = int(np.argmax(ratio))
+    if ratio[worst] <= 1.0:
+        return (
+            f"converged: every state within its tolerance at t_end = {t_end:g} s (largest "
+            f"{_STATES[worst]}: |error| {abs(err[worst]):.3g} <= {tol[worst]:.3g})"
+        )
+    text = (
+        f"did not converge: at t_end = {t_end:g} s {_STATES[worst]} misses its target by "
+        f"{abs(err[worst]):.3g} > tol {tol[worst]:.3g}"
+    )
+    if np.linalg.norm(err) > 1e3 * max(1.0, float(np.linalg.norm(x0 - target))):
+        text += " (the loop diverged)"
+    return text
 
 
 def _is_real_seq(v) -> bool:

@@ -7,7 +7,7 @@ import pandas as pd
 from ..harness.records import RecordSet
 from .markdown import num, table, verdict, yes_no
 
-__all__ = ["render"]
+__all__ = ["render", "converged"]
 
 _G = ".3g"
 _FORMATS = {
@@ -28,10 +28,35 @@ _FORMATS = {
 
 
 def _tol(cfg) -> str:
+    tol = cfg["converged_tol"]
     return (
-        f"converged means ||x(t_end) - target|| <= max({num(cfg['converged_abs'], 'g')}, "
-        f"{num(cfg['converged_rel'], 'g')} x ||x(0) - target||)"
+        "converged means the run reached t_end and every state ended within its absolute "
+        f"tolerance of the target: |q_f - target| <= {num(tol[0], 'g')} m (or rad), "
+        f"|q_f'| <= {num(tol[1], 'g')} m/s (or rad/s), |q_b| <= {num(tol[2], 'g')} rad, "
+        f"|q_b'| <= {num(tol[3], 'g')} rad/s"
     )
+
+
+def converged(d: pd.DataFrame, cfg) -> pd.DataFrame:
+    """``d`` with ``converged`` recomputed from the final errors and the stated tolerance.
+
+    Parameters
+    ----------
+    d : pandas.DataFrame
+        A control record with ``error_0`` .. ``error_3``, ``t_final`` and ``t_end``.
+    cfg : Mapping
+        The study configuration (``converged_tol``, one absolute tolerance per state).
+
+    Returns
+    -------
+    pandas.DataFrame
+        A copy; ``converged`` never read from the record.
+    """
+    d = d.copy()
+    tol = cfg["converged_tol"]
+    within = pd.concat([d[f"error_{j}"].abs() <= tol[j] for j in range(len(tol))], axis=1)
+    d["converged"] = within.all(axis=1) & (d["t_final"] >= d["t_end"] * (1 - 1e-12))
+    return d
 
 
 def _names(d: pd.DataFrame, col: str) -> str:
@@ -156,8 +181,10 @@ def render(records: RecordSet) -> dict[str, str]:
         ``{"control.md": text}``.
     """
     cfg = records.config
-    figs, design = records["control_figs"], records["control_design"]
-    mism, track = records["control_mismatch"], records["control_tracking"]
+    figs, design, mism, track = (
+        converged(records[n], cfg)
+        for n in ("control_figs", "control_design", "control_mismatch", "control_tracking")
+    )
     q = ", ".join(num(v, "g") for v in cfg["default_Q"])
     md = [
         "# FAT adaptive control: Figs. 6 and 10, design choices, robustness, tracking",

@@ -12,6 +12,7 @@ import numpy as np
 import pandas as pd
 
 from ..harness.records import RecordSet
+from .control import converged
 from .markdown import num, pct, percent, verdict
 
 __all__ = ["render", "NEEDS"]
@@ -341,7 +342,7 @@ def _orientation(tab: RecordSet, rep: RecordSet) -> list[str]:
 
 
 def _control(ctl: RecordSet) -> list[str]:
-    figs, design = ctl["control_figs"], ctl["control_design"]
+    figs, design = (converged(ctl[n], ctl.config) for n in ("control_figs", "control_design"))
     paper = figs[figs["figure"].str.startswith("Fig.")]
     lines = []
     for r in paper.itertuples():

@@ -108,17 +108,26 @@ CONFIG = MappingProxyType(
         "tracking_settle_s": 5.0,
         "tracking_mass_factor": 1.3,
         "simulation": "CVODES rtol 1e-8 (fixed 1 ms RK4 for the discontinuous sgn law)",
-        "converged_abs": TOL[0],
-        "converged_rel": TOL[1],
+        "converged_tol": list(TOL),
     }
 )
 
 
-def _row(case: str, res: SimResult, ctrl) -> dict:
+def _ends(res: SimResult, t_end: float) -> dict:
+    """The primary facts a convergence verdict is computed from at render time."""
+    return {
+        "t_final": float(res.t[-1]),
+        "t_end": float(t_end),
+        **{f"error_{j}": float(e) for j, e in enumerate(res.final_error)},
+    }
+
+
+def _row(case: str, res: SimResult, ctrl, t_end: float) -> dict:
     return {
         "case": case,
         "success": res.success,
         "converged": res.converged,
+        **_ends(res, t_end),
         "final_norm": res.final_norm,
         "peak_state_max": float(np.max(res.peak_state)),
         "peak_input": res.peak_input,
@@ -143,7 +152,7 @@ def _figures(config):
         res = simulate(model, ctrl, c["x0"], c["t_end"])
         eigs = "; ".join(f"{e.real:.3f}{e.imag:+.3f}j" for e in ctrl.eigs)
         row = {"figure": label, "system": c["system"], "file": c["file"]}
-        rows.append({**row, **_row(label, res, ctrl), "eigs": eigs})
+        rows.append({**row, **_row(label, res, ctrl, c["t_end"]), "eigs": eigs})
         trajs.append(_trajectory(res, figure=label, system=c["system"]))
     return pd.DataFrame(rows), pd.concat(trajs, ignore_index=True)
 
@@ -168,7 +177,8 @@ def _design(config):
         for study, name, kw in variants:
             c = fat_controller(model, K, t_scale=t_end, **kw)
             res = simulate(model, c, x0, t_end)
-            rows.append({"study": study, "system": system, "variant": name, **_row(name, res, c)})
+            row = {"study": study, "system": system, "variant": name}
+            rows.append({**row, **_row(name, res, c, t_end)})
     return pd.DataFrame(rows)
 
 
@@ -201,7 +211,7 @@ def _mismatch(config):
                         "system": system,
                         "plant": pname,
                         "controller": "FAT" if adapt else "adaptation off",
-                        **_row(pname, res, c),
+                        **_row(pname, res, c, t_end),
                     }
                 )
     return pd.DataFrame(rows)
@@ -241,6 +251,7 @@ def _tracking(config):
                     "method": name,
                     "success": res.success,
                     "converged": res.converged,
+                    **_ends(res, t_end),
                     "final_error_at_T": float(np.linalg.norm(err_T)),
                     "fiber_error_at_T": float(err_T[0]),
                     "final_error_after_settling": res.final_norm,
