@@ -124,6 +124,14 @@ CONFIG = MappingProxyType(
                 "threshold_s": 10e-3,
                 "unit": "ms",
             },
+            {
+                "target": "MultipleShooting (plan_shooting) end to end, cart-pole and ballbot, "
+                "the tables' shifts",
+                "case": "plan_shooting",
+                "per_plan": False,
+                "threshold_s": 20e-3,
+                "unit": "ms",
+            },
         ],
         # Issue 12's bounds on other measured columns: the largest |column| of ``case``
         # must be at most ``threshold``.
@@ -131,6 +139,13 @@ CONFIG = MappingProxyType(
             {
                 "target": "plan_ocp's J relative to the continuous optimum (every system, shift)",
                 "case": "ocp",
+                "column": "dev",
+                "threshold": 1e-9,
+            },
+            {
+                "target": "plan_shooting's J relative to the continuous optimum (cart-pole, "
+                "ballbot, the tables' shifts)",
+                "case": "plan_shooting",
                 "column": "dev",
                 "threshold": 1e-9,
             },
