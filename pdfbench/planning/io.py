@@ -607,7 +607,7 @@ _PLAN_ARRAYS = {"edges": 1, "t": 1, "x": 2, "u": 1, "tau": 1}
 
 
 def load_plan(path: object, cls: type[Plan] | None = None) -> Plan:
-    """Read a plan written by :func:`save_plan` (or :meth:`Plan.save`).
+    """Read a plan written by :func:`save_plan` (or :meth:`~pdfbench.planning.Plan.save`).
 
     Parameters
     ----------

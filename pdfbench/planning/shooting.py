@@ -27,7 +27,7 @@ optimum is of the order of the squared best-approximation error; and since the i
 are exact, J of the restricted problem is an upper bound of the continuous optimum (up to
 rounding). With ``N = 8``, ``degree = 7`` J agrees with the default collocation plan to
 about 1e-12 relative on all six built-in systems and with the Richardson limit of
-:func:`~pdfbench.planning.ocp.converged_cost` to 3e-11 (that limit's own accuracy) at every
+:func:`~pdfbench.planning.converged_cost` to 3e-11 (that limit's own accuracy) at every
 table shift of the cart-pole and the ballbot. With an *active* bound the optimum has
 junctions where ``u`` is not smooth and the error is algebraic in ``N`` (cart-pole, 20 pi,
 ``qb_bound = 0.3``: 1 % above the optimum at ``N = 8``, 0.02 % at ``N = 32``): refine ``N``.
@@ -44,7 +44,7 @@ given and the Beta guess stays well inside the working limit, the first solve le
 ``q_b`` constraints out, and adds them only if the solution crosses the limit.
 
 Every NLP is built once per (model, N, degree, nodes, kind of bounds, IPOPT options) with
-CasADi SX and ``nlpsol("ipopt")`` and cached (:func:`pdfbench.cache.compiled`); T and the
+CasADi SX and ``nlpsol("ipopt")`` and cached (``pdfbench.cache.compiled``); T and the
 scales are its parameters and the shift enters through the bounds of the final state.
 The warm start is the Beta plan of the same problem (its cubic ``u`` is represented
 exactly for ``degree >= 3``).
@@ -422,7 +422,7 @@ def plan_shooting(
 
     See the module docstring for the discretisation and where the bounds are enforced.
     The plan is a *candidate*: ``success=True`` means IPOPT converged (and the bounds hold
-    between the nodes); :func:`pdfbench.solve` runs the independent check.
+    between the nodes); :func:`~pdfbench.planning.methods.solve` runs the independent check.
 
     Parameters
     ----------
