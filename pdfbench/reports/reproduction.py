@@ -15,10 +15,337 @@ from ..harness.records import RecordSet
 from .control import converged
 from .markdown import num, pct, percent, verdict
 
-__all__ = ["render", "NEEDS"]
+__all__ = ["render", "NEEDS", "residual_units"]
 
 #: The record sets this report is rendered from.
 NEEDS = ("tables", "ocp", "reproduction", "control")
+
+
+def residual_units(d: pd.DataFrame, printed: pd.DataFrame, system: str) -> pd.DataFrame:
+    """Our values beside the printed digits, rounding-aware.
+
+    Parameters
+    ----------
+    d : pandas.DataFrame
+        Rows with ``shift_pi``, ``column`` (``ocp``/``beta``) and ``J`` (ours).
+    printed : pandas.DataFrame
+        The ``reproduction_printed`` record (printed value and half a unit in its last
+        printed digit per row and column).
+    system : str
+        The printed table's system.
+
+    Returns
+    -------
+    pandas.DataFrame
+        ``d`` with ``printed``, ``half_unit``, ``units`` ((ours - printed) / half unit) and
+        ``matches`` (ours rounds to the printed digits: |units| <= 1).
+    """
+    p = printed[printed["system"] == system][["shift_pi", "column", "printed", "half_unit"]]
+    out = d.merge(p, on=["shift_pi", "column"], how="left")
+    out["units"] = (out["J"] - out["printed"]) / out["half_unit"]
+    out["matches"] = out["units"].abs() <= 1
+    return out
+
+
+def _long(d: pd.DataFrame) -> pd.DataFrame:
+    """A tables record (J_ocp, J_beta per row) as rows per column."""
+    return pd.concat(
+        [
+            pd.DataFrame({"shift_pi": d["shift_pi"], "column": c, "J": d[f"J_{c}"]})
+            for c in ("ocp", "beta")
+        ],
+        ignore_index=True,
+    )
+
+
+def _summary(r: pd.DataFrame, col: str) -> str:
+    c = r[r["column"] == col].sort_values("shift_pi")
+    u = c["units"]
+    rel = (c["J"] / c["printed"] - 1).abs()
+    sign = verdict(
+        bool((u > 0).all()),
+        "all above",
+        verdict(bool((u < 0).all()), "all below", "of both signs"),
+    )
+    return (
+        f"{int(c['matches'].sum())} of {len(c)} rows match to the printed digits; "
+        f"|residual| {num(u.abs().min(), '.3g')} to {num(u.abs().max(), '.3g')} rounding "
+        f"units, {sign} the printed value ({_units_at(c)}); the relative deviation "
+        + verdict(
+            bool(rel.is_monotonic_increasing),
+            "grows monotonically with the shift",
+            "is not monotonic in the shift",
+        )
+        + f" ({_e(rel.iloc[0], '.1e')} to {_e(rel.iloc[-1], '.1e')}; the rounding unit "
+        "changes with the printed decade, so the units are not monotonic even where the "
+        "relative deviation is)"
+    )
+
+
+def _units_at(c: pd.DataFrame) -> str:
+    return ", ".join(
+        f"{int(k)}pi {num(u, '+.3g')}" for k, u in zip(c["shift_pi"], c["units"], strict=True)
+    )
+
+
+def _digits(tab: RecordSet, rep: RecordSet) -> list[str]:
+    """Rows matching to the printed digits, residuals in rounding units, hypotheses."""
+    printed = rep["reproduction_printed"]
+    hyp = rep["reproduction_hypotheses"]
+    out = [
+        "## To the printed digits",
+        "",
+        "A printed value with k significant digits stands for an interval of half a unit in "
+        "its last digit either side (the digits are read from the literals in "
+        "`pdfbench/paper.py`, trailing zeros included). A row *matches* if our value rounds "
+        "to the printed digits; a residual is `(ours - printed) / (half a unit in the last "
+        "printed digit)`, so |residual| <= 1 is a match and 10 is ten times the rounding.",
+        "",
+    ]
+    shared = {}
+    for system in rep.config["hypotheses"]:
+        name = tab.config["records"][system]
+        d = tab[name]
+        variant = list(dict.fromkeys(d["variant"]))[-1]
+        r = residual_units(_long(d[d["variant"] == variant]), printed, system)
+        out.append(f"- {system} ({variant}), OCP column: {_summary(r, 'ocp')}.")
+        out.append(f"- {system} ({variant}), Beta column: {_summary(r, 'beta')}.")
+        w = r.pivot(index="shift_pi", columns="column", values="units")
+        rel = r.assign(rel=r["J"] / r["printed"] - 1).pivot(
+            index="shift_pi", columns="column", values="rel"
+        )
+        shared[system] = (w, rel)
+    out += [
+        "",
+        "**A shared pipeline?** If the paper's two columns came out of one integration (the "
+        "same simulator evaluating both planned motions), that pipeline's error would appear "
+        "identically in both columns. Row by row, OCP-column residual minus Beta-column "
+        "residual:",
+        "",
+    ]
+    rtol = rep.config["same_deviation_rtol"]
+    for system, (w, _rel) in shared.items():
+        diff = (w["ocp"] - w["beta"]).abs()
+        top = w.abs().max().max()
+        same = bool(diff.max() <= rtol * top)
+        out.append(
+            f"- {system}: |difference| {num(diff.min(), '.3g')} to {num(diff.max(), '.3g')} "
+            f"rounding units against residuals up to {num(top, '.3g')}: "
+            + verdict(
+                same,
+                f"the two columns err alike (within {pct(rtol, 'g')} % of the largest residual)",
+                "the two columns err differently",
+            )
+            + f"; {int((diff <= 1).sum())} of {len(diff)} rows agree within one rounding "
+            "unit."
+        )
+    out += [
+        "",
+        "Equal residuals in both columns say the discrepancy is in something both columns "
+        "share: the model (parameters or nonlinear terms) or the pipeline that evaluated "
+        "both. The data cannot tell these two apart; they do rule out a planner-specific "
+        "error (a solver tolerance, a Beta-planner approximation), which would differ "
+        "between the columns.",
+        "",
+        "Hypotheses tried for the remaining discrepancy, each computed with both planners at "
+        "every printed shift (rows matching to the printed digits out of all entries of both "
+        "columns; the largest |residual| in rounding units; the signed residual of the Beta "
+        "column at the largest shift):",
+        "",
+        "| table | hypothesis | rows matching | max abs residual [units] | Beta residual at "
+        "the largest shift [units] | max change from the first row of its table [units] |",
+        "|---|---|---|---|---|---|",
+    ]
+    best, changes = {}, {}
+    for system in rep.config["hypotheses"]:
+        h = hyp[hyp["table"] == system]
+        base = None
+        for name, d in h.groupby("hypothesis", sort=False):
+            r = residual_units(d, printed, system).sort_values(["shift_pi", "column"])
+            base = r["units"].to_numpy() if base is None else base
+            change = np.nanmax(np.abs(r["units"].to_numpy() - base))
+            top = r[(r["column"] == "beta") & (r["shift_pi"] == r["shift_pi"].max())]
+            mx = r["units"].abs().max()
+            best.setdefault(system, []).append((mx, name))
+            changes[(system, name)] = (change, mx)
+            out.append(
+                f"| {system} | {name} | {int(r['matches'].sum())} of {len(r)} | "
+                + (num(mx, ".3g") if r["units"].notna().all() else "planner failed")
+                + f" | {num(top['units'].iloc[0], '+.3g')} | {num(change, '.3g')} |"
+            )
+    out.append("")
+    for system, lst in best.items():
+        lst = [x for x in lst if x[0] == x[0]]
+        mx, name = min(lst)
+        out.append(
+            f"For {system} the closest hypothesis is **{name}** (max |residual| "
+            f"{num(mx, '.3g')} rounding units): "
+            + verdict(
+                mx <= 1,
+                "it reproduces every printed digit.",
+                "none reproduces the printed digits; the residual stays unexplained.",
+            )
+        )
+    out += [
+        *_integration(rep, changes),
+        "",
+        "An integration error in the paper's own pipeline would have to be of the "
+        "residual's size and sign, grow with the shift and be equal in both columns; the "
+        "shared-pipeline comparison above is consistent with that, and equally with a small "
+        "model difference common to both columns: the printed tables cannot separate the two.",
+        "",
+    ]
+    return out
+
+
+def _integration(rep: RecordSet, changes) -> list[str]:
+    """How far a cruder integration of our own moves the numbers, against the residual."""
+    out = []
+    for system, specs in rep.config["hypotheses"].items():
+        base = changes[(system, specs[0]["name"])][1]
+        for spec in specs:
+            if "nodes" not in spec and "N" not in spec:
+                continue
+            change = changes[(system, spec["name"])][0]
+            out.append(
+                f"- Integration error, {system}: {spec['name']} moves our numbers by at most "
+                f"{num(change, '.2g')} rounding units against a residual of up to "
+                f"{num(base, '.3g')}: "
+                + verdict(
+                    change < base * rep.config["same_deviation_rtol"],
+                    "our quadrature and collocation error cannot cause the discrepancy.",
+                    "our integration error is of the residual's order.",
+                )
+            )
+    return out
+
+
+def _bodies(rep: RecordSet) -> list[str]:
+    """Which hoop body (kc, m) the printed Table II was computed with."""
+    printed = rep["reproduction_printed"]
+    b = rep["reproduction_bodies"]
+    rows, scores = [], []
+    for body, d in b.groupby("body", sort=False):
+        r = residual_units(d, printed, "ballbot")
+        rel = (r["J"] / r["printed"] - 1).abs().max()
+        mx = r["units"].abs().max()
+        kc, m = d["kc"].iloc[0], d["m"].iloc[0]
+        scores.append((mx, body, kc * m))
+        rows.append(
+            f"| {body} | {num(kc, '.5f')} | {num(m, '.5f')} | {num(kc * m, '.5f')} | "
+            f"{int(r['matches'].sum())} of {len(r)} | {num(rel, '.2e')} | {num(mx, '.3g')} |"
+        )
+    scores.sort()
+    (m1, b1, p1), (m2, b2, p2) = scores[0], scores[1]
+    tie = abs(m1 - m2) <= 1
+    kcs = {body: d["kc"].iloc[0] for body, d in b.groupby("body", sort=False)}
+    tie_bodies = kcs[b1] != kcs[b2]
+    return [
+        "## Table II: which hoop body?",
+        "",
+        "`J_c = (kc m + m_p) R^2` in this model, so `kc = 1 + I_hoop / (m R^2)` about the "
+        "contact point. Each candidate, with both planners at every printed shift:",
+        "",
+        "| body | kc | m [kg] | kc m [kg] | rows matching printed digits | max abs relative "
+        "deviation | max abs residual [rounding units] |",
+        "|---|---|---|---|---|---|---|",
+        *rows,
+        "",
+        f"The closest is **{b1}** (max |residual| {num(m1, '.3g')} units); next {b2} "
+        f"({num(m2, '.3g')}). "
+        + verdict(
+            tie,
+            f"They are within one rounding unit of each other (kc m = {num(p1, '.5f')} and "
+            f"{num(p2, '.5f')} kg)"
+            + verdict(
+                tie_bodies,
+                ": different bodies with the same product kc m, which is all the tables "
+                "identify, so the printed digits cannot distinguish a body from a mass. "
+                "Choosing between them rests on physics, not on the data; we keep the "
+                "thin spherical shell with m as printed (kc = 5/3), which needs a "
+                "one-character typo (4/3 for 5/3) rather than a wrong mass.",
+                ".",
+            ),
+            f"The data distinguish them by more than one rounding unit (kc m = "
+            f"{num(p1, '.5f')} against {num(p2, '.5f')} kg).",
+        )
+        + f" Every body with kc m away from {num(p1, '.4f')} kg is off by orders of "
+        "magnitude more. The best: "
+        + verdict(
+            m1 <= 1,
+            "it matches every printed digit.",
+            f"still misses rows by up to {num(m1, '.3g')} rounding units.",
+        ),
+        "",
+    ]
+
+
+def _fat(ctl: RecordSet) -> list[str]:
+    """The paper's FAT claims against the control records."""
+    mism = _conv(ctl["control_mismatch"], ctl.config)
+    design = _conv(ctl["control_design"], ctl.config)
+    out = [
+        "## The paper's FAT claims",
+        "",
+        'The paper claims the FAT controller is model-free, "can reject the effect of the '
+        'system uncertainties or external disturbances", and that x converges to 0 (Sections '
+        "3 and 5). Computed from `results/records/control_*.csv`:",
+        "",
+    ]
+    for system, d in mism.groupby("system", sort=False):
+        on = d[d["controller"] == "FAT"].set_index("plant")
+        off = d[d["controller"] == "adaptation off"].set_index("plant")
+        cases = [p for p in on.index if p in off.index]
+        worse = [p for p in cases if on.loc[p, "final_norm"] >= off.loc[p, "final_norm"]]
+        nconv = int(on.loc[cases, "converged"].astype(bool).sum())
+        out.append(
+            f"- {system}: adaptation ends no closer to the target than adaptation off in "
+            f"{len(worse)} of {len(cases)} plants (nominal and mismatched: "
+            f"{', '.join(worse) or 'none'}); FAT converges in {nconv} "
+            f"of {len(cases)}. The rejection claim "
+            + verdict(not worse and nconv == len(cases), "holds here.", "**does not hold** here.")
+        )
+    basis = design[(design["study"] == "basis") & design["variant"].str.startswith("poly ")]
+    for system, d in basis.groupby("system", sort=False):
+        n = d["variant"].str.extract(r"N=(\d+)")[0].astype(int)
+        hi = d[n >= 1]
+        bad = hi[~hi["converged"].astype(bool)]
+        out.append(
+            f"- {system}: the paper's basis psi_i = t^i with N >= 1 converges in "
+            f"{len(hi) - len(bad)} of {len(hi)} cases"
+            + verdict(
+                bad.empty,
+                ".",
+                f" (final errors {', '.join(num(v, '.3g') for v in bad['final_norm'])}).",
+            )
+        )
+    out.append("")
+    return out
+
+
+def _conv(d: pd.DataFrame, cfg) -> pd.DataFrame:
+    """Convergence from the final errors where the records carry them."""
+    if "converged_tol" in cfg and "error_0" in d.columns:
+        return converged(d, cfg)
+    return d
+
+
+def _complexity(tab: RecordSet) -> list[str]:
+    sp = pd.concat([tab[tab.config["records"][s]]["speedup"] for s in tab.config["systems"]])
+    return [
+        "## The complexity claim: out of scope",
+        "",
+        "The paper states the optimal control formulation has time complexity O(4(m+n)), "
+        "because it solves 4(m+n) first-order ODEs, and the Beta method O(2m+n). We do not "
+        "assess this as a complexity claim: for a given system m and n are fixed, both counts "
+        "are constants and O(4(m+n)) = O(m+n) = O(2m+n) asymptotically, so no asymptotic "
+        "separation is stated; the cost of either method is governed by the grid size, the "
+        "quadrature nodes and the iterations, which the count does not contain. What can be "
+        "measured is runtime: in the tables' runs the OCP/Beta time ratio is "
+        f"{num(sp.min(), '.3g')} to {num(sp.max(), '.3g')} (median {num(sp.median(), '.3g')}), "
+        "see `results/performance.md`.",
+        "",
+    ]
 
 
 def _e(v, spec=".2e") -> str:
@@ -73,7 +400,18 @@ def _table1(tab: RecordSet, rep: RecordSet) -> list[str]:
     grows = bool(d["dev_beta"].abs().is_monotonic_increasing)
     rtol = rep.config["same_deviation_rtol"]
     same = bool(np.allclose(d["dev_beta"], d["dev_ocp"], rtol=rtol, atol=rtol * tol))
-    head = verdict(ok, "reproduced as printed", "**not** reproduced as printed")
+    r1 = residual_units(_long(d), rep["reproduction_printed"], "cartpole")
+    digits = bool(r1["matches"].all())
+    head = verdict(
+        ok,
+        "reproduced as printed"
+        + verdict(
+            digits,
+            " to the printed digits",
+            f" within {num(tol, 'g')}, but **not** to the printed digits",
+        ),
+        "**not** reproduced as printed",
+    )
     return [
         f"## Table I (cart-pole): {head}",
         "",
@@ -93,8 +431,9 @@ def _table1(tab: RecordSet, rep: RecordSet) -> list[str]:
         + verdict(
             same,
             "**the same in both columns**. Two different solvers would not err identically, "
-            "so the paper's model probably differs slightly from ours in its nonlinear "
-            "terms, not in its linear gain",
+            "so the difference lies in something both columns share: the model's nonlinear "
+            "terms (not its linear gain), or the pipeline that evaluated both columns (see "
+            '"To the printed digits")',
             "different in the two columns, so it is not one model difference",
         )
         + f". Fitting the half-length `l` to the printed Beta rows ({lf.size} rows from "
@@ -176,6 +515,7 @@ def _table2(tab: RecordSet, rep: RecordSet) -> list[str]:
         + "; the largest deviations are at "
         + ", ".join(f"{int(r.shift_pi)}pi ({num(r.dev, '.1e')})" for r in worst.itertuples())
         + ".",
+        _digits_sentence(tab, rep, fixed),
         "4. Physical reading: `J_c` is the hoop's inertia about the contact point, "
         "`m R^2 + I_hoop + m_p R^2`. The printed `kc = 4/3` means `I_hoop = m R^2 / 3`, "
         "which is no standard body (thin ring: kc = 2; disk: 3/2; solid sphere: 7/5). "
@@ -191,6 +531,33 @@ def _table2(tab: RecordSet, rep: RecordSet) -> list[str]:
         "`pdfbench.models.ballbot(kc=5/3)` selects the corrected one.",
         "",
     ]
+
+
+def _digits_sentence(tab: RecordSet, rep: RecordSet, fixed: pd.DataFrame) -> str:
+    """Table II with the corrected kc to the printed digits, against Table I's sign."""
+    printed = rep["reproduction_printed"]
+    r2 = residual_units(_long(fixed), printed, "ballbot")
+    r1 = residual_units(_long(tab[tab.config["records"]["cartpole"]]), printed, "cartpole")
+    miss = r2[~r2["matches"]]
+    opposite = bool(np.sign(r2["units"]).sum() * np.sign(r1["units"]).sum() < 0)
+    return (
+        f"   To the printed digits, though, {int(r2['matches'].sum())} of {len(r2)} entries "
+        f"match; the others are {num(miss['units'].abs().min(), '.3g')} to "
+        f"{num(miss['units'].abs().max(), '.3g')} times the rounding beyond it, "
+        + verdict(
+            bool((r2["units"] < 0).all()),
+            "all below the printed value",
+            verdict(bool((r2["units"] > 0).all()), "all above the printed value", "of both signs"),
+        )
+        + ", and "
+        + verdict(
+            opposite,
+            "of the opposite sign to Table I's residual",
+            "of the same sign as Table I's residual",
+        )
+        + ' (see "To the printed digits" below): kc = 5/3 explains the as-printed '
+        "model's offset, not the last digits."
+    )
 
 
 def _claims(tab: RecordSet, rep: RecordSet) -> list[str]:
@@ -342,7 +709,7 @@ def _orientation(tab: RecordSet, rep: RecordSet) -> list[str]:
 
 
 def _control(ctl: RecordSet) -> list[str]:
-    figs, design = (converged(ctl[n], ctl.config) for n in ("control_figs", "control_design"))
+    figs, design = (_conv(ctl[n], ctl.config) for n in ("control_figs", "control_design"))
     paper = figs[figs["figure"].str.startswith("Fig.")]
     lines = []
     for r in paper.itertuples():
@@ -405,6 +772,10 @@ def render(records: Mapping[str, RecordSet]) -> dict[str, str]:
         *_table2(tab, rep),
         *_claims(tab, rep),
         *_orientation(tab, rep),
+        *_digits(tab, rep),
+        *_bodies(rep),
         *_control(ctl),
+        *_fat(ctl),
+        *_complexity(tab),
     ]
     return {"REPRODUCTION.md": "\n".join(md)}
