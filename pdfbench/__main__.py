@@ -1,3 +1,5 @@
+"""``python -m pdfbench``: the ``pdfbench`` command (see :mod:`pdfbench.cli`)."""
+
 import sys
 
 from .cli import main

@@ -10,7 +10,7 @@ numbers as null; solver logs (``--verbose``) go to stderr.
 from __future__ import annotations
 
 import argparse
-import ctypes
+import copy
 import io
 import json
 import math
@@ -22,20 +22,96 @@ from collections.abc import Iterator, Sequence
 from contextlib import contextmanager, redirect_stderr, redirect_stdout
 from pathlib import Path
 
-import numpy as np
-
-from . import __version__
-from .models import make
-from .parsing import parse_int, parse_params, parse_shift, parse_shifts, parse_vector
-from .planning import PLANNERS, TRANSFER_COSTS, plan_beta, plan_transfer, run_planner
-from .plugins import SYSTEMS
-from .validation import InputError, integer, lookup, output_folder
+# Only the standard library here: building the parser (``--help``, ``--version``) must not
+# import numpy, CasADi, the models, the planners, pandas or matplotlib. Each command
+# imports what it needs when it runs (the input checks below on their first call).
 
 __all__ = ["main", "UsageError", "solver_output"]
 
 
-class UsageError(InputError):
-    """Bad command-line input: reported as one line, exit status 2."""
+class UsageError(ValueError):
+    """Bad command-line input: reported as one line, exit status 2.
+
+    A ``ValueError`` like :class:`~pdfbench.validation.InputError` (not a subclass of it:
+    that module imports numpy, which ``--help`` must not pay for); :func:`main` reports
+    both alike.
+    """
+
+
+def _input_errors() -> tuple[type[Exception], ...]:
+    """The exceptions that are the user's input (for ``except``; imports numpy)."""
+    from .validation import InputError
+
+    return (InputError, UsageError)
+
+
+# The input checks, imported on first call (pdfbench.validation and pdfbench.parsing
+# import numpy).
+def lookup(registry, name, what):
+    from .validation import lookup
+
+    return lookup(registry, name, what)
+
+
+def integer(*args, **kwargs):
+    from .validation import integer
+
+    return integer(*args, **kwargs)
+
+
+def output_folder(*args, **kwargs):
+    from .validation import output_folder
+
+    return output_folder(*args, **kwargs)
+
+
+# The planners, likewise (module-level names, so that a test can replace them).
+def run_planner(*args, **kwargs):
+    from .planning import run_planner
+
+    return run_planner(*args, **kwargs)
+
+
+def plan_beta(*args, **kwargs):
+    from .planning import plan_beta
+
+    return plan_beta(*args, **kwargs)
+
+
+def plan_transfer(*args, **kwargs):
+    from .planning import plan_transfer
+
+    return plan_transfer(*args, **kwargs)
+
+
+def parse_params(*args, **kwargs):
+    from .parsing import parse_params
+
+    return parse_params(*args, **kwargs)
+
+
+def parse_shifts(*args, **kwargs):
+    from .parsing import parse_shifts
+
+    return parse_shifts(*args, **kwargs)
+
+
+def parse_shift(*args, **kwargs):
+    from .parsing import parse_shift
+
+    return parse_shift(*args, **kwargs)
+
+
+def parse_int(*args, **kwargs):
+    from .parsing import parse_int
+
+    return parse_int(*args, **kwargs)
+
+
+def parse_vector(*args, **kwargs):
+    from .parsing import parse_vector
+
+    return parse_vector(*args, **kwargs)
 
 
 #: Option values that start with "-" but are numbers, not options: -3, -.5pi, -pi,
@@ -59,7 +135,7 @@ class _Parser(argparse.ArgumentParser):
 def _shift_arg(text: str) -> float:
     try:
         return parse_shift(text)
-    except InputError as e:
+    except _input_errors() as e:
         raise argparse.ArgumentTypeError(str(e)) from None
 
 
@@ -73,14 +149,14 @@ def _positive(text: str) -> float:
 def _int_arg(text: str) -> int:
     try:
         return parse_int(text)
-    except InputError as e:
+    except _input_errors() as e:
         raise argparse.ArgumentTypeError(str(e)) from None
 
 
 def _vector(text: str, n: int = 4) -> tuple[float, ...]:
     try:
         return parse_vector(text, n)
-    except InputError as e:
+    except _input_errors() as e:
         raise argparse.ArgumentTypeError(str(e)) from None
 
 
@@ -105,20 +181,159 @@ def _bound(text: str, what: str) -> tuple[float, float]:
 def _bound_arg(text: str) -> tuple[float, float]:
     try:
         return _bound(text, "--input-bound")
-    except InputError as e:
+    except _input_errors() as e:
         raise argparse.ArgumentTypeError(str(e)) from None
 
 
 def _version() -> str:
+    # The installed metadata, not ``pdfbench.__version__``: reading it imports nothing heavy.
+    from importlib.metadata import PackageNotFoundError, version
 
-    return f"pdfbench {__version__}"
+    try:
+        return f"pdfbench {version('pdfbench')}"
+    except PackageNotFoundError:  # a source tree that is not installed
+        return "pdfbench 0+unknown"
+
+
+class _VersionAction(argparse.Action):
+    """``--version``, reading the version only when asked (importlib.metadata costs
+    ~0.05 s that ``--help`` need not pay)."""
+
+    def __init__(self, option_strings, dest=argparse.SUPPRESS, **kwargs):
+        kwargs.setdefault("help", "print the version and exit")
+        super().__init__(option_strings, dest, nargs=0, default=argparse.SUPPRESS, **kwargs)
+
+    def __call__(self, parser, namespace, values, option_string=None):
+        print(_version())
+        parser.exit()
+
+
+#: The built-in systems, named here so that building the parser imports no model (a test
+#: checks them against ``pdfbench.models.SYSTEMS``); plugins are accepted too.
+SYSTEM_NAMES = (
+    "cartpole",
+    "ballbot",
+    "hoop_pendulum",
+    "segway",
+    "inverted_cartpole",
+    "upright_ballbot",
+)
+
+#: The built-in planners (a test checks them against ``pdfbench.planning.PLANNERS``).
+PLANNER_NAMES = ("beta", "ocp", "transfer")
+
+#: The studies ``reproduce --only`` takes, named here so that building the parser imports
+#: no study (a test checks it against ``pdfbench.studies.STUDIES``).
+STUDY_NAMES = (
+    "tables",
+    "ocp",
+    "known_answers",
+    "remedies",
+    "control",
+    "planning",
+    "reproduction",
+    "space_gap",
+    "space_tracking",
+)
+
+#: The shipped study files ``study NAME`` finds (a test checks them against
+#: ``pdfbench.studies.space.FILES``).
+STUDY_FILES = ("space_gap", "space_tracking")
+
+
+def _systems():
+    from .plugins import SYSTEMS
+
+    return SYSTEMS
+
+
+def _planners():
+    from .plugins import PLANNERS
+
+    return PLANNERS
+
+
+class _Registry:
+    """argparse ``choices`` read from a registry only when a value is checked.
+
+    Building the parser and printing its help load no registry (that would import the
+    models and CasADi); ``FILE.py:NAME`` / ``module:NAME`` specs pass, to be loaded by the
+    command.
+    """
+
+    def __init__(self, load, files: bool = True):
+        self._load, self._files = load, files
+
+    def __contains__(self, name: object) -> bool:
+        if self._files and isinstance(name, str) and ":" in name:
+            return True
+        return name in self._load()
+
+    def __iter__(self):
+        return iter(self._load())
+
+
+class _Formatter(argparse.HelpFormatter):
+    """Help that shows every default, and names registered choices without loading them."""
+
+    def __init__(self, prog, **kwargs):
+        kwargs.setdefault("max_help_position", 30)
+        super().__init__(prog, **kwargs)
+
+    def _get_help_string(self, action):
+        text = action.help or ""
+        default = action.default
+        if (
+            "default" in text
+            or default is None
+            or default is False
+            or default is argparse.SUPPRESS
+            or not action.option_strings
+        ):
+            return text
+        if isinstance(default, (tuple, list)):
+            shown = ",".join(f"{v:g}" if isinstance(v, float) else str(v) for v in default)
+        elif isinstance(default, float):
+            shown = f"{default:g}"
+        else:
+            shown = str(default)
+        return f"{text} (default {shown.replace('%', '%%')})"
+
+    def _expand_help(self, action):
+        if isinstance(action.choices, _Registry):
+            action = copy.copy(action)
+            action.choices = None
+        return super()._expand_help(action)
+
+
+def _system_option(sp, **extra) -> None:
+    help_text = extra.pop(
+        "help",
+        "a system: " + ", ".join(SYSTEM_NAMES) + ", a registered plugin, or FILE.py:FACTORY "
+        "(module:FACTORY) for your own (a PDFModel or a factory called with the --param "
+        "overrides)",
+    )
+    sp.add_argument(
+        "--system", choices=_Registry(_systems), metavar="SYSTEM", help=help_text, **extra
+    )
+
+
+_PLANNER_HELP = (
+    ", ".join(PLANNER_NAMES) + ", a registered plugin, or FILE.py:FUNC (module:FUNC), "
+    "registered under FUNC's name"
+)
 
 
 def _build_parser() -> argparse.ArgumentParser:
 
-    p = _Parser(prog="pdfbench", description=__doc__.splitlines()[0])
-    p.add_argument("--version", action="version", version=_version())
+    p = _Parser(prog="pdfbench", description=__doc__.splitlines()[0], formatter_class=_Formatter)
+    p.add_argument("--version", action=_VersionAction)
     sub = p.add_subparsers(dest="command", required=True, parser_class=_Parser)
+
+    def command(name: str, help_text: str):
+        return sub.add_parser(
+            name, help=help_text, description=help_text, formatter_class=_Formatter
+        )
 
     def executor_options(sp, workers_help: str):
         sp.add_argument("--workers", type=_int_arg, default=1, help=workers_help)
@@ -126,30 +341,44 @@ def _build_parser() -> argparse.ArgumentParser:
             "--scheduler",
             default=None,
             metavar="ADDRESS|FILE",
-            help="run on a Dask cluster: tcp://HOST:PORT or a scheduler file (pdfbench[dask])",
+            help="run on a Dask cluster: tcp://HOST:PORT or a scheduler file (pdfbench[dask]; "
+            "default local processes)",
+        )
+
+    def progress_option(sp):
+        sp.add_argument(
+            "--no-progress",
+            action="store_true",
+            help="hide the progress display (a bar on a terminal, plain lines in a log)",
         )
 
     def common(sp, verbose: bool = True):
-        sp.add_argument("--system", required=True, **_registered(SYSTEMS, "system"))
-        sp.add_argument("--T", type=_positive, default=10.0, help="duration [s] (default 10)")
+        _system_option(sp, required=True)
+        sp.add_argument("--T", type=_positive, default=10.0, help="duration [s]")
         sp.add_argument(
             "--param",
             action="append",
             metavar="NAME=VALUE",
-            help="model parameter override, repeatable",
+            help="model parameter override, repeatable (default the model's values)",
         )
         sp.add_argument(
             "--qb-bound",
             type=_positive,
             default=None,
-            help="bound on |q_b| [rad] for both planners",
+            help="bound on |q_b| [rad] for both planners (default unbounded)",
         )
         if verbose:  # a sweep's IPOPT logs would bury its table: plan only
             sp.add_argument("--verbose", action="store_true", help="show IPOPT's log on stderr")
 
-    sp = sub.add_parser("plan", help="plan one rest-to-rest motion")
+    sp = command("plan", "plan one rest-to-rest motion")
     common(sp)
-    sp.add_argument("--planner", default="beta", **_registered(PLANNERS, "planner", "beta"))
+    sp.add_argument(
+        "--planner",
+        default="beta",
+        choices=_Registry(_planners),
+        metavar="PLANNER",
+        help=_PLANNER_HELP,
+    )
     sp.add_argument(
         "--shift",
         type=_shift_arg,
@@ -161,8 +390,15 @@ def _build_parser() -> argparse.ArgumentParser:
         "--points", type=_int_arg, default=201, help="samples in the JSON (201..100001)"
     )
     tr = sp.add_argument_group("--planner transfer (any states, full dynamics, limits)")
-    tr.add_argument("--x0", type=_vector, default=None, help="initial state q_f,dq_f,q_b,dq_b")
-    tr.add_argument("--xf", type=_vector, default=None, help="final state q_f,dq_f,q_b,dq_b")
+    tr.add_argument(
+        "--x0", type=_vector, default=None, help="initial state q_f,dq_f,q_b,dq_b (default 0)"
+    )
+    tr.add_argument(
+        "--xf",
+        type=_vector,
+        default=None,
+        help="final state q_f,dq_f,q_b,dq_b (default SHIFT,0,0,0)",
+    )
     tr.add_argument(
         "--cost",
         choices=("effort", "input"),
@@ -170,26 +406,36 @@ def _build_parser() -> argparse.ArgumentParser:
         help="effort: 1/2 int (q_b'')^2 dt (default); input: 1/2 int tau^2 dt",
     )
     tr.add_argument(
-        "--input-bound", type=_bound_arg, default=None, metavar="LO:HI", help="bounds on tau"
+        "--input-bound",
+        type=_bound_arg,
+        default=None,
+        metavar="LO:HI",
+        help="bounds on tau (default unbounded)",
     )
     tr.add_argument(
         "--position-bound",
         action="append",
         default=None,
         metavar="NAME=LO:HI",
-        help="bounds on a coordinate by the model's name (s=-2:2), repeatable",
+        help="bounds on a coordinate by the model's name (s=-2:2), repeatable (default none)",
     )
-    tr.add_argument("--N", type=_int_arg, default=None, help="collocation intervals (100)")
+    tr.add_argument("--N", type=_int_arg, default=None, help="collocation intervals (default 100)")
     sp.add_argument("--json", action="store_true", help="print one JSON object")
 
-    sp = sub.add_parser("sweep", help="solve a range of shifts with several planners")
+    sp = command("sweep", "solve a range of shifts with several planners")
     common(sp, verbose=False)
     sp.add_argument("--shifts", required=True, metavar="START:STOP:COUNT", help="e.g. 0:20pi:41")
-    sp.add_argument("--planners", default="beta,ocp", help="comma-separated (default beta,ocp)")
+    sp.add_argument(
+        "--planners",
+        default="beta,ocp",
+        metavar="PLANNER[,PLANNER...]",
+        help="comma-separated, any order: " + _PLANNER_HELP,
+    )
     sp.add_argument(
         "--out",
         default=None,
-        help="directory of the store (pdfbench-store.sqlite) and of sweep_<system>.csv",
+        help="directory of the store (pdfbench-store.sqlite) and of sweep_<system>.csv "
+        "(default none: nothing written)",
     )
     sp.add_argument(
         "--resume", action="store_true", help="compute only the cases missing from the store"
@@ -201,43 +447,45 @@ def _build_parser() -> argparse.ArgumentParser:
         default=None,
         help="timed repetitions per solve (default: beta 21, ocp 3)",
     )
-    sp.add_argument("--no-progress", action="store_true", help="hide the progress display")
+    progress_option(sp)
     sp.add_argument("--json", action="store_true", help="print one JSON object")
 
-    sp = sub.add_parser(
-        "tables", help="recompute the paper's Tables I and II (and the other systems' tables)"
+    sp = command("tables", "recompute the paper's Tables I and II (and the other systems' tables)")
+    sp.add_argument("--out", default="results", help="results folder")
+    _system_option(
+        sp,
+        action="append",
+        help="only this system's table, repeatable (default the built-in ones: "
+        + ", ".join(SYSTEM_NAMES)
+        + "); a registered plugin or FILE.py:FACTORY too",
     )
-    sp.add_argument("--out", default="results", help="results folder (default results)")
-    opts = _registered(SYSTEMS, "system")
-    opts["help"] = (
-        "only this system's table (repeatable; default the built-in ones): " + (opts["help"])
-    )
-    sp.add_argument("--system", action="append", **opts)
     sp.add_argument(
         "--planners",
         default="beta,ocp",
-        metavar="beta,ocp[,NAME...]",
-        help="the two planners, then any registered planner to tabulate beside them",
+        metavar="PLANNER[,PLANNER...]",
+        help="comma-separated, any order; must include beta and ocp (the two the table "
+        "compares), any other planner is tabulated beside them: " + _PLANNER_HELP,
     )
-    sp.add_argument("--no-progress", action="store_true", help="hide the progress display")
+    sp.add_argument(
+        "--verbose",
+        action="store_true",
+        help="print the full Markdown tables (default one summary line per table)",
+    )
+    progress_option(sp)
     sp.add_argument("--json", action="store_true", help="print one JSON object")
 
-    sp = sub.add_parser(
-        "figures", help="recompute the planning sweeps and surfaces, then draw every figure"
-    )
+    sp = command("figures", "recompute the planning sweeps and surfaces, then draw every figure")
     sp.add_argument("--out", default="results", help="results folder (figures in OUT/figures)")
-    sp.add_argument("--no-progress", action="store_true", help="hide the progress display")
+    progress_option(sp)
     sp.add_argument("--json", action="store_true", help="print one JSON object")
 
-    sp = sub.add_parser(
-        "reproduce", help="run every study, record it and render everything under results/"
-    )
-    sp.add_argument("--out", default="results", help="results folder (default results)")
+    sp = command("reproduce", "run every study, record it and render everything under results/")
+    sp.add_argument("--out", default="results", help="results folder")
     sp.add_argument(
         "--only",
         default=None,
         metavar="STUDY[,STUDY...]",
-        help="only these studies (" + ", ".join(STUDY_NAMES) + ")",
+        help="only these studies (default all: " + ", ".join(STUDY_NAMES) + ")",
     )
     sp.add_argument(
         "--stale",
@@ -245,30 +493,37 @@ def _build_parser() -> argparse.ArgumentParser:
         help="only the studies whose code or configuration changed since their records "
         "were computed (docstrings, comments and formatting do not count)",
     )
-    sp.add_argument("--no-progress", action="store_true", help="hide the progress display")
+    progress_option(sp)
     sp.add_argument("--json", action="store_true", help="print one JSON object")
 
-    sp = sub.add_parser(
-        "study", help="run a study over the parameter space from a TOML file (grid or sample)"
+    sp = command("study", "run a study over the parameter space from a TOML file (grid or sample)")
+    sp.add_argument(
+        "file",
+        nargs="?",
+        default=None,
+        metavar="NAME|FILE.toml",
+        help="a shipped study by name (" + ", ".join(STUDY_FILES) + "; see --list) or "
+        "a TOML file (see pdfbench/studies/files/ for examples)",
     )
-    sp.add_argument("file", metavar="FILE.toml", help="the study (see studies/ for examples)")
+    sp.add_argument(
+        "--list", action="store_true", help="list the shipped studies and their files, then exit"
+    )
     sp.add_argument(
         "--out",
-        required=True,
-        help="folder of the store, records/, manifest.json, the report and figures/",
+        default=None,
+        help="folder of the store, records/, manifest.json, the report and figures/ "
+        "(required to run)",
     )
-    executor_options(sp, "local processes (default 1)")
+    executor_options(sp, "local processes")
     sp.add_argument(
         "--resume", action="store_true", help="compute only the cases missing from the store"
     )
     sp.add_argument("--no-figures", action="store_true", help="Markdown report only")
-    sp.add_argument("--no-progress", action="store_true", help="hide the progress display")
+    progress_option(sp)
     sp.add_argument("--json", action="store_true", help="print one JSON object")
 
-    sp = sub.add_parser(
-        "report", help="re-render every report and figure from the records, solving nothing"
-    )
-    sp.add_argument("--out", default="results", help="results folder (default results)")
+    sp = command("report", "re-render every report and figure from the records, solving nothing")
+    sp.add_argument("--out", default="results", help="results folder")
     sp.add_argument(
         "--check",
         action="store_true",
@@ -277,31 +532,57 @@ def _build_parser() -> argparse.ArgumentParser:
     sp.add_argument("--no-figures", action="store_true", help="Markdown reports only")
     sp.add_argument("--json", action="store_true", help="print one JSON object")
 
-    sp = sub.add_parser("control", help="simulate the FAT adaptive controller in closed loop")
-    sp.add_argument("--system", required=True, **_registered(SYSTEMS, "system"))
-    sp.add_argument("--param", action="append", metavar="NAME=VALUE", help="model parameter")
+    sp = command("control", "simulate the FAT adaptive controller in closed loop")
+    _system_option(sp, required=True)
+    sp.add_argument(
+        "--param",
+        action="append",
+        metavar="NAME=VALUE",
+        help="model parameter, repeatable (default the model's values)",
+    )
     sp.add_argument(
         "--plant-param",
         action="append",
         metavar="NAME=VALUE",
-        help="parameter of the true plant where it differs from the model",
+        help="parameter of the true plant where it differs from the model (default none)",
     )
-    sp.add_argument("--x0", type=_vector, default=None, help="initial state, 4 comma-separated")
-    sp.add_argument("--t-end", type=_positive, default=None, help="final time [s]")
-    sp.add_argument("--K", type=_vector, default=None, help="diagonal of K, 4 numbers")
+    sp.add_argument(
+        "--x0",
+        type=_vector,
+        default=None,
+        help="initial state, 4 comma-separated (default the system's example; 0 with "
+        "--track-shift)",
+    )
+    sp.add_argument(
+        "--t-end",
+        type=_positive,
+        default=None,
+        help="final time [s] (default the system's example; T + 5 with --track-shift)",
+    )
+    sp.add_argument(
+        "--K", type=_vector, default=None, help="diagonal of K, 4 numbers (default the system's)"
+    )
     sp.add_argument("--gstar", choices=["lqr", "pinv"], default="lqr", help="G* design")
     sp.add_argument("--basis", default="poly", help="poly, npoly, chebyshev or fourier")
     sp.add_argument("--N", type=_int_arg, default=0, help="highest basis index (0..20)")
     sp.add_argument("--gamma", type=_shift_arg, default=1.0, help="adaptation gain (0: off)")
-    sp.add_argument("--delta", type=_positive, default=None, help="robust term bound")
-    sp.add_argument("--boundary-layer", type=_positive, default=None, help="sat width phi")
+    sp.add_argument(
+        "--delta", type=_positive, default=None, help="robust term bound (default none)"
+    )
+    sp.add_argument(
+        "--boundary-layer",
+        type=_positive,
+        default=None,
+        help="sat width phi (default none: sign)",
+    )
     sp.add_argument("--friction", type=_pair, default=(0.0, 0.0), help="b_f,b_b viscous")
     sp.add_argument("--disturbance", type=_shift_arg, default=0.0, help="constant input-side")
     sp.add_argument(
         "--track-shift",
         type=_shift_arg,
         default=None,
-        help="track a Beta plan of this shift (feedforward + FAT feedback)",
+        help="track a Beta plan of this shift (feedforward + FAT feedback; default "
+        "regulate to the origin)",
     )
     sp.add_argument(
         "--T",
@@ -319,71 +600,131 @@ def _build_parser() -> argparse.ArgumentParser:
     sp.add_argument("--verbose", action="store_true", help="show solver messages on stderr")
     sp.add_argument("--json", action="store_true", help="print one JSON object")
 
-    sp = sub.add_parser(
-        "animate", help="draw the system to scale moving along its plan (GIF, MP4 or PNG)"
-    )
-    sp.add_argument(
-        "--system",
+    sp = command("animate", "draw the system to scale moving along its plan (GIF, MP4 or PNG)")
+    _system_option(
+        sp,
         required=True,
-        metavar="SYSTEM",
-        help=f"one of {', '.join(SYSTEMS)}, or FILE.py:FACTORY (or module:FACTORY) for your "
-        "own system; the file may register its drawing with register_geometry",
+        help="one of " + ", ".join(SYSTEM_NAMES) + ", a registered plugin, or FILE.py:FACTORY "
+        "(or module:FACTORY) for your own system; the file may register its drawing with "
+        "register_geometry",
     )
     sp.add_argument("--shift", type=_shift_arg, required=True, help="fiber shift (6pi, 2.5pi)")
     sp.add_argument(
         "--planner",
         default="beta",
         metavar="PLANNER[,PLANNER]",
-        help=f"comma-separated, side by side (default beta; known: {', '.join(PLANNERS)})",
+        help="comma-separated, side by side: " + _PLANNER_HELP,
     )
-    sp.add_argument("--T", type=_positive, default=10.0, help="duration [s] (default 10)")
+    sp.add_argument("--T", type=_positive, default=10.0, help="duration [s]")
     sp.add_argument(
-        "--param", action="append", metavar="NAME=VALUE", help="model parameter, repeatable"
+        "--param",
+        action="append",
+        metavar="NAME=VALUE",
+        help="model parameter, repeatable (default the model's values)",
     )
-    sp.add_argument("--qb-bound", type=_positive, default=None, help="bound on |q_b| [rad]")
+    sp.add_argument(
+        "--qb-bound", type=_positive, default=None, help="bound on |q_b| [rad] (default unbounded)"
+    )
     sp.add_argument(
         "--out", default=None, help="FILE.gif or FILE.mp4 (PNG with --still; default SYSTEM.gif)"
     )
-    sp.add_argument("--still", type=_shift_arg, default=None, help="write one PNG frame at t")
-    sp.add_argument("--fps", type=_int_arg, default=12, help="frames per second (default 12)")
+    sp.add_argument(
+        "--still", type=_shift_arg, default=None, help="write one PNG frame at t (default none)"
+    )
+    sp.add_argument("--fps", type=_int_arg, default=12, help="frames per second")
     sp.add_argument("--frames", type=_int_arg, default=None, help="frame count (default T*fps)")
-    sp.add_argument("--dpi", type=_int_arg, default=80, help="resolution (default 80)")
+    sp.add_argument("--dpi", type=_int_arg, default=80, help="resolution")
     sp.add_argument("--json", action="store_true", help="print one JSON object")
     return p
 
 
-#: The studies ``reproduce --only`` takes, named here so that building the parser imports
-#: no study (a test checks it against ``pdfbench.studies.STUDIES``).
-STUDY_NAMES = (
-    "tables",
-    "ocp",
-    "known_answers",
-    "remedies",
-    "control",
-    "planning",
-    "reproduction",
-    "space_gap",
-    "space_tracking",
-)
+def _load_module(where: str, option: str):
+    """The module of ``FILE.py`` or an importable ``module``; whatever it raises (even
+    ``sys.exit``) is bad input, reported in one line naming it."""
+    import importlib
+    import importlib.util
+
+    try:
+        if where.endswith(".py"):
+            if not Path(where).is_file():
+                raise UsageError(f"{option}: no file {where!r}")
+            loader = importlib.util.spec_from_file_location(Path(where).stem, where)
+            module = importlib.util.module_from_spec(loader)
+            loader.loader.exec_module(module)
+            return module
+        return importlib.import_module(where)
+    except _input_errors():
+        raise
+    except KeyboardInterrupt:
+        raise
+    except SystemExit as e:
+        raise UsageError(f"{option}: {where!r} called sys.exit({e.code!r}) while loading") from None
+    except BaseException as e:
+        raise UsageError(
+            f"{option}: cannot load {where!r}: {type(e).__name__}: {_one_line(e)}"
+        ) from None
 
 
-def _registered(registry, what: str, default: str | None = None) -> dict:
-    """argparse options of a choice among registered names, read when the value is checked
-    (so that building the parser loads no plugin, and a plugin's name is accepted)."""
-    return {
-        "choices": registry,
-        "metavar": what.upper(),
-        "help": f"a registered {what} (built-in or plugin; an unknown name lists them)"
-        + ("" if default is None else f"; default {default}"),
-    }
+#: Planners this process registered from ``FILE.py:FUNC`` (spawned workers lack them).
+_FILE_PLANNERS: set[str] = set()
+
+
+def _load_planner(spec: str, option: str = "--planner") -> str:
+    """A registered planner's name, or ``FILE.py:FUNC`` / ``module:FUNC`` loaded and
+    registered (replacing an earlier registration) under FUNC's name."""
+    if ":" not in spec:
+        lookup(_planners(), spec, "planner")
+        return spec
+    where, _, func = spec.rpartition(":")
+    module = _load_module(where, option)
+    fn = getattr(module, func, None)
+    if fn is None:
+        raise UsageError(f"{option}: {where!r} defines no {func!r}")
+    if not callable(fn):
+        raise UsageError(f"{option}: {spec!r} is not a function")
+    name = re.sub(r"[^a-z0-9_-]", "_", func.lower()).strip("_-") or "planner"
+    if name in PLANNER_NAMES:
+        raise UsageError(f"{option}: {spec!r} would replace the built-in planner {name!r}")
+    from .plugins import register_planner
+
+    register_planner(name, fn, replace=True, source=spec)
+    _FILE_PLANNERS.add(name)
+    return name
+
+
+def _planner_list(text: str, option: str) -> list[str]:
+    """A comma-separated planner list, in any order, each registered or loaded from a file."""
+    specs = [p.strip() for p in text.split(",") if p.strip()]
+    if not specs:
+        raise UsageError(f"{option} needs at least one planner")
+    names = [_load_planner(p, option) for p in specs]
+    for i, p in enumerate(names):
+        if p in names[:i]:
+            raise UsageError(f"{option} names {p!r} twice")
+    return names
+
+
+def _no_file_planner_in_workers(args, planners) -> None:
+    files = [p for p in planners if p in _FILE_PLANNERS]
+    if files and (args.workers != 1 or args.scheduler is not None):
+        raise UsageError(
+            f"planner {files[0]!r} is loaded from a file in this process only: "
+            "use --workers 1 and no --scheduler, or install it as a plugin"
+        )
 
 
 def _make_model(system: str, params: dict[str, float], base=None):
     """The model, or ``base`` with changed parameters (bad parameters raise InputError)."""
-    return make(system, **params) if base is None else base.with_params(**params)
+    if base is not None:
+        return base.with_params(**params)
+    from .models import make
+
+    return make(system, **params)
 
 
 def _c_flush() -> None:
+    import ctypes
+
     try:
         ctypes.CDLL(None).fflush(None)  # C stdio buffers (IPOPT, CasADi) before moving fds
     except Exception:  # pragma: no cover - no C library to flush
@@ -448,6 +789,8 @@ def solver_output(verbose: bool) -> Iterator[None]:
 
 def _jsonable(obj):
     """``obj`` with numpy values as plain Python ones and non-finite floats as None."""
+    import numpy as np
+
     if isinstance(obj, dict):
         return {str(k): _jsonable(v) for k, v in obj.items()}
     if isinstance(obj, (list, tuple)):
@@ -524,8 +867,10 @@ def _transfer_args(args, model) -> dict | None:
 
 
 def _cmd_plan(args) -> int:
+    import numpy as np
 
-    model = _make_model(args.system, parse_params(args.param))
+    model = _load_system(args.system, parse_params(args.param))
+    args.planner = _load_planner(args.planner)
     points = integer(args.points, "--points", 201, 100_001)
     transfer = _transfer_args(args, model)
     head = {"system": model.name, "planner": args.planner, "shift": args.shift, "T": args.T}
@@ -551,7 +896,7 @@ def _cmd_plan(args) -> int:
                 t = np.linspace(0.0, plan.T, points)
                 x, u = plan.sample(t)
                 out.update(t=t, x=x, u=u, input=plan.physical_input(t))
-    except (InputError, KeyboardInterrupt):
+    except (*_input_errors(), KeyboardInterrupt):
         raise
     except Exception as e:  # a bug in planning: still one JSON object with --json
         if args.json:
@@ -568,6 +913,8 @@ def _cmd_plan(args) -> int:
 
 
 def _cost_text(plan) -> str:
+    from .planning import TRANSFER_COSTS
+
     cost = getattr(plan.trajectory, "cost", None)
     return TRANSFER_COSTS[cost] if cost in TRANSFER_COSTS else "1/2 int u^2 dt"
 
@@ -596,18 +943,13 @@ def _cmd_sweep(args) -> int:
     # On demand: the harness imports pandas (~0.2 s), which `pdfbench plan` never needs.
     from .harness.sweep import sweep
 
-    model = _make_model(args.system, parse_params(args.param))
+    model = _load_system(args.system, parse_params(args.param))
     shifts = parse_shifts(args.shifts)
-    planners = [p.strip() for p in args.planners.split(",") if p.strip()]
-    for i, p in enumerate(planners):
-        lookup(PLANNERS, p, "planner")
-        if p in planners[:i]:
-            raise UsageError(f"--planners names {p!r} twice")
-    if not planners:
-        raise UsageError("--planners needs at least one planner")
+    planners = _planner_list(args.planners, "--planners")
     if args.out is not None and not args.out.strip():
         raise UsageError("--out needs a directory, got ''")
     _check_executor_args(args)
+    _no_file_planner_in_workers(args, planners)
     if args.repeat is not None and not 1 <= args.repeat <= MAX_REPEAT:
         raise UsageError(f"--repeat must be in 1..{MAX_REPEAT}, got {args.repeat}")
     if args.resume and args.out is None:
@@ -655,12 +997,15 @@ def _table_config(config: dict, args) -> dict:
     # On demand, as in _studies: the study module pulls in pandas.
     from .studies.tables import EXTRA_REPEAT, TABLE_FILES, VARIANTS, planner_defaults
 
-    planners = [p.strip() for p in args.planners.split(",") if p.strip()]
-    if planners[:2] != ["beta", "ocp"]:
-        raise UsageError(f"--planners must start with beta,ocp, got {args.planners!r}")
-    extra = list(dict.fromkeys(planners[2:]))
-    for p in extra:
-        lookup(PLANNERS, p, "planner")
+    planners = _planner_list(args.planners, "--planners")
+    missing = [p for p in ("beta", "ocp") if p not in planners]
+    if missing:
+        raise UsageError(
+            f"--planners must include beta and ocp (the two planners the table compares), "
+            f"got {args.planners!r}"
+        )
+    extra = [p for p in planners if p not in ("beta", "ocp")]
+    PLANNERS = _planners()
     if extra:
         config["extra_planners"] = extra
         config["repeat"] = {**config["repeat"], **dict.fromkeys(extra, EXTRA_REPEAT)}
@@ -669,10 +1014,48 @@ def _table_config(config: dict, args) -> dict:
             **{p: planner_defaults(PLANNERS[p]) for p in extra},
         }
     if args.system:
-        config["systems"] = list(dict.fromkeys(args.system))
+        config["systems"] = list(dict.fromkeys(_table_system(s) for s in args.system))
         config["variants"] = {s: VARIANTS.get(s, {"default": {}}) for s in config["systems"]}
         config["records"] = {s: TABLE_FILES.get(s, f"table_{s}") for s in config["systems"]}
     return config
+
+
+def _table_system(spec: str) -> str:
+    """A system name for the tables study: ``FILE.py:FACTORY`` is registered under its
+    model's name (the study builds its systems by name)."""
+    if ":" not in spec:
+        lookup(_systems(), spec, "system")
+        return spec
+    model = _load_system(spec, {})
+    from .plugins import register_system
+
+    factory = _FACTORIES.get(spec)
+    register_system(
+        model.name,
+        factory if factory is not None else (lambda **p: model.with_params(**p)),
+        replace=True,
+        source=spec,
+    )
+    return model.name
+
+
+def _table_verdicts(text: str) -> str:
+    """The verdicts of one rendered table report, in a few words."""
+    lines = text.splitlines()
+    holds = sum(ln.count("**holds**") for ln in lines)
+    fails = sum(ln.count("**does not hold**") for ln in lines)
+    parts = []
+    checked = [ln for ln in lines if "passed its independent check" in ln or "rows failed" in ln]
+    bad = [ln for ln in checked if "rows failed" in ln]
+    if checked:
+        parts.append("every plan checked" if not bad else f"{len(bad)} variant(s) with failed rows")
+    fidelity = [ln for ln in lines if ln.startswith("Fidelity:")]
+    if fidelity:
+        off = [ln for ln in fidelity if "deviate by more" in ln]
+        parts.append("fidelity ok" if not off else f"fidelity off in {len(off)} variant(s)")
+    if holds or fails:
+        parts.append(f"claims {holds}/{holds + fails} hold")
+    return ", ".join(parts) or "rendered"
 
 
 def _cmd_tables(args) -> int:
@@ -687,10 +1070,26 @@ def _cmd_tables(args) -> int:
         rows = {name: df.to_dict("records") for name, df in frames.items()}
         _print_json({"records": rows, "written": [str(p) for p in paths]})
         return 0
+    names = {f"{config['records'][s]}.md": s for s in config["systems"]}
+    shown = set()
     for p in paths:
-        if p.name in {f"{config['records'][s]}.md" for s in config["systems"]}:
-            print(p.read_text())
-    print("wrote " + ", ".join(str(p) for p in paths))
+        if p.name not in names:
+            continue
+        shown.add(p)
+        text = p.read_text()
+        if args.verbose:
+            print(text)
+            continue
+        record = config["records"][names[p.name]]
+        csv = Path(args.out) / "records" / f"{record}.csv"
+        print(f"{p.stem} ({names[p.name]}): {_table_verdicts(text)} -> {p}, {csv}")
+    if args.verbose:
+        print("wrote " + ", ".join(str(p) for p in paths))
+    else:
+        rest = [p for p in paths if p not in shown and p.suffix != ".csv"]
+        if rest:
+            print("also wrote " + ", ".join(str(p) for p in rest))
+        print("(--verbose prints the full tables)")
     return 0
 
 
@@ -749,9 +1148,25 @@ def _cmd_study(args) -> int:
     from .harness.records import save
     from .harness.store import STORE_NAME
     from .reports.space import render, space_figures
-    from .studies.space import load_study, run
+    from .studies.space import FILES, load_study, run
 
+    if args.list:
+        for name, path in FILES.items():
+            print(f"{name}  {path}")
+        return 0
+    if args.file is None:
+        raise UsageError("the following arguments are required: NAME|FILE.toml (see --list)")
+    if args.out is None:
+        raise UsageError("the following arguments are required: --out")
     _check_executor_args(args)
+    path = args.file
+    if path in FILES and not Path(path).exists():
+        path = str(FILES[path])
+    elif not Path(path).exists() and not path.endswith(".toml"):
+        raise UsageError(
+            f"no study {path!r}: give a TOML file or one of {', '.join(FILES)} (see --list)"
+        )
+    args.file = path
     cfg = load_study(args.file)
     out = output_folder(args.out)
     out.mkdir(parents=True, exist_ok=True)
@@ -810,16 +1225,27 @@ def _cmd_report(args) -> int:
 
 def _cmd_control(args) -> int:
     # On demand, like the studies: scipy's control-design imports cost ~0.15 s of start-up.
+    import numpy as np
+
     from .control import TOL, fat_controller, simulate
     from .studies.control import CONTROL_DEFAULTS
 
     if args.T is not None and args.track_shift is None:
         raise UsageError("--T sets the duration of the tracked plan: it needs --track-shift")
-    model = _make_model(args.system, parse_params(args.param))
+    model = _load_system(args.system, parse_params(args.param))
     plant = model
     if args.plant_param:
         plant = _make_model(args.system, parse_params(args.plant_param), base=model)
-    defaults = CONTROL_DEFAULTS[args.system]
+    defaults = CONTROL_DEFAULTS.get(model.name)
+    if defaults is None:
+        need = ["--K"] if args.K is None else []
+        if args.track_shift is None:
+            need += [o for o, v in (("--x0", args.x0), ("--t-end", args.t_end)) if v is None]
+        if need:
+            raise UsageError(
+                f"system {model.name!r} has no control example: give {', '.join(need)}"
+            )
+        defaults = (args.K, args.x0, args.t_end)
     K = args.K or defaults[0]
     ref = None
     if args.track_shift is not None:
@@ -888,29 +1314,18 @@ def _cmd_control(args) -> int:
     return 0 if converged else 1
 
 
-def _load_system(spec: str, params: dict[str, float]):
-    """A built-in system by name, or ``FILE.py:FACTORY`` / ``module:FACTORY`` (a callable
-    returning a PDFModel, called with the ``--param`` overrides, or a PDFModel itself)."""
-    if spec in SYSTEMS or ":" not in spec:
-        lookup(SYSTEMS, spec, "system")
-        return _make_model(spec, params)
-    import importlib
-    import importlib.util
+#: Factories loaded from ``FILE.py:FACTORY`` specs in this process, by spec.
+_FACTORIES: dict = {}
 
+
+def _load_system(spec: str, params: dict[str, float]):
+    """A registered system by name, or ``FILE.py:FACTORY`` / ``module:FACTORY`` (a callable
+    returning a PDFModel, called with the ``--param`` overrides, or a PDFModel itself)."""
+    if ":" not in spec:
+        lookup(_systems(), spec, "system")
+        return _make_model(spec, params)
     where, _, name = spec.rpartition(":")
-    try:
-        if where.endswith(".py"):
-            if not Path(where).is_file():
-                raise UsageError(f"--system: no file {where!r}")
-            loader = importlib.util.spec_from_file_location(Path(where).stem, where)
-            module = importlib.util.module_from_spec(loader)
-            loader.loader.exec_module(module)
-        else:
-            module = importlib.import_module(where)
-    except InputError:
-        raise
-    except Exception as e:
-        raise UsageError(f"--system: cannot load {where!r}: {_one_line(e)}") from None
+    module = _load_module(where, "--system")
     obj = getattr(module, name, None)
     if obj is None:
         raise UsageError(f"--system: {where!r} defines no {name!r}")
@@ -919,12 +1334,19 @@ def _load_system(spec: str, params: dict[str, float]):
     if not isinstance(obj, PDFModel):
         if not callable(obj):
             raise UsageError(f"--system: {spec!r} is neither a PDFModel nor a factory")
+        _FACTORIES[spec] = obj
         try:
             obj = obj(**params)
-        except InputError:
+        except _input_errors():
             raise
-        except (TypeError, ValueError) as e:
-            raise UsageError(f"--system: {spec}(...) failed: {_one_line(e)}") from None
+        except KeyboardInterrupt:
+            raise
+        except SystemExit as e:
+            raise UsageError(f"--system: {spec}(...) called sys.exit({e.code!r})") from None
+        except BaseException as e:
+            raise UsageError(
+                f"--system: {spec}(...) failed: {type(e).__name__}: {_one_line(e)}"
+            ) from None
     elif params:
         obj = _make_model(obj.name, params, base=obj)
     if not isinstance(obj, PDFModel):
@@ -937,13 +1359,7 @@ def _cmd_animate(args) -> int:
     from .reports.animate import animate_plans, mp4_available
 
     model = _load_system(args.system, parse_params(args.param))
-    planners = [p.strip() for p in args.planner.split(",") if p.strip()]
-    if not planners:
-        raise UsageError("--planner needs at least one planner")
-    for i, p in enumerate(planners):
-        lookup(PLANNERS, p, "planner")
-        if p in planners[:i]:
-            raise UsageError(f"--planner names {p!r} twice")
+    planners = _planner_list(args.planner, "--planner")
     suffix = ".png" if args.still is not None else ".gif"
     out = Path(args.out) if args.out else Path(f"{model.name}{suffix}")
     ok = (".png",) if args.still is not None else (".gif", ".mp4")
@@ -1029,16 +1445,17 @@ def main(argv: Sequence[str] | None = None) -> int:
         return code
     except SystemExit as e:  # --help, --version
         return _exit_code(e.code)
-    except InputError as e:  # the user's input: UsageError, parsing, API validation
-        print(f"pdfbench: error: {_one_line(e)}", file=sys.stderr)
-        return 2
     except KeyboardInterrupt:
         print("pdfbench: interrupted", file=sys.stderr)
         return 130
     except BrokenPipeError:  # e.g. piped into `head`: stop quietly
         os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
         return 141
-    except Exception as e:  # a bug: one line, unless PDFBENCH_DEBUG asks for the traceback
+    except Exception as e:
+        if isinstance(e, _input_errors()):  # the user's input: UsageError, parsing, API checks
+            print(f"pdfbench: error: {_one_line(e)}", file=sys.stderr)
+            return 2
+        # a bug: one line, unless PDFBENCH_DEBUG asks for the traceback
         if isinstance(e, _Internal):
             e = e.__cause__
         if os.environ.get("PDFBENCH_DEBUG"):
