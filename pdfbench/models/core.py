@@ -324,6 +324,15 @@ def _drop_fiber(name, what, expr, q, dq, u):
     fib = ca.vertcat(q[0], dq[0])
     if not ca.depends_on(expr, fib):
         return expr
+    # Sampling proves an identity only for analytic expressions: a branch, a comparison or
+    # a rounding of the fiber state can hide a dependence wherever no sample falls.
+    ops = _nonsmooth_ops(expr, fib)
+    if ops:
+        raise InputError(
+            f"{name}: the {what} holds the fiber coordinate or its rate together with "
+            f"non-smooth operations ({', '.join(ops)}), so its independence of them (eq. 2) "
+            "cannot be proven: write the system so that q_f and q_f' do not appear there"
+        )
     jac = ca.Function("j", [q, dq, u], [ca.jacobian(expr, fib), expr])
     rng = np.random.default_rng(12345)
     for _ in range(64):
@@ -335,6 +344,48 @@ def _drop_fiber(name, what, expr, q, dq, u):
                 "system is not partially differentially flat in the sense of eq. (2)"
             )
     return ca.substitute(expr, fib, ca.DM.zeros(2))
+
+
+#: CasADi operations that are not analytic: where they appear, sampled identity tests fail.
+_NONSMOOTH = {
+    getattr(ca, f"OP_{op}"): name
+    for op, name in (
+        ("IF_ELSE_ZERO", "if_else"),
+        ("LT", "<"),
+        ("LE", "<="),
+        ("EQ", "=="),
+        ("NE", "!="),
+        ("NOT", "not"),
+        ("AND", "and"),
+        ("OR", "or"),
+        ("FMIN", "fmin"),
+        ("FMAX", "fmax"),
+        ("FABS", "fabs"),
+        ("SIGN", "sign"),
+        ("FLOOR", "floor"),
+        ("CEIL", "ceil"),
+        ("FMOD", "fmod"),
+        ("REMAINDER", "remainder"),
+        ("COPYSIGN", "copysign"),
+    )  # fmt: skip
+}
+
+
+def _nonsmooth_ops(expr: ca.SX, fib: ca.SX) -> list[str]:
+    """Names of the non-analytic operations in ``expr`` that act on the fiber state."""
+    found, seen, stack = set(), set(), [expr[k] for k in range(expr.numel())]
+    while stack:
+        node = stack.pop()
+        key = node.element_hash()
+        if key in seen or node.is_symbolic() or node.is_constant():
+            continue
+        seen.add(key)
+        deps = [node.dep(i) for i in range(node.n_dep())]
+        name = _NONSMOOTH.get(node.op())
+        if name and any(ca.depends_on(d, fib) for d in deps):
+            found.add(name)
+        stack += deps
+    return sorted(found)
 
 
 def _first_zero(c: ca.Function, span: float = math.pi, n: int = 4001) -> float | None:
