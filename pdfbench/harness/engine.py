@@ -8,6 +8,12 @@ the store only ever holds whole rows. Cases that another process holds are waite
 not computed twice. However the loop ends (finished, Ctrl-C, an exception), every claim
 this store object still holds is released in one transaction, so an interrupted run
 leaves no claim behind and a resumed one computes exactly the missing cases.
+
+A case that times out or kills its process (:class:`~pdfbench.harness.executors.
+CaseFailure`, from an :class:`~pdfbench.harness.executors.IsolatedPool` or a Dask worker)
+is committed as a failed row made by ``on_failure``; every other case goes on. Losing the
+executor itself (a Dask scheduler) raises
+:class:`~pdfbench.harness.executors.ExecutorLost`, one line, the committed rows kept.
 """
 
 from __future__ import annotations
@@ -19,9 +25,13 @@ import time
 from collections.abc import Callable, Iterable
 from typing import Any, Protocol
 
+from .executors import CaseFailure, IsolatedPool
 from .store import Store
 
-__all__ = ["Case", "InterruptFlag", "compute_cases", "slots"]
+__all__ = ["Case", "InterruptFlag", "compute_cases", "slots", "user_interrupt"]
+
+_ACTIVE: list = []  # the InterruptFlags installed now
+_GRACE_S = 1.0  # after Ctrl-C, a case still running in this process is interrupted
 
 _POLL_S = 0.1  # wait between looks at cases another process is computing
 
@@ -42,6 +52,10 @@ class InterruptFlag:
     timed solves), where :meth:`check` raises the KeyboardInterrupt. Outside the main
     thread, where no signal handler can be installed, it is never raised.
 
+    A case computed in this process that is still running ``_GRACE_S`` (1 s) after
+    Ctrl-C (a hanging planner), or a second Ctrl-C, raises the KeyboardInterrupt in the
+    main thread at once, so Ctrl-C always stops a run within about a second.
+
     Attributes
     ----------
     raised : bool
@@ -52,9 +66,23 @@ class InterruptFlag:
         self.raised = False
         self._old = None
         self._installed = False
+        self._at = 0.0
+        self._timer: threading.Timer | None = None
 
     def _handler(self, signum, frame):
-        self.raised = True
+        now = time.monotonic()
+        if self.raised and now - self._at >= _GRACE_S * 0.9:
+            raise KeyboardInterrupt  # a second Ctrl-C, or the grace is over
+        if not self.raised:
+            self.raised, self._at = True, now
+            main = threading.main_thread().ident
+            self._timer = threading.Timer(_GRACE_S, self._kick, args=(main,))
+            self._timer.daemon = True
+            self._timer.start()
+
+    def _kick(self, main: int) -> None:
+        if self._installed:  # the loop is still running: interrupt what it is doing
+            signal.pthread_kill(main, signal.SIGINT)
 
     def check(self) -> None:
         """Raise KeyboardInterrupt if Ctrl-C arrived."""
@@ -69,14 +97,35 @@ class InterruptFlag:
         ):
             self._old = signal.signal(signal.SIGINT, self._handler)
             self._installed = True
+        _ACTIVE.append(self)
         return self
 
     def __exit__(self, *exc) -> bool:
+        if self in _ACTIVE:
+            _ACTIVE.remove(self)
+        if self._timer is not None:
+            self._timer.cancel()
         if self._installed:
             # The previous handler exactly (None: one installed outside Python, the default).
             signal.signal(signal.SIGINT, signal.SIG_DFL if self._old is None else self._old)
             self._installed = False
         return False
+
+
+def user_interrupt() -> bool:
+    """Whether a KeyboardInterrupt raised now may be the user's Ctrl-C.
+
+    False where SIGINT cannot raise one (an :class:`InterruptFlag` is installed and has
+    not seen Ctrl-C, or SIGINT is ignored, as in a worker process): then a planner raised
+    it itself, and the case fails instead of the program stopping.
+
+    Returns
+    -------
+    bool
+    """
+    if any(f.raised for f in _ACTIVE):
+        return True
+    return signal.getsignal(signal.SIGINT) is signal.default_int_handler
 
 
 def slots(ex: cf.Executor, per_worker: int) -> int:
@@ -94,6 +143,8 @@ def slots(ex: cf.Executor, per_worker: int) -> int:
     int
         ``per_worker`` times the workers (1 for an executor of unknown size).
     """
+    if isinstance(ex, IsolatedPool):
+        return per_worker * ex.workers
     if isinstance(ex, cf.ProcessPoolExecutor):
         return per_worker * ex._max_workers
     client = getattr(ex, "client", None)
@@ -114,6 +165,8 @@ def compute_cases(
     bar,
     stop: InterruptFlag | None = None,
     on_result: Callable[[int], None] | None = None,
+    on_failure: Callable[[Any, CaseFailure], Any] | None = None,
+    retry_before: float | None = None,
 ) -> int:
     """Claim, compute and commit every case of ``todo`` (or see another process do it).
 
@@ -143,6 +196,13 @@ def compute_cases(
     on_result : callable, optional
         Called with the number of cases computed so far after each commit (an exception
         it raises stops the loop, e.g. a KeyboardInterrupt).
+    on_failure : callable, optional
+        ``on_failure(case, exc)`` makes the result (a failed row) of a case that timed
+        out or whose process died (:class:`~pdfbench.harness.executors.CaseFailure`);
+        it is committed like any result. None: the exception propagates.
+    retry_before : float, optional
+        A stored result whose status is a failure (``Store.claim``'s ``retry_before``)
+        and that finished before this time is computed again.
 
     Returns
     -------
@@ -153,6 +213,8 @@ def compute_cases(
     ------
     KeyboardInterrupt
         Interrupted: the committed cases stay, every claim of ``st`` is released.
+    ExecutorLost
+        The executor is gone (a Dask scheduler killed): one line, the same release.
     Exception
         What a case's computation raised (the same release applies).
     """
@@ -162,13 +224,13 @@ def compute_cases(
             _check(stop)
             while pending and len(inflight) < in_flight:
                 c = pending.pop()
-                state = st.claim(c.key, fresh_after=fresh_after)
+                state = st.claim(c.key, fresh_after=fresh_after, retry_before=retry_before)
                 if state == "busy":
                     waiting.append(c)
                 elif state == "done":
                     bar.update(1)
                 else:
-                    inflight[submit(ex, c)] = c
+                    inflight[_guard(ex, submit, ex, c)] = c
             if not inflight:
                 if waiting:  # other processes compute these: look again
                     time.sleep(_POLL_S)
@@ -177,7 +239,13 @@ def compute_cases(
             done, _ = cf.wait(list(inflight), timeout=_POLL_S, return_when="FIRST_COMPLETED")
             for fut in done:
                 c = inflight.pop(fut)
-                commit(c, fut.result())
+                try:
+                    result = _guard(ex, fut.result)
+                except CaseFailure as e:
+                    if on_failure is None:
+                        raise
+                    result = on_failure(c, e)
+                commit(c, result)
                 computed += 1
                 bar.update(1)
                 if on_result is not None:
@@ -189,6 +257,20 @@ def compute_cases(
             fut.cancel()
         st.release_all()
     return computed
+
+
+def _guard(ex: cf.Executor, fn, *args):
+    """``fn(*args)``, an executor's loss turned into its one-line ExecutorLost."""
+    try:
+        return fn(*args)
+    except CaseFailure:
+        raise
+    except BaseException as e:
+        lost = getattr(ex, "lost", None)
+        err = lost(e) if lost is not None and not isinstance(e, KeyboardInterrupt) else None
+        if err is not None:
+            raise err from None
+        raise
 
 
 def _check(stop: InterruptFlag | None) -> None:

@@ -39,6 +39,7 @@ from .provenance import source_fingerprint
 __all__ = [
     "APPLICATION_ID",
     "CLAIM_TIMEOUT_S",
+    "FAILED_STATUSES",
     "MEASURED",
     "SCHEMA_VERSION",
     "STORE_NAME",
@@ -59,6 +60,11 @@ APPLICATION_ID = 0x50444642
 
 #: A claim older than this [s] is taken over even if its process seems alive.
 CLAIM_TIMEOUT_S = 3600.0
+
+#: Statuses of a case that ended without a result of its own: the computation raised
+#: (``"error"``, ``sys.exit`` included), ran past its time limit (``"timeout"``) or its
+#: process died (``"crashed"``). Resuming keeps such rows; ``retry_failed`` recomputes them.
+FAILED_STATUSES = ("error", "timeout", "crashed")
 
 #: Measured columns of a case and their SQL types (the configuration is stored beside).
 MEASURED = {
@@ -161,6 +167,26 @@ def case_key(config: Mapping) -> str:
         64 hexadecimal digits.
     """
     return hashlib.sha256(canonical_json(config).encode()).hexdigest()
+
+
+def is_retried(status, finished_at: float, retry_before: float | None) -> bool:
+    """Whether a stored case is computed again by a retry of failed cases.
+
+    Parameters
+    ----------
+    status : str or None
+        Its stored status.
+    finished_at : float
+        When it was stored (``time.time()``).
+    retry_before : float or None
+        The retry's start (None: no retry).
+
+    Returns
+    -------
+    bool
+        Its status is in :data:`FAILED_STATUSES` and it was stored before the retry began.
+    """
+    return retry_before is not None and status in FAILED_STATUSES and finished_at < retry_before
 
 
 def _alive(pid: int, host: str) -> bool:
@@ -302,7 +328,9 @@ class Store:
 
     # -- claims and results --------------------------------------------------------------
 
-    def claim(self, key: str, *, fresh_after: float | None = None) -> str:
+    def claim(
+        self, key: str, *, fresh_after: float | None = None, retry_before: float | None = None
+    ) -> str:
         """Claim a case for computing, unless it is done or another process works on it.
 
         Parameters
@@ -312,6 +340,10 @@ class Store:
         fresh_after : float, optional
             A result finished before this time (``time.time()``) does not count as done
             (a sweep that recomputes); None: any stored result counts.
+        retry_before : float, optional
+            A stored result whose status is one of :data:`FAILED_STATUSES` and that
+            finished before this time does not count as done either (a retry of failed
+            cases; a failure stored after it, by this run, counts).
 
         Returns
         -------
@@ -323,10 +355,11 @@ class Store:
         now = time.time()
         with self._errors(), self._transaction():
             row = self._con.execute(
-                "SELECT finished_at FROM cases WHERE key = ?", (key,)
+                "SELECT finished_at, status FROM cases WHERE key = ?", (key,)
             ).fetchone()
             if row is not None and (fresh_after is None or row[0] >= fresh_after):
-                return "done"
+                if not (retry_before is not None and is_retried(row[1], row[0], retry_before)):
+                    return "done"
             c = self._con.execute(
                 "SELECT token, pid, host, claimed_at FROM claims WHERE key = ?", (key,)
             ).fetchone()

@@ -32,12 +32,12 @@ from ..models import PDFModel, make
 from ..planning import PLANNERS, run_planner
 from ..planning.registry import planner_code, system_code
 from ..validation import InputError, InputTypeError, lookup
-from .engine import InterruptFlag, compute_cases, slots
-from .executors import SerialExecutor
+from .engine import InterruptFlag, compute_cases, slots, user_interrupt
+from .executors import CaseTimeout, SerialExecutor, check_timeout
 from .executors import executor as make_executor
 from .files import write_csv
 from .progress import counter
-from .store import MEASURED, STORE_NAME, Store, case_key, case_version
+from .store import MEASURED, STORE_NAME, Store, case_key, case_version, is_retried
 
 __all__ = [
     "sweep",
@@ -178,19 +178,31 @@ def _safe_case(model, name, shift, T, n, qb_bound, stop=None):
     try:
         return _solve_case(model, name, shift, T, n, qb_bound, stop)
     except Exception as e:  # noqa: BLE001 - a sweep never stops on one case
-        row = {
-            **dict.fromkeys(COLUMNS, math.nan),
-            "system": model.name,
-            "planner": name,
-            "shift": shift,
-            "T": T,
-            "success": False,
-            "message": f"error: {type(e).__name__}: {e}",
-            "status": "error",
-            "repeat": n,
-            "params": json.dumps(dict(model.params), sort_keys=True),
-        }
-        return row, None
+        message = f"error: {type(e).__name__}: {e}"
+    except SystemExit as e:  # a planner's exit is not the program's
+        message = f"planner called sys.exit({e.code!r})"
+    except KeyboardInterrupt:
+        if user_interrupt():
+            raise
+        message = "planner raised KeyboardInterrupt"
+    return _failed_row(model.name, dict(model.params), name, shift, T, n, message, "error")
+
+
+def _failed_row(system, params, name, shift, T, n, message, status):
+    """(row, None) of a case that has no plan: it raised, timed out or crashed."""
+    row = {
+        **dict.fromkeys(COLUMNS, math.nan),
+        "system": system,
+        "planner": name,
+        "shift": shift,
+        "T": T,
+        "success": False,
+        "message": message,
+        "status": status,
+        "repeat": n,
+        "params": json.dumps(dict(params), sort_keys=True),
+    }
+    return row, None
 
 
 def planner_options(name: str, qb_bound: float | None = None) -> dict:
@@ -299,6 +311,8 @@ def sweep(
     executor: cf.Executor | None = None,
     progress: bool = True,
     store: str | os.PathLike | None = None,
+    timeout: float | None = None,
+    retry_failed: bool = False,
 ):
     """Solve every shift with every planner, through the store of the output folder.
 
@@ -324,7 +338,8 @@ def sweep(
         Take the cases already in the store as they are and compute only the missing
         ones. Otherwise every case of this configuration is computed again (replacing
         its stored row; other configurations are kept). Either way, a case that a
-        concurrent sweep is computing is waited for, not computed twice.
+        concurrent sweep is computing is waited for, not computed twice. Resuming keeps
+        failed rows too (errors, timeouts, crashes); see ``retry_failed``.
     workers : int
         Processes. Timings taken in parallel share the cores; use 1 for honest timing.
         Workers compute; this process claims the cases and writes the store. Ignored
@@ -339,12 +354,26 @@ def sweep(
     store : path, optional
         The store file, instead of the one beside ``out``. Without ``out`` and
         ``store`` the sweep uses a store in memory and keeps nothing.
+    timeout : float, optional
+        Seconds each case (one planner at one shift, all its timed repetitions) may
+        run. A case past it is killed and stored as failed, status ``"timeout"``,
+        message ``"timed out after S s"``. With a limit the cases never run in this
+        process: ``workers=1`` runs them in one spawned worker process
+        (:class:`~pdfbench.harness.executors.IsolatedPool`), on Dask each runs in a
+        child process of its worker. Not with ``executor`` (give it its own limit).
+    retry_failed : bool, default False
+        With ``resume``, compute again the stored cases whose status is an error, a
+        timeout or a crash (:data:`~pdfbench.harness.store.FAILED_STATUSES`), e.g. after
+        fixing a planner; the other stored cases are kept.
 
     Returns
     -------
     pandas.DataFrame
         One row per (planner, shift) of this configuration, columns :data:`COLUMNS`,
         sorted by planner and shift. ``qb_diff_rad`` compares the first two planners.
+        A case whose worker process died (a segfault) is a failed row, status
+        ``"crashed"``, message ``"worker died: SIGSEGV while computing planner P at
+        shift S"``; the pool replaces the process and every other case is computed.
 
     Raises
     ------
@@ -352,7 +381,11 @@ def sweep(
         Bad arguments, or a store file that is damaged, not a pdfbench store or of
         another store format (one line naming the file).
     KeyboardInterrupt
-        Ctrl-C: raised after the solve in progress; the interrupted case is not stored.
+        Ctrl-C: raised after the solve in progress (at most about a second later: a
+        case still running is interrupted, a worker process killed); the interrupted
+        case is not stored.
+    ExecutorLost
+        The Dask scheduler was lost (one line); the committed rows stay in the store.
     """
     planners = tuple(planners)
     if not planners:
@@ -367,6 +400,12 @@ def sweep(
     if executor is not None and not isinstance(executor, cf.Executor):
         raise InputTypeError(
             f"executor must be a concurrent.futures.Executor, got {type(executor).__name__}"
+        )
+    timeout = check_timeout(timeout)
+    if timeout is not None and executor is not None:
+        raise InputError(
+            "timeout applies to the executor the sweep makes; give your executor its own "
+            "(pdfbench.harness.executors.executor(..., timeout=...))"
         )
     shifts = [float(s) for s in shifts]
     if not shifts or not all(math.isfinite(s) for s in shifts):
@@ -406,15 +445,16 @@ def sweep(
 
     with Store(store) as st:
         fresh_after = None if resume else time.time()
+        retry_before = time.time() if retry_failed else None
         have = st.results(c.key for c in cases)
-        todo = [c for c in cases if not _fresh(have.get(c.key), fresh_after)]
+        todo = [c for c in cases if not _fresh(have.get(c.key), fresh_after, retry_before)]
         ex = executor
         if ex is None:  # one case runs here: a pool would only cost its start-up
-            ex = make_executor(workers if len(todo) > 1 else 1, scheduler)
+            ex = make_executor(workers if len(todo) > 1 else 1, scheduler, timeout=timeout)
         bar = counter(len(todo), f"sweep {model.name}", enabled=progress and bool(todo))
         try:
             with InterruptFlag() as stop:
-                _compute(st, ex, model, todo, T, qb_bound, fresh_after, stop, bar)
+                _compute(st, ex, model, todo, T, qb_bound, (fresh_after, retry_before), stop, bar)
         finally:
             bar.close()
             if executor is None:
@@ -427,12 +467,26 @@ def sweep(
     return df
 
 
-def _fresh(result: dict | None, fresh_after: float | None) -> bool:
-    return result is not None and (fresh_after is None or result["finished_at"] >= fresh_after)
+def _fresh(result: dict | None, fresh_after: float | None, retry_before=None) -> bool:
+    if result is None or is_retried(result["status"], result["finished_at"], retry_before):
+        return False
+    return fresh_after is None or result["finished_at"] >= fresh_after
 
 
-def _compute(st: Store, ex, model, todo, T, qb_bound, fresh_after, stop, bar) -> None:
+def _compute(st: Store, ex, model, todo, T, qb_bound, when, stop, bar) -> None:
     """Claim, compute and store every case of ``todo`` (or see another process do it)."""
+    fresh_after, retry_before = when
+
+    def on_failure(c, e):  # the case timed out or its process died
+        if isinstance(e, CaseTimeout):
+            message, status = str(e), "timeout"
+        else:
+            message = f"{e} while computing planner {c.planner} at shift {c.shift:g}"
+            status = "crashed"
+        row = _failed_row(model.name, dict(model.params), c.planner, c.shift, T, c.repeat, "", "")
+        row[0].update(message=message, status=status)
+        return row
+
     if isinstance(ex, SerialExecutor):  # in-process: any model object; Ctrl-C between solves
 
         def submit(ex, c):
@@ -453,6 +507,8 @@ def _compute(st: Store, ex, model, todo, T, qb_bound, fresh_after, stop, bar) ->
         in_flight=slots(ex, 1),  # one case per worker: queued cases would share its timing
         bar=bar,
         stop=stop,
+        on_failure=on_failure,
+        retry_before=retry_before,
     )
 
 
