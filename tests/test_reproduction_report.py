@@ -153,3 +153,39 @@ def test_mismatch_verdict_follows_final_errors():
     ctl2 = dataclasses.replace(ctl, frames={**ctl.frames, "control_mismatch": mism(True)})
     md2 = "\n".join(rep_report._fat(ctl2))
     assert "in 2 of 2 plants" in md2 and "**does not hold**" in md2
+
+
+def _tables(beta_units):
+    """Synthetic tables records: OCP column 10 units above the printed rows, Beta column
+    ``beta_units`` above."""
+    from pdfbench.studies.reproduction import printed_literals
+
+    frames, records = {}, {}
+    for system, name in (("cartpole", "table1"), ("ballbot", "table2")):
+        rows = []
+        for k, (to, tb) in printed_literals()[system].items():
+            ho, hb = printed_digits(to)[1], printed_digits(tb)[1]
+            rows.append(
+                {
+                    "variant": "v",
+                    "shift_pi": k,
+                    "J_ocp": float(to) + 10 * ho,
+                    "J_beta": float(tb) + beta_units * hb,
+                }
+            )
+        frames[name] = pd.DataFrame(rows)
+        records[system] = name
+    return RecordSet(study="tables", frames=frames, config={"records": records}, provenance={})
+
+
+def test_shared_pipeline_verdict_follows_the_columns():
+    hyp = pd.DataFrame(columns=["table", "hypothesis", "shift_pi", "column", "J"])
+    rep = _rs({"reproduction_printed": _printed(), "reproduction_hypotheses": hyp})
+    cfg = dict(CONFIG, hypotheses={"cartpole": [], "ballbot": []})
+    rep = dataclasses.replace(rep, config=cfg)
+    md = "\n".join(rep_report._digits(_tables(10.0), rep))
+    assert md.count("the two columns err alike") == 2
+    assert "0 of 10 rows match" in md and "Equal residuals in both columns" in md
+    md2 = "\n".join(rep_report._digits(_tables(-10.0), rep))
+    assert md2.count("the two columns err differently") == 2
+    assert "Equal residuals in both columns" not in md2

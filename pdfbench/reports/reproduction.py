@@ -124,10 +124,12 @@ def _digits(tab: RecordSet, rep: RecordSet) -> list[str]:
         "",
     ]
     rtol = rep.config["same_deviation_rtol"]
+    alike: list[bool] = []
     for system, (w, _rel) in shared.items():
         diff = (w["ocp"] - w["beta"]).abs()
         top = w.abs().max().max()
         same = bool(diff.max() <= rtol * top)
+        alike.append(same)
         out.append(
             f"- {system}: |difference| {num(diff.min(), '.3g')} to {num(diff.max(), '.3g')} "
             f"rounding units against residuals up to {num(top, '.3g')}: "
@@ -141,11 +143,17 @@ def _digits(tab: RecordSet, rep: RecordSet) -> list[str]:
         )
     out += [
         "",
-        "Equal residuals in both columns say the discrepancy is in something both columns "
-        "share: the model (parameters or nonlinear terms) or the pipeline that evaluated "
-        "both. The data cannot tell these two apart; they do rule out a planner-specific "
-        "error (a solver tolerance, a Beta-planner approximation), which would differ "
-        "between the columns.",
+        verdict(
+            all(alike),
+            "Equal residuals in both columns say the discrepancy is in something both "
+            "columns share: the model (parameters or nonlinear terms) or the pipeline that "
+            "evaluated both. The data cannot tell these two apart; they do rule out a "
+            "planner-specific error (a solver tolerance, a Beta-planner approximation), "
+            "which would differ between the columns.",
+            "Where the columns err differently, part of the discrepancy is specific to one "
+            "planner (a solver tolerance, a Beta-planner approximation), not a shared model "
+            "or pipeline.",
+        ),
         "",
         "Hypotheses tried for the remaining discrepancy, each computed with both planners at "
         "every printed shift (rows matching to the printed digits out of all entries of both "
@@ -202,6 +210,8 @@ def _integration(rep: RecordSet, changes) -> list[str]:
     """How far a cruder integration of our own moves the numbers, against the residual."""
     out = []
     for system, specs in rep.config["hypotheses"].items():
+        if not specs:
+            continue
         base = changes[(system, specs[0]["name"])][1]
         for spec in specs:
             if "nodes" not in spec and "N" not in spec:
