@@ -238,8 +238,11 @@ def test_range_and_rounding_are_named_as_such(cartpole):
     for T in (1e308, 1e-9):
         with pytest.raises(ValueError, match="T must be in"):
             plan_beta(cartpole, 1.0, T)
-    p = plan_beta(cartpole.with_params(mp=1e308), 1.0, 10.0)
-    assert not p.success and "out of the representable range" in p.message, p.message
+    # A parameter past the double-precision range of the model's products is refused
+    # up front, naming it, instead of planning into overflow (issue 22).
+    with pytest.raises(ValueError, match="mp.*outside"):
+        cartpole.with_params(mp=1e308)
+    p = plan_beta(cartpole.with_params(mp=1e12, l=1e-12), 1.0, 10.0)
     assert "no fiber motion" not in p.message
     p = plan_beta(cartpole, math.pi, 1e-6, nodes=256)  # 256, then 1024 nodes: quicker
     assert not p.success and "too fast to represent (rounding)" in p.message, p.message

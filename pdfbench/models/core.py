@@ -411,6 +411,17 @@ def _first_zero(c: ca.Function, span: float = math.pi, n: int = 4001) -> float |
     return best
 
 
+#: Physical parameters pdfbench accepts: far beyond any real system, and small enough that
+#: the products and powers in a model's expressions (masses times lengths squared times g,
+#: and their squares in the planners) stay inside double precision.
+MIN_PARAM, MAX_PARAM = 1e-12, 1e12
+
+
+def _short(v: object) -> str:
+    text = repr(v)
+    return text if len(text) <= 40 else text[:37] + "..."
+
+
 def validate_params(
     name: str, specs: Mapping[str, ParamSpec], given: Mapping[str, float]
 ) -> dict[str, float]:
@@ -444,10 +455,19 @@ def validate_params(
         raw = given.get(key, spec.default)
         if isinstance(raw, bool) or not isinstance(raw, (int, float, np.floating, np.integer)):
             raise InputError(f"parameter {key!r} of {name} must be a number, got {raw!r}")
-        val = float(raw)
+        try:
+            val = float(raw)
+        except OverflowError:  # an int past the float range
+            val = math.inf
         if not math.isfinite(val) or val <= 0.0:
             raise InputError(
-                f"parameter {key!r} of {name} must be positive and finite, got {val!r}"
+                f"parameter {key!r} of {name} must be positive and finite, got {_short(raw)}"
+            )
+        if not MIN_PARAM <= val <= MAX_PARAM:
+            raise InputError(
+                f"parameter {key!r} of {name} = {val:g} is outside [{MIN_PARAM:g}, "
+                f"{MAX_PARAM:g}]: products of such values overflow or vanish in double "
+                "precision"
             )
         out[key] = val
     return out

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import numpy as np
 import pandas as pd
 
 from ..harness.records import RecordSet
@@ -55,7 +56,8 @@ def converged(d: pd.DataFrame, cfg) -> pd.DataFrame:
     d = d.copy()
     tol = cfg["converged_tol"]
     within = pd.concat([d[f"error_{j}"].abs() <= tol[j] for j in range(len(tol))], axis=1)
-    d["converged"] = within.all(axis=1) & (d["t_final"] >= d["t_end"] * (1 - 1e-12))
+    reached = (d["t_final"] >= d["t_end"]) | np.isclose(d["t_final"], d["t_end"])
+    d["converged"] = within.all(axis=1) & reached
     return d
 
 
