@@ -28,13 +28,17 @@ _FORMATS = {
 }
 
 
+#: How each state's tolerance is written, in the order (q_f, q_f', q_b, q_b').
+_TOL_UNITS = ("|q_f| {} m (or rad)", "|q_f'| {} m/s (or rad/s)", "|q_b| {} rad", "|q_b'| {} rad/s")
+
+
 def _tol(cfg) -> str:
-    tol = cfg["converged_tol"]
+    parts = [
+        u.format(f"<= {num(t, 'g')}") for u, t in zip(_TOL_UNITS, cfg["converged_tol"], strict=True)
+    ]
     return (
         "converged means the run reached t_end and every state ended within its absolute "
-        f"tolerance of the target: |q_f - target| <= {num(tol[0], 'g')} m (or rad), "
-        f"|q_f'| <= {num(tol[1], 'g')} m/s (or rad/s), |q_b| <= {num(tol[2], 'g')} rad, "
-        f"|q_b'| <= {num(tol[3], 'g')} rad/s"
+        "tolerance of the target: " + ", ".join(parts) + " (errors from the target)"
     )
 
 
