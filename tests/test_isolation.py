@@ -94,7 +94,7 @@ def test_hanging_planner_times_out(planners):
     r = _row(df, "hang")
     assert not r["success"] and r["status"] == "timeout"
     assert r["message"] == "timed out after 2 s"
-    assert _row(df, "beta")["success"], _row(df, "beta")["message"]
+    assert _row(df, "beta")["status"] != "crashed"  # computed beside it (2 s: not timed)
 
 
 def test_segfault_is_a_failed_row_and_the_others_are_kept(planners):
@@ -169,3 +169,25 @@ def test_isolated_pool_survives_timeouts_and_crashes():
         with pytest.raises(CaseTimeout, match="timed out after 3 s"):
             slow.result(30)
         assert pool.submit(_sleep, 0.1).result(30) == 0.1
+
+
+def test_study_keeps_every_row_past_a_crash_and_a_hang(planners):
+    from pdfbench.studies import space
+
+    cfg = space.config_of(
+        {
+            "study": {"name": "iso", "kind": "planning", "system": "cartpole"},
+            "grid": {"shift": [1.0, 2.0], "planners": ["beta", "crashy", "hang"]},
+        },
+        "iso",
+    )
+    df = space.run(cfg, workers=2, timeout=5, progress=False)
+    assert len(df) == 6
+    by = df.set_index(["planner", "shift"])
+    assert by.loc[("beta", 1.0), "success"], by.loc[("beta", 1.0), "message"]
+    assert by.loc[("beta", 2.0), "success"], by.loc[("beta", 2.0), "message"]
+    assert by.loc[("crashy", 2.0), "message"] == (
+        "worker died: SIGSEGV while computing planner crashy at shift 2"
+    )
+    assert by.loc[("hang", 1.0), "message"] == "timed out after 5 s"
+    assert by.loc[("hang", 1.0), "status"] == "timeout"

@@ -60,10 +60,11 @@ import numpy as np
 import pandas as pd
 
 from ..control import TOL, fat_controller, simulate
-from ..harness.engine import InterruptFlag, compute_cases, slots
+from ..harness.engine import InterruptFlag, compute_cases, slots, user_interrupt
+from ..harness.executors import CaseTimeout, check_timeout
 from ..harness.executors import executor as make_executor
 from ..harness.progress import counter
-from ..harness.store import MEASURED, Store, case_key, case_version
+from ..harness.store import MEASURED, Store, case_key, case_version, is_retried
 from ..harness.sweep import planner_options
 from ..models import SYSTEMS as BUILTIN
 from ..models import make
@@ -523,15 +524,32 @@ def run_case(config: Mapping) -> dict:
     -------
     dict
         The measured values (``success``, ``message``, ``status``, and ``J`` for
-        planning or ``converged``, ``final_norm`` for control). An exception becomes a
-        failed case whose message names it.
+        planning or ``converged``, ``final_norm`` for control). An exception, a
+        ``sys.exit`` or a KeyboardInterrupt that is not the user's Ctrl-C becomes a
+        failed case (status ``"error"``) whose message names it.
     """
     try:
         if config["space"] == "planning":
             return _planning_case(config)
         return _control_case(config)
     except Exception as e:  # noqa: BLE001 - a study never stops on one case
-        return {"success": False, "message": f"error: {type(e).__name__}: {e}", "status": "error"}
+        message = f"error: {type(e).__name__}: {e}"
+    except SystemExit as e:  # a planner's exit is not the program's
+        message = f"planner called sys.exit({e.code!r})"
+    except KeyboardInterrupt:
+        if user_interrupt():
+            raise
+        message = "planner raised KeyboardInterrupt"
+    return {"success": False, "message": message, "status": "error"}
+
+
+def _failure(case: _Case, e) -> dict:
+    """The measured values of a case that timed out or whose process died."""
+    if isinstance(e, CaseTimeout):
+        return {"success": False, "message": str(e), "status": "timeout"}
+    c = case.config
+    where = f"planner {c['planner']} at shift {c['shift']:g}"
+    return {"success": False, "message": f"{e} while computing {where}", "status": "crashed"}
 
 
 def _store_row(measured: Mapping) -> dict:
@@ -579,6 +597,8 @@ def run(
     resume: bool = True,
     progress: bool = True,
     on_result: Callable[[int], None] | None = None,
+    timeout: float | None = None,
+    retry_failed: bool = False,
 ) -> pd.DataFrame:
     """Run a study through a store: claim each missing case, compute it, commit it.
 
@@ -596,19 +616,31 @@ def run(
     executor : concurrent.futures.Executor, optional
         Use this executor (left running) instead of making one.
     resume : bool, default True
-        Keep the cases already stored and compute only the missing ones; False computes
-        every case again.
+        Keep the cases already stored and compute only the missing ones (failed rows
+        too: see ``retry_failed``); False computes every case again.
     progress : bool, default True
         Show progress on stderr.
     on_result : callable, optional
         Called with the number of cases computed so far after each one is committed
         (an exception it raises stops the study, e.g. a KeyboardInterrupt).
+    timeout : float, optional
+        Seconds each case may run; a case past it is killed and stored as failed
+        (status ``"timeout"``, message ``"timed out after S s"``). With a limit no case
+        runs in this process: ``workers=1`` uses one spawned worker process
+        (:class:`~pdfbench.harness.executors.IsolatedPool`), Dask a child process of
+        its worker per case. Not with ``executor`` (give it its own limit).
+    retry_failed : bool, default False
+        Compute again the stored cases whose status is an error, a timeout or a crash
+        (:data:`~pdfbench.harness.store.FAILED_STATUSES`).
 
     Returns
     -------
     pandas.DataFrame
         One row per case, in the order of :func:`expand`: its tags, configuration and
-        measured columns. ``attrs["computed"]`` counts the cases this call computed.
+        measured columns. ``attrs["computed"]`` counts the cases this call computed. A
+        case whose worker process died is a failed row, status ``"crashed"``, message
+        ``"worker died: SIGSEGV while computing planner P at shift S"``; the pool
+        replaces the process and the other cases go on.
 
     Raises
     ------
@@ -616,16 +648,25 @@ def run(
         A bad study, store or executor (one line).
     KeyboardInterrupt
         Interrupted: the finished cases stay in the store, the others are released.
+    ExecutorLost
+        The Dask scheduler was lost (one line); the finished cases stay in the store.
     """
+    timeout = check_timeout(timeout)
+    if timeout is not None and executor is not None:
+        raise InputError(
+            "timeout applies to the executor the study makes; give your executor its own "
+            "(pdfbench.harness.executors.executor(..., timeout=...))"
+        )
     cases = expand(cfg)
     own = executor is None
     with Store(store) as st:
         fresh_after = None if resume else time.time()
+        retry_before = time.time() if retry_failed else None
         have = st.results(c.key for c in cases)
-        todo = [c for c in cases if not _fresh(have.get(c.key), fresh_after)]
+        todo = [c for c in cases if not _fresh(have.get(c.key), fresh_after, retry_before)]
         computed = 0
         if todo:
-            ex = make_executor(workers, scheduler) if own else executor
+            ex = make_executor(workers, scheduler, timeout=timeout) if own else executor
             bar = counter(len(todo), f"study {cfg['name']}", enabled=progress)
             try:
                 with InterruptFlag() as stop:
@@ -640,6 +681,8 @@ def run(
                         bar=bar,
                         stop=stop,
                         on_result=on_result,
+                        on_failure=_failure,
+                        retry_before=retry_before,
                     )
             finally:
                 bar.close()
@@ -657,8 +700,10 @@ def run(
     return df
 
 
-def _fresh(result, fresh_after) -> bool:
-    return result is not None and (fresh_after is None or result["finished_at"] >= fresh_after)
+def _fresh(result, fresh_after, retry_before=None) -> bool:
+    if result is None or is_retried(result["status"], result["finished_at"], retry_before):
+        return False
+    return fresh_after is None or result["finished_at"] >= fresh_after
 
 
 def _submit(ex: cf.Executor, c: _Case) -> cf.Future:
