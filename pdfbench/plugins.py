@@ -12,8 +12,9 @@ Systems
     Registered systems are found by :func:`pdfbench.models.make`, the CLI's ``--system``
     and the sweep harness.
 
-Entry points are loaded once, on the first lookup; a plugin that fails to load gives a
-one-line warning on stderr naming it and is ignored.
+Entry points are loaded once, on the first lookup; a plugin that fails to load is
+ignored, and one warning line on stderr names it only when it is asked for by name or its
+registry is listed (:func:`~pdfbench.planning.registry.warn_broken`).
 
 Example ``pyproject.toml`` of a plugin package::
 
@@ -39,6 +40,7 @@ from .planning.registry import (
     planner_source,
     register_planner,
     verify_plan,
+    warn_broken,
 )
 from .validation import InputError, boolean, lookup
 
@@ -117,19 +119,29 @@ class _SystemView(Mapping):
     """Read-only view: system name -> factory (built-ins, registered, installed)."""
 
     def __getitem__(self, name: str) -> Callable[..., PDFModel]:
-        return _systems()[name][0]
+        systems = _systems()
+        if isinstance(name, str) and name not in systems:
+            warn_broken(SYSTEM_GROUP, name)
+        return systems[name][0]
 
     def __iter__(self) -> Iterator[str]:
-        return iter(list(_systems()))
+        systems = _systems()
+        warn_broken(SYSTEM_GROUP)  # a listing: say what is missing from it
+        return iter(list(systems))
 
     def __len__(self) -> int:
         return len(_systems())
 
     def __contains__(self, name: object) -> bool:
-        return name in _systems()
+        systems = _systems()
+        if isinstance(name, str) and name not in systems:
+            warn_broken(SYSTEM_GROUP, name)
+        return name in systems
 
     def __repr__(self) -> str:
-        return f"SYSTEMS({', '.join(_systems())})"
+        systems = _systems()
+        warn_broken(SYSTEM_GROUP)
+        return f"SYSTEMS({', '.join(systems)})"
 
 
 #: System name -> factory: the built-ins, then registered and installed plugins.
@@ -157,4 +169,7 @@ def system_source(name: str) -> str:
     InputError
         Unknown system.
     """
-    return lookup(_systems(), name, "system")[1]
+    systems = _systems()
+    if isinstance(name, str) and name not in systems:
+        warn_broken(SYSTEM_GROUP, name)
+    return lookup(systems, name, "system")[1]

@@ -191,3 +191,35 @@ def test_study_keeps_every_row_past_a_crash_and_a_hang(planners):
     )
     assert by.loc[("hang", 1.0), "message"] == "timed out after 5 s"
     assert by.loc[("hang", 1.0), "status"] == "timeout"
+
+
+def test_a_broken_plugin_warns_once_and_only_when_used(tmp_path):
+    import os
+    import subprocess
+
+    dist = tmp_path / "broken_plugin-1.0.dist-info"
+    dist.mkdir()
+    (dist / "METADATA").write_text("Metadata-Version: 2.1\nName: broken-plugin\nVersion: 1.0\n")
+    (dist / "entry_points.txt").write_text(
+        "[pdfbench.planners]\nbroken = no_such_module_xyz:plan\n"
+        "nope = no_such_module_xyz:nope\n"
+        "[pdfbench.systems]\nghost = no_such_module_xyz:ghost\n"
+    )
+    env = dict(os.environ, PYTHONPATH=os.pathsep.join([str(tmp_path), os.getcwd()]))
+
+    def stderr(code):
+        out = subprocess.run(
+            [sys.executable, "-c", "import pdfbench\n" + code],
+            capture_output=True,
+            text=True,
+            env=env,
+        )
+        return [ln for ln in out.stderr.splitlines() if ln.strip()]
+
+    assert stderr("pdfbench.PLANNERS['beta']; pdfbench.models.make('cartpole')") == []
+    lines = stderr("list(pdfbench.PLANNERS); list(pdfbench.PLANNERS)")
+    assert len(lines) == 1 and "'broken'" in lines[0] and "'nope'" in lines[0], lines
+    lines = stderr("'broken' in pdfbench.PLANNERS")
+    assert len(lines) == 1 and "'broken'" in lines[0] and "'nope'" not in lines[0], lines
+    lines = stderr("'ghost' in pdfbench.plugins.SYSTEMS")
+    assert len(lines) == 1 and "'ghost'" in lines[0] and "broken-plugin" in lines[0], lines

@@ -24,7 +24,8 @@ replayed segment by segment under the plan's ``u(t)``, its ends, its cost, and t
 
 Registration: :func:`register_planner` in code, or the entry-point group
 ``pdfbench.planners`` of an installed package (name -> planner function), loaded once, on
-the first lookup. A plugin that fails to load gives a one-line warning on stderr.
+the first lookup. A plugin that fails to load is ignored; one warning line on stderr
+names it (and why) only when it is asked for by name or the registry is listed.
 """
 
 from __future__ import annotations
@@ -59,6 +60,8 @@ __all__ = [
     "run_planner",
     "verify_plan",
     "load_entry_points",
+    "broken_plugins",
+    "warn_broken",
 ]
 
 #: Keyword options every planner accepts.
@@ -82,11 +85,17 @@ _ENTRIES: dict[str, _Entry] = {}
 _LOADED: set[str] = set()  # entry-point groups already loaded
 
 
+_BROKEN: dict[str, dict[str, str]] = {}  # group -> plugin name -> why it was ignored
+_WARNED: set[tuple[str, str]] = set()  # (group, name) already warned about
+
+
 def load_entry_points(group: str, register: Callable[[str, object, str], None]) -> None:
     """Load every entry point of ``group`` once, through ``register(name, obj, source)``.
 
-    A plugin that cannot be imported, or that ``register`` refuses, gives a one-line
-    warning on stderr naming it; it never stops the program.
+    A plugin that cannot be imported, or that ``register`` refuses, is ignored and
+    remembered (:func:`broken_plugins`); it never stops the program and adds nothing to
+    stderr until it is used: :func:`warn_broken` prints one line for it when a command
+    asks for that plugin by name or lists the registry.
 
     Parameters
     ----------
@@ -109,11 +118,53 @@ def load_entry_points(group: str, register: Callable[[str, object, str], None]) 
             register(ep.name, ep.load(), source)
         except Exception as e:  # a broken plugin must not break pdfbench
             why = " ".join(str(e).split()) or type(e).__name__
-            print(
-                f"pdfbench: warning: ignoring {group} plugin {ep.name!r} from {source}: "
-                f"{type(e).__name__}: {why}",
-                file=sys.stderr,
-            )
+            broken = _BROKEN.setdefault(group, {})
+            broken[ep.name] = f"{ep.name!r} from {source}: {type(e).__name__}: {why}"
+
+
+def broken_plugins(group: str) -> dict[str, str]:
+    """The plugins of ``group`` that failed to load, and why.
+
+    Parameters
+    ----------
+    group : str
+        Entry-point group (loaded already, or nothing is known yet).
+
+    Returns
+    -------
+    dict
+        Plugin name -> ``"'name' from dist (module:attr): Error: why"``.
+    """
+    return dict(_BROKEN.get(group, {}))
+
+
+def warn_broken(group: str, name: str | None = None) -> None:
+    """Print one warning line on stderr about broken plugins of ``group``, once each.
+
+    Parameters
+    ----------
+    group : str
+        Entry-point group.
+    name : str, optional
+        Only this plugin (a command asked for it); None: every broken one (the registry
+        is listed), all in one line.
+
+    Returns
+    -------
+    None
+    """
+    broken = _BROKEN.get(group, {})
+    names = [n for n in broken if name is None or n == name]
+    names = [n for n in names if (group, n) not in _WARNED]
+    if not names:
+        return
+    _WARNED.update((group, n) for n in names)
+    what = "plugin" if len(names) == 1 else "plugins"
+    print(
+        f"pdfbench: warning: ignoring broken {group} {what}: "
+        + "; ".join(broken[n] for n in names),
+        file=sys.stderr,
+    )
 
 
 def _name(name: object, what: str) -> str:
@@ -197,23 +248,40 @@ def _entries() -> dict[str, _Entry]:
     return _ENTRIES
 
 
+def _entry(name: object) -> _Entry:
+    entries = _entries()
+    if isinstance(name, str) and name not in entries:
+        warn_broken(PLANNER_GROUP, name)  # asked for a plugin that failed to load
+    return lookup(entries, name, "planner")
+
+
 class _PlannerView(Mapping):
     """Read-only view of the registry: name -> planner function (plugins loaded on use)."""
 
     def __getitem__(self, name: str) -> Callable[..., Plan]:
-        return _entries()[name].fn
+        entries = _entries()
+        if isinstance(name, str) and name not in entries:
+            warn_broken(PLANNER_GROUP, name)
+        return entries[name].fn
 
     def __iter__(self) -> Iterator[str]:
-        return iter(list(_entries()))
+        entries = _entries()
+        warn_broken(PLANNER_GROUP)  # a listing: say what is missing from it
+        return iter(list(entries))
 
     def __len__(self) -> int:
         return len(_entries())
 
     def __contains__(self, name: object) -> bool:
-        return name in _entries()
+        entries = _entries()
+        if isinstance(name, str) and name not in entries:
+            warn_broken(PLANNER_GROUP, name)
+        return name in entries
 
     def __repr__(self) -> str:
-        return f"PLANNERS({', '.join(_entries())})"
+        entries = _entries()
+        warn_broken(PLANNER_GROUP)
+        return f"PLANNERS({', '.join(entries)})"
 
 
 #: Planner name -> planning function: the built-ins, then registered and installed plugins.
@@ -242,7 +310,7 @@ def planner_source(name: str) -> str:
     InputError
         Unknown planner.
     """
-    return lookup(_entries(), name, "planner").source
+    return _entry(name).source
 
 
 def planner_code(name: str) -> str:
@@ -265,7 +333,7 @@ def planner_code(name: str) -> str:
     InputError
         Unknown planner.
     """
-    entry = lookup(_entries(), name, "planner")
+    entry = _entry(name)
     return "" if entry.source == "pdfbench" else code_fingerprint(entry.fn)
 
 
@@ -385,7 +453,7 @@ def run_planner(
     ValueError
         Unknown planner name, or bad arguments.
     """
-    entry = lookup(_entries(), name, "planner")
+    entry = _entry(name)
     problem = Problem(model, T, shift=shift, qb_bound=qb_bound)
     plan = entry.fn(model, shift, T, qb_bound=qb_bound, verbose=verbose)
     if not isinstance(plan, Plan):
