@@ -216,7 +216,9 @@ def test_tables_planners_any_order():
     from pdfbench.studies import STUDIES
 
     base = dict(STUDIES["tables"].config)
-    assert "extra_planners" not in cli._table_config(dict(base), _tables_args("ocp,beta"))
+    swapped = cli._table_config(dict(base), _tables_args("ocp,beta"))
+    assert swapped == cli._table_config(dict(base), _tables_args("beta,ocp"))
+    assert swapped.get("extra_planners") == base.get("extra_planners")
     with pytest.raises(cli.UsageError, match="must include beta and ocp"):
         cli._table_config(dict(base), _tables_args("beta"))
 
