@@ -33,6 +33,7 @@ from __future__ import annotations
 import inspect
 import math
 import sys
+import threading
 from collections.abc import Callable, Iterator, Mapping
 from dataclasses import dataclass
 from importlib.metadata import entry_points
@@ -85,6 +86,8 @@ _ENTRIES: dict[str, _Entry] = {}
 _LOADED: set[str] = set()  # entry-point groups already loaded
 
 
+_DONE: set[str] = set()  # entry-point groups whose loading has finished
+_LOAD_LOCK = threading.RLock()  # threads (a Dask worker's) wait for the first load
 _BROKEN: dict[str, dict[str, str]] = {}  # group -> plugin name -> why it was ignored
 _WARNED: set[tuple[str, str]] = set()  # (group, name) already warned about
 
@@ -108,9 +111,19 @@ def load_entry_points(group: str, register: Callable[[str, object, str], None]) 
     -------
     None
     """
-    if group in _LOADED:
+    if group in _DONE:
         return
-    _LOADED.add(group)  # first, so that a plugin importing pdfbench cannot recurse
+    with _LOAD_LOCK:  # another thread may be loading: wait for it, never see half
+        if group in _LOADED:  # loaded, or being loaded by this thread (a plugin's import)
+            return
+        _LOADED.add(group)  # first, so that a plugin importing pdfbench cannot recurse
+        try:
+            _load(group, register)
+        finally:
+            _DONE.add(group)
+
+
+def _load(group: str, register: Callable[[str, object, str], None]) -> None:
     for ep in entry_points(group=group):
         dist = getattr(ep.dist, "name", None) or "?"
         source = f"{dist} ({ep.value})"
