@@ -5,7 +5,7 @@ from __future__ import annotations
 import math
 
 from ..harness.records import RecordSet
-from .markdown import ms, num, table, verdict, yes_no
+from .markdown import headed, ms, num, table, verdict, yes_no
 
 __all__ = ["render"]
 
@@ -270,18 +270,21 @@ def render(records: RecordSet) -> dict[str, str]:
         "",
         table(
             ref,
-            [
-                "problem",
-                "N",
-                "J",
-                "success",
-                "residual",
-                "error_estimate",
-                "iterations",
-                "solve_time_s",
-                "order",
-                "J_extrapolated",
-            ],
+            headed(
+                [
+                    "problem",
+                    "N",
+                    "J",
+                    "success",
+                    "residual",
+                    "error_estimate",
+                    "iterations",
+                    "solve_time_s",
+                    "order",
+                    "J_extrapolated",
+                ],
+                solve_time_s="solve [ms]",
+            ),
             {
                 "N": "d",
                 "J": ".12g",

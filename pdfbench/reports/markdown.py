@@ -11,7 +11,9 @@ from collections.abc import Callable, Mapping, Sequence
 
 import pandas as pd
 
-__all__ = ["num", "ms", "us", "pct", "percent", "yes_no", "table", "verdict", "MISSING"]
+__all__ = [
+    "num", "ms", "us", "pct", "percent", "yes_no", "table", "verdict", "headed", "MISSING",
+]  # fmt: skip
 
 #: How a missing or non-finite value is written.
 MISSING = "n/a"
@@ -153,6 +155,25 @@ def verdict(condition: bool, if_true: str, if_false: str) -> str:
 
 
 Formatter = Callable[[object], str]
+
+
+def headed(columns: Sequence[str], **headers: str) -> dict[str, str]:
+    """Columns with their headers: each its own name unless ``headers`` names it otherwise.
+
+    Parameters
+    ----------
+    columns : sequence of str
+        Record columns, in order.
+    **headers : str
+        Column -> header, e.g. ``solve_time_s="solve [ms]"`` where the values are written in
+        another unit than the column's name says.
+
+    Returns
+    -------
+    dict[str, str]
+        For :func:`table`.
+    """
+    return {c: headers.get(c, c) for c in columns}
 
 
 def table(

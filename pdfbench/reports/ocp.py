@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 from ..harness.records import RecordSet
-from .markdown import ms, num, table, verdict, yes_no
+from .markdown import headed, ms, num, table, verdict, yes_no
 
 __all__ = ["render"]
 
@@ -100,17 +100,20 @@ def render(records: RecordSet) -> dict[str, str]:
         "",
         table(
             ref,
-            [
-                "system",
-                "N",
-                "J",
-                "success",
-                "iterations",
-                "solve_time_s",
-                "order",
-                "J_extrapolated",
-                "rel_err",
-            ],
+            headed(
+                [
+                    "system",
+                    "N",
+                    "J",
+                    "success",
+                    "iterations",
+                    "solve_time_s",
+                    "order",
+                    "J_extrapolated",
+                    "rel_err",
+                ],
+                solve_time_s="solve [ms]",
+            ),
             {
                 "N": "d",
                 "J": ".12g",
@@ -162,18 +165,21 @@ def render(records: RecordSet) -> dict[str, str]:
             "",
             table(
                 col,
-                [
-                    "system",
-                    "degree",
-                    "N",
-                    "J",
-                    "success",
-                    "iterations",
-                    "solve_time_s",
-                    "order",
-                    "rel_err",
-                    "est_rel_err",
-                ],
+                headed(
+                    [
+                        "system",
+                        "degree",
+                        "N",
+                        "J",
+                        "success",
+                        "iterations",
+                        "solve_time_s",
+                        "order",
+                        "rel_err",
+                        "est_rel_err",
+                    ],
+                    solve_time_s="solve [ms]",
+                ),
                 {
                     "degree": "d",
                     "N": "d",
