@@ -21,6 +21,7 @@ from __future__ import annotations
 import dataclasses
 import math
 import time
+from collections import OrderedDict
 from typing import Protocol, runtime_checkable
 
 import casadi as ca
@@ -261,6 +262,7 @@ class ShapeBasis:
         if np.max(np.abs(ends)) > 1e-12 * float(np.max(peaks)):
             raise InputError("each shape and its slope must vanish at tau = 0 and 1 (rest)")
         self.peak = float(peaks[0])
+        self._B = vals.T  # (4001, k): the shapes on the grid of the peak check
         self._quadrature(self.nodes)
 
     def _quadrature(self, nodes: int) -> None:
@@ -313,7 +315,9 @@ class ShapeBasis:
         t0 = time.perf_counter()
         qlim, why = working_limit(model, problem.qb_bound)
         first = compiled(model, _first_residual, self)
-        a, iters = _smallest_root(first, T, shift, qlim / self.peak * (1.0 - 1e-9), self.grid)
+        amax = qlim / self.peak * (1.0 - 1e-9)
+        scan = _scan(compiled(model, _scans, self), first, T, amax, self.grid)
+        a, iters = _smallest_root(first, T, shift, scan)
         disc = f"shape basis {self.name} ({self.k} shapes), {self.nodes}-node Gauss-Legendre"
         fail = {"solve_time_s": time.perf_counter() - t0, "discretisation": disc}
         if a is None:
@@ -331,7 +335,7 @@ class ShapeBasis:
                 text = f"Newton on the KKT system did not converge in {more} iterations"
                 return dataclasses.replace(_failed(problem, self.name, "no root", text), **fail)
         traj = _ShapeTrajectory(model, self, c, T)
-        peak = float(np.max(np.abs(traj._point(np.linspace(0.0, 1.0, 4001))[0])))
+        peak = float(np.max(np.abs(self._B @ c)))
         if peak > qlim * (1.0 + 1e-12):
             text = f"the optimal coefficients reach |q_b| = {peak:.6g} rad, past {why}"
             return dataclasses.replace(_failed(problem, self.name, "no root", text), **fail)
@@ -452,13 +456,35 @@ _G, _W = (
 )
 
 
-def _smallest_root(res: ca.Function, T: float, shift: float, amax: float, n: int):
-    """The smallest-|a| root of ``res(a, T) = shift`` in ``[-amax, amax]``, or None."""
+#: Response scans kept per (model, basis): (T, amax) -> (grid, q_f(T; grid)); the shift
+#: does not enter a scan, so a sweep over shifts at one T scans once.
+_SCANS_KEPT = 64
+
+
+def _scans(model: PDFModel, basis: ShapeBasis) -> OrderedDict:
+    return OrderedDict()
+
+
+def _scan(cache: OrderedDict, res: ca.Function, T: float, amax: float, n: int):
+    """``(grid, q_f(T; grid))`` on ``[-amax, amax]``, ``2 n + 1`` points, from the cache."""
+    key = (T, amax, n)
+    hit = cache.get(key)
+    if hit is None:
+        a = amax * np.linspace(0.0, 1.0, n + 1)
+        grid = np.concatenate([-a[:0:-1], a])
+        hit = cache[key] = (grid, np.asarray(res.map(grid.size)(grid.reshape(1, -1), T)).ravel())
+        if len(cache) > _SCANS_KEPT:
+            cache.popitem(last=False)
+    return hit
+
+
+def _smallest_root(res: ca.Function, T: float, shift: float, scan) -> tuple[float | None, int]:
+    """The smallest-|a| root of ``res(a, T) = shift`` on the scan's range, or None."""
     if shift == 0.0:
         return 0.0, 0
-    a = amax * np.linspace(0.0, 1.0, n + 1)
-    grid = np.concatenate([-a[:0:-1], a])
-    f = np.asarray(res.map(grid.size)(grid.reshape(1, -1), T)).ravel() - shift
+    grid, vals = scan
+    n = grid.size // 2
+    f = vals - shift
     best = None
     for side in (1, -1):  # walk outward from a = 0 on each side to the first sign change
         idx = np.arange(n, 2 * n + 1) if side > 0 else np.arange(n, -1, -1)

@@ -28,6 +28,10 @@ LABELS = {"beta": "Beta function", "ocp": "minimum-effort OCP"}
 _DPI = 110
 
 
+#: Panels per row of a many-system figure: three stay readable at page width.
+_PANELS_PER_ROW = 3
+
+
 def _plt():
     import matplotlib
 
@@ -115,8 +119,10 @@ def _cost_and_gap(sweeps: dict[str, pd.DataFrame], path: Path) -> Path:
                 ls="-" if planner == "beta" else "--",
                 label=f"{LABELS.get(planner, planner)}",
             )
+        # The printed rows belong on every panel of the paper's system: the as-printed
+        # variant and the corrected ones that the reproduction report compares with them.
         tab = PAPER_TABLES.get(system)
-        if tab is not None and df["variant"].iloc[0] in ("as-printed",):
+        if tab is not None:
             ks = np.array(sorted(tab))
             ax.plot(
                 ks, [tab[k][0] for k in ks], "s", mfc="none", color="tab:red", label="paper, OCP"
@@ -136,7 +142,7 @@ def _cost_and_gap(sweeps: dict[str, pd.DataFrame], path: Path) -> Path:
             color="k",
             label="ours: J_beta / J_ocp - 1",
         )
-        if tab is not None and df["variant"].iloc[0] in ("as-printed",):
+        if tab is not None:
             ks = np.array(sorted(tab))
             gx.plot(
                 ks,
@@ -349,8 +355,10 @@ def pareto_figures(records: RecordSet, out: str | os.PathLike) -> list[Path]:
     p, cfg = records["pareto"], records.config
     systems = list(dict.fromkeys(p["system"]))
     plt = _plt()
-    fig, axes = plt.subplots(1, len(systems), figsize=(4.2 * len(systems), 3.8), squeeze=False)
-    for ax, system in zip(axes[0], systems, strict=True):
+    cols = min(len(systems), _PANELS_PER_ROW)
+    rows = -(-len(systems) // cols)
+    fig, axes = plt.subplots(rows, cols, figsize=(4.2 * cols, 3.8 * rows), squeeze=False)
+    for ax, system in zip(axes.ravel(), systems, strict=False):
         d = p[p["system"] == system]
         gap = np.maximum(d["gap"].abs().to_numpy(), _GAP_FLOOR)
         t = d["median_s"].to_numpy() * 1e3
@@ -362,9 +370,14 @@ def pareto_figures(records: RecordSet, out: str | os.PathLike) -> list[Path]:
             ax.annotate(name, (x, y), textcoords="offset points", xytext=(4, 4), fontsize=8)
         ref = t[(d["planner"] == cfg["reference"]).to_numpy()]
         if ref.size:
-            ax.axvline(ref[0] / cfg["speedup_target"], ls="--", color="C3", lw=0.8)
-        ax.axhline(cfg["gap_target"], ls=":", color="k", lw=0.8)
+            ax.axvline(
+                ref[0] / cfg["speedup_target"], ls="--", color="C3", lw=0.8,
+                label=f"{cfg['speedup_target']:g}x faster than {cfg['reference']}",
+            )  # fmt: skip
+        ax.axhline(cfg["gap_target"], ls=":", color="k", lw=0.8, label="gap target")
         ax.set_title(f"{system}, {cfg['shift_pi']:g}pi, T = {cfg['T']:g} s")
         ax.set_xlabel("median solve time [ms]")
         ax.set_ylabel(f"|J / J* - 1| (floor {_GAP_FLOOR:g})")
-    return [save(fig, out / "pareto.png", *axes[0])]
+    for ax in axes.ravel()[len(systems) :]:
+        ax.set_visible(False)
+    return [save(fig, out / "pareto.png", *axes.ravel()[: len(systems)])]
