@@ -223,3 +223,42 @@ def test_a_broken_plugin_warns_once_and_only_when_used(tmp_path):
     assert len(lines) == 1 and "'broken'" in lines[0] and "'nope'" not in lines[0], lines
     lines = stderr("'ghost' in pdfbench.plugins.SYSTEMS")
     assert len(lines) == 1 and "'ghost'" in lines[0] and "broken-plugin" in lines[0], lines
+
+
+def test_a_lost_dask_scheduler_is_one_line_and_keeps_the_store(tmp_path):
+    import concurrent.futures as cf
+    import types
+
+    from pdfbench.harness.executors import DaskExecutor, ExecutorLost
+    from pdfbench.harness.store import Store
+
+    class Gone(cf.Executor):  # a scheduler that was killed: every future is cancelled
+        def submit(self, fn, /, *args, **kwargs):
+            fut = cf.Future()
+            fut.cancel()
+            return fut
+
+    client = types.SimpleNamespace(
+        status="closed",
+        scheduler=types.SimpleNamespace(address="tcp://host:8786"),
+        get_executor=Gone,
+        nthreads=lambda: {"w": 1},
+    )
+    model, store = make("cartpole"), tmp_path / "s.sqlite"
+    sweep_mod.sweep(
+        model, [1.0], planners=("beta",), repeat={"beta": 1}, store=store, progress=False
+    )
+    with pytest.raises(ExecutorLost) as err:
+        sweep_mod.sweep(
+            model,
+            [1.0, 2.0],
+            planners=("beta",),
+            repeat={"beta": 1},
+            store=store,
+            resume=True,
+            executor=DaskExecutor(client),
+            progress=False,
+        )
+    assert "\n" not in str(err.value) and "tcp://host:8786" in str(err.value)
+    with Store(store) as st:
+        assert len(st.frame()) == 1 and st.claims() == []

@@ -237,6 +237,7 @@ def compute_cases(
                     pending, waiting = waiting[::-1], []
                 continue
             done, _ = cf.wait(list(inflight), timeout=_POLL_S, return_when="FIRST_COMPLETED")
+            done = set(done) | {f for f in inflight if f.cancelled()}  # cf.wait misses some
             for fut in done:
                 c = inflight.pop(fut)
                 try:
