@@ -8,29 +8,58 @@ The package is split by job: :mod:`pdfbench.models` (symbolic systems),
 Markdown and figures) and :mod:`pdfbench.cli`.
 """
 
-from importlib.metadata import PackageNotFoundError
-from importlib.metadata import version as _version
+# The public names load on first use (PEP 562), so that ``import pdfbench.cli`` (the
+# ``pdfbench`` command's entry point) and ``pdfbench --help`` do not import CasADi.
+_LAZY = {
+    **dict.fromkeys(
+        (
+            "PLANNERS",
+            "Collocation",
+            "HermiteSimpson",
+            "Method",
+            "MultipleShooting",
+            "Plan",
+            "Problem",
+            "ShapeBasis",
+            "fast_backend",
+            "plan_beta",
+            "plan_beta_batch",
+            "plan_ocp",
+            "plan_transfer",
+            "run_planner",
+            "solve",
+            "verify",
+        ),
+        ".planning",
+    ),
+    **dict.fromkeys(("SYSTEMS", "register_planner", "register_system", "verify_plan"), ".plugins"),
+}
 
-from . import models
-from .planning import (
-    PLANNERS,
-    Collocation,
-    HermiteSimpson,
-    Method,
-    MultipleShooting,
-    Plan,
-    Problem,
-    ShapeBasis,
-    fast_backend,
-    plan_beta,
-    plan_beta_batch,
-    plan_ocp,
-    plan_transfer,
-    run_planner,
-    solve,
-    verify,
-)
-from .plugins import SYSTEMS, register_planner, register_system, verify_plan
+
+def __getattr__(name):
+    import importlib
+
+    if name == "__version__":
+        from importlib.metadata import PackageNotFoundError, version
+
+        try:
+            return version("pdfbench")
+        except PackageNotFoundError:  # running from a source tree that is not installed
+            return "0+unknown"
+    if name == "models":
+        # With the plugins, so that models.make finds registered and installed systems.
+        importlib.import_module(".plugins", __name__)
+        return importlib.import_module(".models", __name__)
+    if name in _LAZY:
+        value = getattr(importlib.import_module(_LAZY[name], __name__), name)
+        globals()[name] = value
+        return value
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+
+
+def __dir__():
+    return sorted(set(globals()) | set(_LAZY) | {"models"})
+
 
 __all__ = [
     "models",
@@ -84,12 +113,7 @@ def animate(plans, path, **options):
         As ``animate_plans`` (a plan without a trajectory, a bad path or option).
     """
     # On demand: the drawing code pulls in matplotlib (~0.45 s) that planning never needs.
+    from .planning import Plan
     from .reports.animate import animate_plans
 
     return animate_plans([plans] if isinstance(plans, Plan) else list(plans), path, **options)
-
-
-try:
-    __version__ = _version("pdfbench")
-except PackageNotFoundError:  # running from a source tree that is not installed
-    __version__ = "0+unknown"

@@ -338,6 +338,20 @@ def _build_parser() -> argparse.ArgumentParser:
     def executor_options(sp, workers_help: str):
         sp.add_argument("--workers", type=_int_arg, default=1, help=workers_help)
         sp.add_argument(
+            "--timeout",
+            type=_positive,
+            default=None,
+            metavar="S",
+            help="seconds each case may run; a case past it is a failed row 'timed out after "
+            "S s' (cases then run in worker processes, even with --workers 1; default none)",
+        )
+        sp.add_argument(
+            "--retry-failed",
+            action="store_true",
+            help="with --resume, recompute stored cases whose status is error, timeout or "
+            "crashed (--resume keeps them otherwise)",
+        )
+        sp.add_argument(
             "--scheduler",
             default=None,
             metavar="ADDRESS|FILE",
@@ -970,6 +984,8 @@ def _cmd_sweep(args) -> int:
         workers=args.workers,
         scheduler=args.scheduler,
         progress=not args.no_progress,
+        timeout=args.timeout,
+        retry_failed=args.retry_failed,
     )
     ok = bool(df["success"].astype(bool).all())
     if args.json:
@@ -1177,6 +1193,8 @@ def _cmd_study(args) -> int:
         scheduler=args.scheduler,
         resume=args.resume,
         progress=not args.no_progress,
+        timeout=args.timeout,
+        retry_failed=args.retry_failed,
     )
     records = save(out, cfg["name"], {cfg["name"]: df}, cfg, extra_sources=[args.file])
     paths = [out / "records" / f"{cfg['name']}.csv"]
@@ -1421,6 +1439,14 @@ class _Internal(Exception):
     """Carries an exception that is a bug whatever its type (reported as internal, exit 1)."""
 
 
+def _executor_lost(e: Exception) -> bool:
+    if "pdfbench.harness.executors" not in sys.modules:  # never loaded: cannot be its error
+        return False
+    from .harness.executors import ExecutorLost
+
+    return isinstance(e, ExecutorLost)
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of the ``pdfbench`` command.
 
@@ -1455,6 +1481,9 @@ def main(argv: Sequence[str] | None = None) -> int:
         if isinstance(e, _input_errors()):  # the user's input: UsageError, parsing, API checks
             print(f"pdfbench: error: {_one_line(e)}", file=sys.stderr)
             return 2
+        if _executor_lost(e):  # the cluster went away; every finished row is stored
+            print(f"pdfbench: error: {_one_line(e)}", file=sys.stderr)
+            return 1
         # a bug: one line, unless PDFBENCH_DEBUG asks for the traceback
         if isinstance(e, _Internal):
             e = e.__cause__

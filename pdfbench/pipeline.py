@@ -7,9 +7,12 @@ between the committed reports and what the records render to.
 
 from __future__ import annotations
 
+import math
 import os
 from collections.abc import Iterable, Sequence
 from pathlib import Path
+
+import numpy as np
 
 from .harness.files import write_atomic
 from .harness.progress import progress
@@ -19,7 +22,7 @@ from .reports import FIGURES, REPORTS
 from .studies import STUDIES
 from .validation import InputError, lookup
 
-__all__ = ["reproduce", "render", "rendered", "stale", "outdated", "FIGURE_DIR"]
+__all__ = ["reproduce", "render", "rendered", "stale", "outdated", "verify", "FIGURE_DIR"]
 
 #: Figure folder inside a results folder.
 FIGURE_DIR = "figures"
@@ -196,3 +199,58 @@ def outdated(results: str | os.PathLike) -> list[str]:
         if entry["provenance"].get("source_fingerprint") != source_fingerprint(extra):
             out.append(name)
     return out
+
+
+#: Relative agreement a recomputed deterministic number must reach with its record.
+VERIFY_RTOL = 1e-9
+
+
+def verify(results: str | os.PathLike, sample: int = 3, seed: int = 0) -> dict:
+    """Recompute a random sample of stored rows and compare their deterministic numbers.
+
+    Every study with a ``recompute`` hook (:class:`~pdfbench.studies.Study`) gets ``sample``
+    of its rows drawn (reproducibly, from ``seed``) and computed again from
+    the row and the study's recorded configuration; each number must agree with the stored
+    one to :data:`VERIFY_RTOL` relative (absolutely for a stored zero).
+
+    Parameters
+    ----------
+    results : path
+        Results folder.
+    sample : int, default 3
+        Rows drawn per study.
+    seed : int, default 0
+        Seed of the draw.
+
+    Returns
+    -------
+    dict
+        ``checked`` (numbers compared), ``mismatches`` (one line each, naming the study,
+        record, row and field), ``unchecked`` (studies without a hook).
+    """
+    rng = np.random.default_rng(seed)
+    checked, bad, unchecked = 0, [], []
+    for name in load_manifest(results):
+        st = STUDIES.get(name)
+        if st is None or st.recompute is None:
+            unchecked.append(name)
+            continue
+        rs = load(results, name)
+        rows = [(rec, i) for rec, df in rs.frames.items() for i in range(len(df))]
+        for k in sorted(rng.choice(len(rows), size=min(sample, len(rows)), replace=False)):
+            record, i = rows[int(k)]
+            row = rs.frames[record].iloc[i]
+            for field, value in st.recompute(record, row, rs.config).items():
+                checked += 1
+                if not _agrees(float(row[field]), float(value)):
+                    bad.append(
+                        f"{name}/{record} row {i}: {field} is {float(row[field])!r} in the "
+                        f"record, {float(value)!r} recomputed"
+                    )
+    return {"checked": checked, "mismatches": bad, "unchecked": unchecked}
+
+
+def _agrees(stored: float, again: float) -> bool:
+    if math.isnan(stored) or math.isnan(again):
+        return math.isnan(stored) and math.isnan(again)
+    return abs(stored - again) <= VERIFY_RTOL * max(abs(stored), abs(again)) or stored == again

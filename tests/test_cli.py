@@ -120,10 +120,11 @@ def test_bad_input_exit_2_one_line(args, word):
     [
         (["--shift", "1000"], "not reachable"),
         (["--shift", "20pi", "--qb-bound", "0.3"], "largest shift"),
-        (["--shift", "1", "--param", "mp=1e308"], "out of the representable range"),
     ],
 )
 def test_unreachable_shift_is_a_result_exit_1_with_json(args, word):
+    # (A parameter past the double-precision range, mp=1e308, is refused as input: exit 2,
+    # tests/test_cli_contract.py.)
     r = run("plan", "--system", "cartpole", "--json", *args)
     assert r.returncode == 1, r.stderr
     out = json.loads(r.stdout)

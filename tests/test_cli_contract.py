@@ -23,9 +23,11 @@ def _refused(r):
         ["sweep", "--system", "cartpole", "--shifts", "0:1:2", "--workers", "99999999999"],
         ["sweep", "--system", "cartpole", "--shifts", "0:1:2", "--repeat", "9" * 23],
         ["reproduce", "--only", ""],
+        ["plan", "--system", "cartpole", "--shift", "1", "--param", "mp=1e308"],
+        ["plan", "--system", "hoop_pendulum", "--shift", "1", "--param", "M=1e300"],
         ["reproduce", "--only", ",,"],
     ],
-    ids=["huge-workers", "huge-repeat", "only-empty", "only-commas"],
+    ids=["huge-workers", "huge-repeat", "only-empty", "mp-1e308", "M-1e300", "only-commas"],
 )
 def test_out_of_range_arguments_are_refused(args):
     _refused(run(*args, timeout=120))

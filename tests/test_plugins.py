@@ -120,12 +120,16 @@ def test_broken_plugin_warns_in_one_line(site, tmp_path):
         "[pdfbench.systems]\nghost = no_such_module_xyz:ghost\n"
     )
     env = dict(os.environ, PYTHONPATH=os.pathsep.join([str(tmp_path), str(site), str(ROOT)]))
+    # A broken plugin that is never used says nothing ...
     args = ["plan", "--system", "cartpole", "--shift", "1", "--planner", "poly2"]
     out = subprocess.run([*EXE, *args], capture_output=True, text=True, env=env, cwd=ROOT)
     assert out.returncode == 0, out.stderr
+    assert not [ln for ln in out.stderr.splitlines() if "warning" in ln], out.stderr
+    # ... and one line where it is asked for by name.
+    args = ["plan", "--system", "cartpole", "--shift", "1", "--planner", "broken"]
+    out = subprocess.run([*EXE, *args], capture_output=True, text=True, env=env, cwd=ROOT)
     warnings = [ln for ln in out.stderr.splitlines() if "warning" in ln]
-    assert len(warnings) == 2, out.stderr
-    assert "'broken'" in warnings[0] + warnings[1] and "'ghost'" in warnings[0] + warnings[1]
+    assert len(warnings) == 1 and "'broken'" in warnings[0], out.stderr
     assert "broken-plugin" in warnings[0]
     assert "Traceback" not in out.stderr
 
@@ -269,6 +273,6 @@ def test_installed_system_and_planner_appear_in_the_tables(site, tmp_path):
 def test_tables_refuse_planners_not_led_by_the_two(site, tmp_path):
     out = cli(site, "tables", "--planners", "poly2,ocp", "--out", str(tmp_path))
     assert out.returncode == 2 and out.stderr.count("\n") == 1
-    assert "--planners must start with beta,ocp" in out.stderr
+    assert "--planners must include beta and ocp" in out.stderr
     out = cli(site, "tables", "--planners", "beta,ocp,polly", "--out", str(tmp_path))
     assert out.returncode == 2 and "unknown planner 'polly'" in out.stderr

@@ -31,7 +31,10 @@ def test_tables_cli_writes_records_manifest_and_report(cartpole_table):
     assert entry["records"] == ["table1"] and entry["config"]["systems"] == ["cartpole"]
     assert entry["provenance"]["cores"] >= 1 and entry["provenance"]["source_fingerprint"]
     md = (out / "table1.md").read_text()
-    assert md.startswith("# Table I") and md in r.stdout  # printed as it is written
+    assert md.startswith("# Table I")
+    # a one-line summary per table, its verdicts and where it went (--verbose prints it)
+    line = next(ln for ln in r.stdout.splitlines() if ln.startswith("table1 (cartpole)"))
+    assert "fidelity ok" in line and str(out / "table1.md") in line
     assert not (out / "table2.md").exists()  # only what was asked for
 
 

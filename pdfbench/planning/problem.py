@@ -224,7 +224,8 @@ def candidate(problem: Problem, planner: str, trajectory, J: float, **fields) ->
     Returns
     -------
     Plan
-        ``success=True``, the check's fields NaN until :func:`~pdfbench.planning.methods.solve` runs it.
+        ``success=True``, the check's fields NaN until
+        :func:`~pdfbench.planning.methods.solve` runs it.
     """
     base = {
         "success": True,

@@ -32,6 +32,9 @@ class Study:
         ``compute(config, show_progress) -> dict[str, pandas.DataFrame]``.
     sources : tuple of Path
         Configuration files the study reads (its TOML file), fingerprinted with its code.
+    recompute : callable, optional
+        ``recompute(record, row, config) -> {field: value}``: one stored row's
+        deterministic numbers computed again, for ``pdfbench report --verify``.
     """
 
     name: str
@@ -39,6 +42,7 @@ class Study:
     config: Mapping
     compute: Callable[[Mapping, bool], dict[str, pd.DataFrame]]
     sources: tuple[Path, ...] = ()
+    recompute: Callable[[str, Mapping, Mapping], dict] | None = None
 
 
 #: Every study that ``pdfbench reproduce`` runs, in order (the benchmark runs under nox).
@@ -51,6 +55,7 @@ STUDIES: Mapping[str, Study] = MappingProxyType(
                 "Tables I and II and the other systems' tables",
                 tables.CONFIG,
                 tables.compute,
+                recompute=tables.recompute,
             ),
             Study("ocp", "OCP grid refinement and initial guess", ocp.CONFIG, ocp.compute),
             Study(
@@ -76,6 +81,7 @@ STUDIES: Mapping[str, Study] = MappingProxyType(
                 "sweeps 0..20pi and motion surfaces (figures)",
                 planning.CONFIG,
                 planning.compute,
+                recompute=planning.recompute,
             ),
             Study(
                 "reproduction",

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 import math
 from collections.abc import Mapping
 from types import MappingProxyType
@@ -126,3 +127,27 @@ def compute(config: Mapping = CONFIG, show_progress: bool = True) -> dict[str, p
             )
     out["surfaces"] = pd.concat(surfaces, ignore_index=True)
     return out
+
+
+def recompute(record: str, row: Mapping, config: Mapping) -> dict[str, float]:
+    """One stored sweep row's cost, computed again (surfaces are not sampled).
+
+    Parameters
+    ----------
+    record : str
+        Record name (``sweep_<tag>``; other records give an empty dict).
+    row : Mapping
+        The stored row (``system``, ``params``, ``planner``, ``shift``, ``T``).
+    config : Mapping
+        The study's recorded configuration.
+
+    Returns
+    -------
+    dict[str, float]
+        ``{"J": ...}`` for a sweep row, else empty.
+    """
+    if not record.startswith("sweep_"):
+        return {}
+    model = make(row["system"], **json.loads(row["params"]))
+    plan = run_planner(row["planner"], model, float(row["shift"]), float(row["T"]))
+    return {"J": plan.J}

@@ -4,6 +4,7 @@ the paper's ten shifts, beside the printed values."""
 from __future__ import annotations
 
 import inspect
+import json
 import math
 from collections.abc import Mapping, Sequence
 from types import MappingProxyType
@@ -246,4 +247,33 @@ def compute(config: Mapping = CONFIG, show_progress: bool = True) -> dict[str, p
             config["variants"].get(s),
         )
         for s in config["systems"]
+    }
+
+
+def recompute(record: str, row: Mapping, config: Mapping) -> dict[str, float]:
+    """One stored row's deterministic numbers, computed again from its configuration.
+
+    Parameters
+    ----------
+    record : str
+        Record name (``table1``, ...).
+    row : Mapping
+        The stored row (its ``system``, ``params``, ``shift``, ``T``).
+    config : Mapping
+        The study's recorded configuration.
+
+    Returns
+    -------
+    dict[str, float]
+        ``J_ocp``, ``J_beta`` and ``J_ocp_richardson`` as the study computes them (timings
+        are not deterministic; ``qb_diff_rad``, a difference of nearly equal numbers, is
+        not reproducible to relative precision).
+    """
+    model = make(row["system"], **json.loads(row["params"]))
+    shift, T = float(row["shift"]), float(row["T"])
+    rb, ro = solve_row(model, shift, T, TABLE_PLANNERS, dict.fromkeys(TABLE_PLANNERS, 1))
+    return {
+        "J_ocp": ro["J"],
+        "J_beta": rb["J"],
+        "J_ocp_richardson": converged_cost(model, shift, T)[0],
     }
