@@ -543,6 +543,19 @@ def _build_parser() -> argparse.ArgumentParser:
         action="store_true",
         help="write nothing; exit 1 if a report differs from what its records render to",
     )
+    sp.add_argument(
+        "--verify",
+        action="store_true",
+        help="write nothing; recompute a random sample of stored cases of every study that "
+        "can and compare their deterministic numbers (J, ...) to 1e-9; exit 1 on a mismatch",
+    )
+    sp.add_argument(
+        "--sample",
+        type=_int_arg,
+        default=3,
+        help="with --verify: cases drawn per study",
+    )
+    sp.add_argument("--seed", type=_int_arg, default=0, help="with --verify: seed of the draw")
     sp.add_argument("--no-figures", action="store_true", help="Markdown reports only")
     sp.add_argument("--json", action="store_true", help="print one JSON object")
 
@@ -1224,6 +1237,8 @@ def _cmd_study(args) -> int:
 def _cmd_report(args) -> int:
     output_folder(args.out)
     pipeline, _, _ = _studies()
+    if args.verify:
+        return _verify(pipeline, args)
     if args.check:
         bad = pipeline.stale(args.out)
         if args.json:
@@ -1239,6 +1254,22 @@ def _cmd_report(args) -> int:
         return 0
     print(f"rendered {len(paths)} files under {args.out}")
     return 0
+
+
+def _verify(pipeline, args) -> int:
+    if not 1 <= args.sample <= 1000 or args.seed < 0:
+        raise UsageError(f"--sample must be in 1..1000 and --seed >= 0, got {args.sample}")
+    found = pipeline.verify(args.out, sample=args.sample, seed=args.seed)
+    if args.json:
+        _print_json({"verified": not found["mismatches"], **found})
+    else:
+        for line in found["mismatches"]:
+            print(f"mismatch: {line}")
+        print(
+            f"{found['checked']} recomputed numbers, {len(found['mismatches'])} mismatches; "
+            f"not sampled (no recompute hook): {', '.join(found['unchecked']) or 'none'}"
+        )
+    return 1 if found["mismatches"] else 0
 
 
 def _cmd_control(args) -> int:

@@ -192,3 +192,23 @@ def test_every_committed_record_is_verified_against_its_manifest():
     from pdfbench.harness.records import audit
 
     assert audit(RESULTS) == []
+
+
+def test_report_verify_recomputes_a_sample_and_names_a_forgery(tmp_path):
+    from pdfbench.harness.records import load, save
+
+    out = tmp_path / "results"
+    shutil.copytree(RESULTS, out, ignore=shutil.ignore_patterns("animations", "figures"))
+    cmd = [sys.executable, "-m", "pdfbench", "report", "--verify", "--sample", "1"]
+    r = subprocess.run([*cmd, "--out", str(out), "--json"], capture_output=True, text=True)
+    assert r.returncode == 0, r.stdout + r.stderr
+    found = json.loads(r.stdout)
+    assert found["verified"] and found["checked"] >= 3 and "tables" not in found["unchecked"]
+    # A forged J, saved with a valid integrity record, is still caught by recomputing it.
+    rs = load(out, "tables")
+    forged = rs["table1"].copy()
+    forged["J_beta"] = forged["J_beta"] * (1 - 1e-4)
+    alone = tmp_path / "forged"
+    save(alone, "tables", {"table1": forged}, rs.config)
+    r = subprocess.run([*cmd, "--out", str(alone)], capture_output=True, text=True)
+    assert r.returncode == 1 and "mismatch: tables/table1" in r.stdout and "J_beta" in r.stdout
