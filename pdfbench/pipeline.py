@@ -208,10 +208,10 @@ VERIFY_RTOL = 1e-9
 def verify(results: str | os.PathLike, sample: int = 3, seed: int = 0) -> dict:
     """Recompute a random sample of stored rows and compare their deterministic numbers.
 
-    Every study with a ``recompute`` hook (:class:`~pdfbench.studies.Study`) gets ``sample``
+    Every study with a ``recompute`` hook (``pdfbench.studies.Study``) gets ``sample``
     of its rows drawn (reproducibly, from ``seed``) and computed again from
     the row and the study's recorded configuration; each number must agree with the stored
-    one to :data:`VERIFY_RTOL` relative (absolutely for a stored zero).
+    one to ``VERIFY_RTOL`` relative (absolutely for a stored zero).
 
     Parameters
     ----------

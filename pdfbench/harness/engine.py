@@ -9,8 +9,9 @@ not computed twice. However the loop ends (finished, Ctrl-C, an exception), ever
 this store object still holds is released in one transaction, so an interrupted run
 leaves no claim behind and a resumed one computes exactly the missing cases.
 
-A case that times out or kills its process (:class:`~pdfbench.harness.executors.
-CaseFailure`, from an :class:`~pdfbench.harness.executors.IsolatedPool` or a Dask worker)
+A case that times out or kills its process
+(:class:`~pdfbench.harness.executors.CaseFailure`, from an
+:class:`~pdfbench.harness.executors.IsolatedPool` or a Dask worker)
 is committed as a failed row made by ``on_failure``; every other case goes on. Losing the
 executor itself (a Dask scheduler) raises
 :class:`~pdfbench.harness.executors.ExecutorLost`, one line, the committed rows kept.
