@@ -467,7 +467,9 @@ def run_planner(
         Unknown planner name, or bad arguments.
     """
     entry = _entry(name)
-    problem = Problem(model, T, shift=shift, qb_bound=qb_bound)
+    # The built-ins validate and check themselves (on their microsecond paths); any other
+    # planner's arguments are validated here, before it runs, and its plan checked after.
+    problem = None if entry.self_checked else Problem(model, T, shift=shift, qb_bound=qb_bound)
     plan = entry.fn(model, shift, T, qb_bound=qb_bound, verbose=verbose)
     if not isinstance(plan, Plan):
         return Plan.failed(
