@@ -26,7 +26,6 @@ from typing import Protocol, runtime_checkable
 
 import casadi as ca
 import numpy as np
-from scipy.optimize import brentq
 
 from ..cache import compiled
 from ..models import PDFModel
@@ -495,6 +494,9 @@ def _smallest_root(res: ca.Function, T: float, shift: float, scan) -> tuple[floa
             best = (grid[idx[cross[0]]], grid[idx[cross[0] + 1]])
     if best is None:
         return None, 0
+    # On demand: scipy.optimize costs ~0.8 s of every process's start-up (`pdfbench plan`).
+    from scipy.optimize import brentq
+
     lo, hi = sorted(best)
     root, info = brentq(
         lambda q: float(res(q, T)) - shift, lo, hi, xtol=1e-15, rtol=4 * np.finfo(float).eps,
