@@ -176,7 +176,7 @@ def test_cli_writes_a_gif_for_the_readme_system(tmp_path):
 @pytest.mark.parametrize(
     "args, message",
     [
-        (["--system", "nope", "--shift", "1"], "unknown system 'nope'"),
+        (["--system", "nope", "--shift", "1"], "invalid choice: 'nope'"),
         (["--system", "cartpole", "--shift", "1", "--out", "a.txt"], "--out must end in"),
         (["--system", "cartpole", "--shift", "1", "--planner", "x"], "unknown planner 'x'"),
         (["--system", "cartpole", "--shift", "1", "--still", "11"], "--still must lie"),

@@ -76,12 +76,14 @@ def test_adaptation_removes_constant_disturbance_offset(system):
     _, K, x0, t_end = next(v for v in FIG_CASES.values() if v[0] == system)
     m = models.make(system)
     dist = {"cartpole": 0.5, "ballbot": 0.1}[system]
-    on = simulate(m, fat_controller(m, K, t_scale=t_end), x0, t_end, disturbance=dist)
-    off = simulate(m, fat_controller(m, K, gamma=0.0), x0, t_end, disturbance=dist)
+    # Adaptation removes the offset, within the absolute tolerance (0.01 per state) by twice
+    # the figure's horizon (the cart-pole is still 0.018 m off at 15 s); the fixed law keeps
+    # it (cart-pole 0.30 m), so it does not converge however long it runs.
+    on = simulate(m, fat_controller(m, K, t_scale=t_end), x0, 2 * t_end, disturbance=dist)
+    off = simulate(m, fat_controller(m, K, gamma=0.0), x0, 2 * t_end, disturbance=dist)
     assert on.success and on.converged
-    # the fixed law keeps an offset (cart-pole: 0.30 against a tolerance of 0.02, so it is
-    # reported as not converged); both runs integrate to t_end
-    assert off.t[-1] == t_end and on.final_norm < 0.5 * off.final_norm
+    assert off.t[-1] == 2 * t_end and not off.converged
+    assert on.final_norm < 0.1 * off.final_norm
 
 
 def test_tracking_beats_open_loop_on_mismatched_plant(ballbot):
@@ -117,7 +119,9 @@ def test_robust_term_sgn_chatters_and_boundary_layer_smooths(cartpole):
         15.0,
     )
     tv = [np.sum(np.abs(np.diff(r.input))) for r in (sgn, sat)]
-    assert sgn.success and sat.success
+    # Both integrate to the end; the sgn law's chatter keeps it 0.014 m off, just outside
+    # the 0.01 per-state tolerance, which the boundary layer narrows.
+    assert sgn.t[-1] == 15.0 and sat.t[-1] == 15.0 and not sgn.converged
     assert tv[0] > 2 * tv[1]
     assert sat.final_norm < sgn.final_norm
 
