@@ -667,7 +667,7 @@ def test_internal_error_is_one_line_exit_1(capsys, monkeypatch):
     "argv, rc_expected",
     [
         (["plan", "--system", "cartpole", "--shift", "1e308", "--planner", "ocp", "--json"], 2),
-        (["plan", "--system", "cartpole", "--shift", "1", "--param", "mp=1e308", "--json"], 1),
+        (["plan", "--system", "cartpole", "--shift", "1", "--param", "mp=1e308", "--json"], 2),
         (["control", "--system", "cartpole", "--x0", "1e200,0,0,0", "--json"], 2),
         (["control", "--system", "cartpole", "--json", "--x0", "-1,0,0,0", "--t-end", "2"], 1),
         (["plan", "--system", "cartpole", "--planner", "ocp", "--shift", "-3pi", "--json"], 0),
