@@ -221,7 +221,7 @@ def test_a_broken_plugin_warns_once_and_only_when_used(tmp_path):
     assert len(lines) == 1 and "'broken'" in lines[0] and "'nope'" in lines[0], lines
     lines = stderr("'broken' in pdfbench.PLANNERS")
     assert len(lines) == 1 and "'broken'" in lines[0] and "'nope'" not in lines[0], lines
-    lines = stderr("'ghost' in pdfbench.plugins.SYSTEMS")
+    lines = stderr("'ghost' in pdfbench.SYSTEMS")
     assert len(lines) == 1 and "'ghost'" in lines[0] and "broken-plugin" in lines[0], lines
 
 
