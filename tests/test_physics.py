@@ -133,11 +133,11 @@ def test_diverging_and_stalled_loops_are_not_successes(ballbot_runs):
         r = ballbot_runs[key]
         assert r.t[-1] == 10.0 and r.final_norm > 6.0, key
         assert not r.success and not r.converged, key
-        assert "did not converge" in r.message and f"{r.final_norm:.3g}" in r.message
-        assert r.tol == pytest.approx(0.01 * 2 * math.pi)
+        assert "did not converge" in r.message and "misses its target by" in r.message
+        assert list(r.tol) == [0.01] * 4  # an absolute tolerance per state
     r = ballbot_runs["fig10"]  # Fig. 10 ends at 7.3e-3
-    assert r.success and r.converged and r.final_norm < r.tol
-    assert r.summary()["converged"] and r.summary()["tol"] == r.tol
+    assert r.success and r.converged and bool(np.all(np.abs(r.final_error) <= r.tol))
+    assert r.summary()["converged"] and r.summary()["tol"] == list(r.tol)
 
 
 def test_tolerance_is_applied_as_documented(cartpole):
@@ -145,10 +145,11 @@ def test_tolerance_is_applied_as_documented(cartpole):
 
     c = fat_controller(cartpole, (5, 5, 5, 5), t_scale=15.0)
     r = simulate(cartpole, c, (2, 0, 0, 0), 15.0)  # Fig. 6, ends at 2.5e-6
-    assert r.success and r.tol == pytest.approx(0.02)  # max(0.01, 0.01 * 2)
+    assert r.success and list(r.tol) == [0.01] * 4  # 0.01 per state, in the states' units
     tight = simulate(cartpole, c, (2, 0, 0, 0), 15.0, tol=1e-7)
-    assert tight.tol == 1e-7 and not tight.success and not tight.converged
-    assert simulate(cartpole, c, (2, 0, 0, 0), 15.0, tol=(0.0, 1e-5)).tol == pytest.approx(2e-5)
+    assert list(tight.tol) == [1e-7] * 4 and not tight.success and not tight.converged
+    per_state = (1e-3, 2e-3, 3e-3, 4e-3)
+    assert tuple(simulate(cartpole, c, (2, 0, 0, 0), 15.0, tol=per_state).tol) == per_state
     for bad in (-1.0, (0.0, 0.0), float("nan"), "0.1", (1, 2, 3), True):
         with pytest.raises(ValueError, match="tol"):
             simulate(cartpole, c, (2, 0, 0, 0), 1.0, tol=bad)
