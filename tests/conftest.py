@@ -26,6 +26,32 @@ def pytest_collection_modifyitems(config, items):
             item.add_marker(pytest.mark.fast)
 
 
+@pytest.fixture(autouse=True)
+def _restore_registries():
+    """Undo every planner or system a test registers, so no test sees another's.
+
+    A test that registers a crashing planner must not leave it for a later test that runs
+    every registered planner in-process (CI segfaulted on exactly that).
+    """
+    from pdfbench import plugins
+    from pdfbench.planning import registry
+
+    saved = [
+        (obj, obj.copy())
+        for obj in (
+            registry._ENTRIES,
+            registry._LOADED,
+            registry._DONE,
+            registry._BROKEN,
+            plugins._SYSTEMS,
+        )
+    ]
+    yield
+    for obj, copy in saved:
+        obj.clear()
+        obj.update(copy)
+
+
 @pytest.fixture(scope="session")
 def cartpole():
     return models.cartpole()
