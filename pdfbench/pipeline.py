@@ -17,7 +17,7 @@ import numpy as np
 from .harness.files import write_atomic
 from .harness.progress import progress
 from .harness.provenance import CHECKOUT_ROOT, source_fingerprint
-from .harness.records import audit, load, load_manifest, save
+from .harness.records import audit, check_writable, load, load_manifest, save
 from .reports import FIGURES, REPORTS
 from .studies import STUDIES
 from .validation import InputError, lookup
@@ -56,11 +56,13 @@ def reproduce(
     Raises
     ------
     ValueError
-        Unknown study name.
+        Unknown study name; or the folder, its ``records/`` or ``figures/`` (with
+        ``figures``) or its manifest lock is read-only (checked before anything is
+        computed: :func:`~pdfbench.harness.records.check_writable`).
     """
     names = list(STUDIES) if only is None else [s for s in dict.fromkeys(only)]
     studies = [lookup(STUDIES, n, "study") for n in names]
-    root = Path(results)
+    root = check_writable(results, figures=figures)
     root.mkdir(parents=True, exist_ok=True)
     written: list[Path] = []
     for st in progress(studies, "reproduce", enabled=show_progress):

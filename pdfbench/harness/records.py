@@ -46,6 +46,7 @@ __all__ = [
     "load_manifest",
     "verified",
     "audit",
+    "check_writable",
     "MANIFEST",
     "RECORDS_DIR",
     "LOCK",
@@ -298,6 +299,55 @@ def _checked_frames(study: object, frames: object) -> dict[str, pd.DataFrame]:
         if len(set(cols)) != len(cols):  # read back, pandas would rename the duplicates
             raise InputError(f"record {name!r} of {study!r} has duplicate column names")
     return dict(frames)
+
+
+def check_writable(results: str | os.PathLike, *, figures: bool = False) -> Path:
+    """Check, before anything is computed, that a study's records can be saved here.
+
+    :func:`save` writes into the folder (the manifest and its lock file) and into
+    ``records/``; rendering writes the reports into the folder and the figures into
+    ``figures/``. A folder that does not exist yet must be creatable (its nearest existing
+    ancestor writable); one that exists must be writable, and so must the lock file if it
+    exists. Nothing is created.
+
+    Parameters
+    ----------
+    results : path
+        Results folder.
+    figures : bool, default False
+        Check ``figures/`` too.
+
+    Returns
+    -------
+    Path
+        ``results`` as a Path.
+
+    Raises
+    ------
+    InputError
+        Something that must be written is read-only, or is a file where a folder must be
+        (one line naming it).
+    """
+    root = Path(results)
+    probe = root
+    while not probe.exists() and probe.parent != probe:
+        probe = probe.parent
+    _writable_folder(probe)
+    subfolders = [RECORDS_DIR, "figures"] if figures else [RECORDS_DIR]
+    for sub in subfolders:
+        if (root / sub).exists() or (root / sub).is_symlink():
+            _writable_folder(root / sub)
+    lock = root / LOCK
+    if lock.exists() and not os.access(lock, os.R_OK | os.W_OK):
+        raise InputError(f"{lock}: read-only file (permission denied): cannot save records")
+    return root
+
+
+def _writable_folder(folder: Path) -> None:
+    if not folder.is_dir():
+        raise InputError(f"{folder}: not a folder: cannot save records in it")
+    if not os.access(folder, os.W_OK | os.X_OK):
+        raise InputError(f"{folder}: read-only folder (permission denied): cannot save records")
 
 
 def save(

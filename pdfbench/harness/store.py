@@ -22,6 +22,7 @@ import hashlib
 import json
 import math
 import os
+import re
 import socket
 import sqlite3
 import time
@@ -47,6 +48,7 @@ __all__ = [
     "canonical_json",
     "case_key",
     "case_version",
+    "check_writable",
 ]
 
 #: File name of the store inside an output folder.
@@ -165,8 +167,81 @@ def case_key(config: Mapping) -> str:
     -------
     str
         64 hexadecimal digits.
+
+    Raises
+    ------
+    InputError
+        A value that is not canonical JSON, or a text that is the ``repr`` of an object
+        holding its memory address (``<object object at 0x7f...>``, e.g. a planner
+        option's default that is an object): its key would differ in every process, so
+        the case would never be found again (one line naming the value).
     """
+    found = _address_repr(config, ())
+    if found is not None:
+        where, text = found
+        raise InputError(
+            f"case configuration value {where or 'config'} = {text!r} cannot key a case "
+            "reproducibly (the repr holds a memory address, different in every process); "
+            "give it a bool, int, float, str or None value"
+        )
     return hashlib.sha256(canonical_json(config).encode()).hexdigest()
+
+
+#: The memory address in an object's default ``repr`` (``<Foo object at 0x7f3a...>``).
+_ADDRESS = re.compile(r"\bat 0x[0-9a-fA-F]+>")
+
+
+def _address_repr(obj, path: tuple[str, ...]) -> tuple[str, str] | None:
+    """The first text in ``obj`` that holds a memory address: (dotted path, text)."""
+    if isinstance(obj, str):
+        return (".".join(path), obj) if _ADDRESS.search(obj) else None
+    if isinstance(obj, Mapping):
+        items = ((str(k), v) for k, v in obj.items())
+    elif isinstance(obj, (list, tuple)):
+        items = ((str(i), v) for i, v in enumerate(obj))
+    else:
+        return None
+    for k, v in items:
+        found = _address_repr(v, (*path, k))
+        if found is not None:
+            return found
+    return None
+
+
+def check_writable(path: str | os.PathLike) -> Path:
+    """Check, before anything is computed, that a store can be written at ``path``.
+
+    SQLite in WAL mode writes the file, ``<file>-wal`` and ``<file>-shm`` beside it, so
+    the folder (or, if it does not exist yet, its nearest existing ancestor) must be
+    writable, and so must each of those files that exists.
+
+    Parameters
+    ----------
+    path : path
+        The store file.
+
+    Returns
+    -------
+    Path
+        ``path`` as a Path.
+
+    Raises
+    ------
+    InputError
+        Something that must be written is read-only (one line naming it).
+    """
+    path = Path(path)
+    probe = path.parent
+    while not probe.exists() and probe.parent != probe:
+        probe = probe.parent
+    if not probe.is_dir() or not os.access(probe, os.W_OK | os.X_OK):
+        raise InputError(
+            f"{probe}: read-only folder (permission denied): cannot write the store {path}"
+        )
+    for f in (path, Path(f"{path}-wal"), Path(f"{path}-shm")):
+        if f.is_file() and not os.access(f, os.R_OK | os.W_OK):
+            raise InputError(f"{f}: read-only file (permission denied): cannot write the store")
+    return path
 
 
 def is_retried(status, finished_at: float, retry_before: float | None) -> bool:
@@ -233,8 +308,9 @@ class Store:
     Raises
     ------
     ValueError
-        The file is not a pdfbench store, was written by another store format, or is
-        damaged (one line, naming the file).
+        The file is not a pdfbench store, was written by another store format, is
+        damaged, or cannot be written (a read-only folder, file, ``-wal`` or ``-shm``:
+        :func:`check_writable`); one line, naming the file.
     """
 
     def __init__(
@@ -252,6 +328,7 @@ class Store:
         if not self.memory:
             if self.path.is_dir():
                 raise InputError(f"{self.path}: is a directory, not a pdfbench store")
+            check_writable(self.path)
             self.path.parent.mkdir(parents=True, exist_ok=True)
         with self._errors():
             self._con = sqlite3.connect(
