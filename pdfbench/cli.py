@@ -359,6 +359,14 @@ def _build_parser() -> argparse.ArgumentParser:
             "default local processes)",
         )
 
+    def force_option(sp):
+        sp.add_argument(
+            "--force",
+            action="store_true",
+            help="recompute every case even if the store holds it, replacing its row (what "
+            "a run without --resume does; excludes --resume)",
+        )
+
     def progress_option(sp):
         sp.add_argument(
             "--no-progress",
@@ -454,6 +462,7 @@ def _build_parser() -> argparse.ArgumentParser:
     sp.add_argument(
         "--resume", action="store_true", help="compute only the cases missing from the store"
     )
+    force_option(sp)
     executor_options(sp, "local processes (timing: keep 1)")
     sp.add_argument(
         "--repeat",
@@ -507,6 +516,12 @@ def _build_parser() -> argparse.ArgumentParser:
         help="only the studies whose code or configuration changed since their records "
         "were computed (docstrings, comments and formatting do not count)",
     )
+    sp.add_argument(
+        "--force",
+        action="store_true",
+        help="recompute every study given, current or not (what a run without --stale "
+        "does: its studies never reuse stored results; excludes --stale)",
+    )
     progress_option(sp)
     sp.add_argument("--json", action="store_true", help="print one JSON object")
 
@@ -532,6 +547,7 @@ def _build_parser() -> argparse.ArgumentParser:
     sp.add_argument(
         "--resume", action="store_true", help="compute only the cases missing from the store"
     )
+    force_option(sp)
     sp.add_argument("--no-figures", action="store_true", help="Markdown report only")
     progress_option(sp)
     sp.add_argument("--json", action="store_true", help="print one JSON object")
@@ -968,6 +984,8 @@ def _describe(plan, model) -> str:
 
 def _cmd_sweep(args) -> int:
     # On demand: the harness imports pandas (~0.2 s), which `pdfbench plan` never needs.
+    from .harness.store import STORE_NAME
+    from .harness.store import check_writable as check_store
     from .harness.sweep import sweep
 
     model = _load_system(args.system, parse_params(args.param))
@@ -981,8 +999,10 @@ def _cmd_sweep(args) -> int:
         raise UsageError(f"--repeat must be in 1..{MAX_REPEAT}, got {args.repeat}")
     if args.resume and args.out is None:
         raise UsageError("--resume needs --out")
+    _check_force(args, "--resume")
     if args.out is not None:
         output_folder(args.out)
+        check_store(Path(args.out) / STORE_NAME)
     out = Path(args.out) / f"sweep_{model.name}.csv" if args.out else None
     repeat = None if args.repeat is None else dict.fromkeys(planners, args.repeat)
     df = sweep(
@@ -1090,6 +1110,9 @@ def _table_verdicts(text: str) -> str:
 def _cmd_tables(args) -> int:
     output_folder(args.out)
     pipeline, save, STUDIES = _studies()
+    from .harness.records import check_writable
+
+    check_writable(args.out)  # before computing, not after it
     config = _table_config(dict(STUDIES["tables"].config), args)
     frames = STUDIES["tables"].compute(config, not args.no_progress)
     save(args.out, "tables", frames, config)
@@ -1125,6 +1148,9 @@ def _cmd_tables(args) -> int:
 def _cmd_figures(args) -> int:
     output_folder(args.out)
     pipeline, save, STUDIES = _studies()
+    from .harness.records import check_writable
+
+    check_writable(args.out, figures=True)  # before computing, not after it
     st = STUDIES["planning"]
     save(args.out, st.name, st.compute(st.config, not args.no_progress), st.config)
     paths = pipeline.render(args.out)
@@ -1141,6 +1167,7 @@ def _cmd_reproduce(args) -> int:
     only = None if args.only is None else [s.strip() for s in args.only.split(",") if s.strip()]
     if only is not None and not only:
         raise UsageError("--only names no study")
+    _check_force(args, "--stale")
     for name in only or ():
         lookup(STUDIES, name, "study")
     if args.stale:
@@ -1164,6 +1191,20 @@ MAX_WORKERS = 1024
 MAX_REPEAT = 100_000
 
 
+def _check_force(args, reuse: str) -> None:
+    """Refuse ``--force`` beside the option that reuses stored results.
+
+    Parameters
+    ----------
+    args : argparse.Namespace
+        The parsed command line (``force`` and the attribute of ``reuse``).
+    reuse : str
+        ``"--resume"`` or ``"--stale"``.
+    """
+    if args.force and getattr(args, reuse.lstrip("-").replace("-", "_")):
+        raise UsageError(f"--force and {reuse} exclude each other")
+
+
 def _check_executor_args(args) -> None:
     if not 1 <= args.workers <= MAX_WORKERS:
         raise UsageError(f"--workers must be in 1..{MAX_WORKERS}, got {args.workers}")
@@ -1174,8 +1215,9 @@ def _check_executor_args(args) -> None:
 def _cmd_study(args) -> int:
     # On demand, like the other study commands: the studies pull in pandas and scipy.
     from .harness.files import write_atomic
-    from .harness.records import save
+    from .harness.records import check_writable, save
     from .harness.store import STORE_NAME
+    from .harness.store import check_writable as check_store
     from .reports.space import render, space_figures
     from .studies.space import FILES, load_study, run
 
@@ -1188,6 +1230,7 @@ def _cmd_study(args) -> int:
     if args.out is None:
         raise UsageError("the following arguments are required: --out")
     _check_executor_args(args)
+    _check_force(args, "--resume")
     path = args.file
     if path in FILES and not Path(path).exists():
         path = str(FILES[path])
@@ -1198,6 +1241,8 @@ def _cmd_study(args) -> int:
     args.file = path
     cfg = load_study(args.file)
     out = output_folder(args.out)
+    check_writable(out, figures=not args.no_figures)  # before computing, not after it
+    check_store(out / STORE_NAME)
     out.mkdir(parents=True, exist_ok=True)
     df = run(
         cfg,
