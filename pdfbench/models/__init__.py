@@ -6,7 +6,17 @@
 - :mod:`.systems`: the built-in systems and their registry.
 """
 
-from .core import ParamSpec, PDFModel, build_model, pdf_model, validate_params
+from .core import (
+    Bound,
+    ParamSpec,
+    PDFModel,
+    System,
+    build_model,
+    build_system,
+    parametric,
+    pdf_model,
+    validate_params,
+)
 from .lagrangian import from_lagrangian, lagrangian_dynamics
 from .systems import (
     PARAMS,
@@ -22,10 +32,14 @@ from .systems import (
 
 __all__ = [
     "PDFModel",
+    "System",
+    "Bound",
     "ParamSpec",
     "SYSTEMS",
     "PARAMS",
     "build_model",
+    "build_system",
+    "parametric",
     "validate_params",
     "pdf_model",
     "from_lagrangian",

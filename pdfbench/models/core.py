@@ -18,7 +18,9 @@ whichever coordinate the input acts on.
 from __future__ import annotations
 
 import functools
+import inspect
 import math
+import threading
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from types import MappingProxyType
@@ -28,7 +30,17 @@ import numpy as np
 
 from ..validation import InputError, InputTypeError, instance
 
-__all__ = ["PDFModel", "ParamSpec", "build_model", "validate_params", "pdf_model"]
+__all__ = [
+    "PDFModel",
+    "System",
+    "Bound",
+    "ParamSpec",
+    "build_model",
+    "build_system",
+    "parametric",
+    "validate_params",
+    "pdf_model",
+]
 
 
 @dataclass(frozen=True)
@@ -40,63 +52,76 @@ class ParamSpec:
     doc: str
 
 
-@dataclass(frozen=True, eq=False)
-class PDFModel:
-    """Immutable symbolic model of a 2-DOF PDF system.
+class Bound:
+    """A system function with one model's parameter values bound as its last input.
 
-    Build it with a factory (:func:`cartpole`, :func:`ballbot`, :func:`make`)
-    rather than directly. State ``x = (q_f, q_f', q_b, q_b')`` (shape (4,)),
-    auxiliary input ``u = q_b''`` (scalar).
+    ``model.rhs(x, u)`` is ``system.rhs(x, u, p)``: numeric arguments give numbers and
+    symbolic ones (SX or MX) give expressions with the values inlined, exactly as a function
+    built with the values baked in would. ``map(n)`` maps the system's function once per
+    ``n`` and broadcasts ``p`` over the columns.
+    """
+
+    __slots__ = ("fn", "p", "_system")
+
+    def __init__(self, fn: ca.Function, p: ca.DM, system: System) -> None:
+        self.fn, self.p, self._system = fn, p, system
+
+    def __call__(self, *args):
+        return self.fn(*args, self.p)
+
+    def __repr__(self) -> str:
+        return f"Bound({self.fn.name()!r}, p={self.p.full().ravel().tolist()})"
+
+    def map(self, n: int) -> Bound:
+        """The same function evaluated on ``n`` columns at once (``p`` shared).
+
+        Parameters
+        ----------
+        n : int
+            Number of columns.
+
+        Returns
+        -------
+        Bound
+            The mapped function with the same parameter values.
+        """
+        return Bound(self._system.mapped(self.fn, n), self.p, self._system)
+
+
+#: Mapped functions a system keeps (per function and column count), oldest dropped first.
+_MAPS_KEPT = 64
+
+
+@dataclass(frozen=True, eq=False)
+class System:
+    """The parameter-independent part of a model: expressions and functions of ``p``.
+
+    Built once per system definition and shared by every parameter set of it, so that a
+    new parameter set costs a validation and a binding, not a symbolic derivation. Every
+    function takes the parameter vector ``p`` (in :attr:`param_names` order) as its last
+    input, the way acados and CasADi users pass ``p``; a system with its values baked into
+    the expressions has ``p`` of size 0.
 
     Attributes
     ----------
     name : str
-        System name, e.g. ``"cartpole"``.
-    params : Mapping[str, float]
-        Parameter values (read-only).
-    param_units : Mapping[str, str]
-        Unit of each parameter.
-    coords : tuple[str, str]
-        Names of ``(q_f, q_b)``, e.g. ``("s", "theta")``.
-    coord_units : tuple[str, str]
-        Units of ``(q_f, q_b)``.
-    input_name, input_unit : str
-        Name and unit of the physical input (cart force ``f`` [N], joint torque ``tau`` [N m]).
-    qb_singular : float or None
-        Smallest ``|q_b|`` [rad] at which the coefficient of ``q_f''`` in the
-        unactuated equation vanishes (the partial feedback linearisation is
-        singular there), or None if it never vanishes on ``|q_b| <= pi``.
-    f, G : casadi.Function
-        ``f(x)`` (4,) and ``G(x)`` (4,) of eq. (6).
-    rhs : casadi.Function
-        ``rhs(x, u) = f(x) + G(x) u``, shape (4,).
-    fiber_acc : casadi.Function
-        ``fiber_acc(q_b, q_b', u) = q_f''`` (eq. 16); independent of q_f, q_f' by construction.
-    physical_input : casadi.Function
-        ``physical_input(x, u)``: the force/torque that realises ``u`` (eq. 3 generalised).
-    forward : casadi.Function
-        ``forward(q, q', tau, d)`` -> ``q''`` (2,): full dynamics under the physical input ``tau``
-        and an extra generalised force ``d`` (2,) (friction, disturbance) for plant simulation.
-        ``d`` is always the generalised force in the Lagrangian coordinates ``(q_f, q_b)``,
-        i.e. the right-hand side of ``d/dt dL/dq' - dL/dq = B_orig tau + d``, whatever row
-        combination ``M``, ``h`` are written in: ``d = (F, 0)`` is a force doing work
-        ``F dq_f`` for every system.
-    B : tuple of float
-        Input map on the rows of ``M q'' + h`` (``E B_orig``).
-    B_orig : tuple of float
-        Input map in the Lagrangian coordinates: the generalised force of a unit input.
-    E : tuple of tuple of float
-        The constant row combination ``M q'' + h = E (B_orig tau + d)`` (2 x 2, invertible).
+        System name.
+    param_names : tuple of str
+        The entries of ``p``.
+    p : casadi.SX, shape (n_p, 1)
+        Parameter symbols.
+    f, G, rhs, fiber_acc, fiber_coeff, physical_input, forward : casadi.Function
+        As on :class:`PDFModel`, each with ``p`` as an extra last input.
     """
 
     name: str
-    params: Mapping[str, float]
+    param_names: tuple[str, ...]
     param_units: Mapping[str, str]
     coords: tuple[str, str]
     coord_units: tuple[str, str]
     input_name: str
     input_unit: str
-    qb_singular: float | None
+    p: ca.SX = field(repr=False)
     q: ca.SX = field(repr=False)
     dq: ca.SX = field(repr=False)
     M: ca.SX = field(repr=False)
@@ -111,7 +136,115 @@ class PDFModel:
     fiber_coeff: ca.Function = field(repr=False)
     physical_input: ca.Function = field(repr=False)
     forward: ca.Function = field(repr=False)
+    _maps: dict = field(default_factory=dict, repr=False, compare=False)
+
+    def mapped(self, fn: ca.Function, n: int) -> ca.Function:
+        """``fn.map(n)``, built once per (function, n) for this system.
+
+        Parameters
+        ----------
+        fn : casadi.Function
+            One of this system's functions.
+        n : int
+            Number of columns.
+
+        Returns
+        -------
+        casadi.Function
+            The mapped function (kept for later calls).
+        """
+        key = (fn.name(), n)
+        hit = self._maps.get(key)
+        if hit is None:
+            hit = self._maps[key] = fn.map(n)
+            if len(self._maps) > _MAPS_KEPT:
+                self._maps.pop(next(iter(self._maps)))
+        return hit
+
+    def bind(
+        self, params: Mapping[str, float], factory: Callable[..., PDFModel] | None = None
+    ) -> PDFModel:
+        """The model of this system at the parameter values ``params``.
+
+        Parameters
+        ----------
+        params : Mapping[str, float]
+            A value for every name of :attr:`param_names` (more names are recorded only:
+            a system with baked values keeps them for reports).
+        factory : callable, optional
+            Rebuilds the model from its parameters (for pickling).
+
+        Returns
+        -------
+        PDFModel
+            Shares every function of this system.
+        """
+        values = MappingProxyType(dict(params))
+        pvec = ca.DM([float(values[k]) for k in self.param_names])
+        return PDFModel(self, values, pvec, factory)
+
+
+@dataclass(frozen=True, eq=False)
+class PDFModel:
+    """Immutable model of a 2-DOF PDF system: a shared :class:`System` and its parameters.
+
+    Build it with a factory (:func:`cartpole`, :func:`ballbot`, :func:`make`)
+    rather than directly. State ``x = (q_f, q_f', q_b, q_b')`` (shape (4,)),
+    auxiliary input ``u = q_b''`` (scalar). Models of one system with different parameters
+    share the system's CasADi functions (:attr:`system`) and differ only in ``params``.
+
+    Attributes
+    ----------
+    system : System
+        The parametric expressions and functions, shared by every parameter set.
+    params : Mapping[str, float]
+        Parameter values (read-only).
+    pvec : casadi.DM, shape (n_p, 1)
+        The values of ``system.param_names``, the ``p`` input of every system function.
+    name : str
+        System name, e.g. ``"cartpole"``.
+    param_units : Mapping[str, str]
+        Unit of each parameter.
+    coords : tuple[str, str]
+        Names of ``(q_f, q_b)``, e.g. ``("s", "theta")``.
+    coord_units : tuple[str, str]
+        Units of ``(q_f, q_b)``.
+    input_name, input_unit : str
+        Name and unit of the physical input (cart force ``f`` [N], joint torque ``tau`` [N m]).
+    qb_singular : float or None
+        Smallest ``|q_b|`` [rad] at which the coefficient of ``q_f''`` in the
+        unactuated equation vanishes (the partial feedback linearisation is
+        singular there), or None if it never vanishes on ``|q_b| <= pi``.
+    f, G : Bound
+        ``f(x)`` (4,) and ``G(x)`` (4,) of eq. (6).
+    rhs : Bound
+        ``rhs(x, u) = f(x) + G(x) u``, shape (4,).
+    fiber_acc : Bound
+        ``fiber_acc(q_b, q_b', u) = q_f''`` (eq. 16); independent of q_f, q_f' by construction.
+    physical_input : Bound
+        ``physical_input(x, u)``: the force/torque that realises ``u`` (eq. 3 generalised).
+    forward : Bound
+        ``forward(q, q', tau, d)`` -> ``q''`` (2,): full dynamics under the physical input ``tau``
+        and an extra generalised force ``d`` (2,) (friction, disturbance) for plant simulation.
+        ``d`` is always the generalised force in the Lagrangian coordinates ``(q_f, q_b)``,
+        i.e. the right-hand side of ``d/dt dL/dq' - dL/dq = B_orig tau + d``, whatever row
+        combination ``M``, ``h`` are written in: ``d = (F, 0)`` is a force doing work
+        ``F dq_f`` for every system.
+    B : tuple of float
+        Input map on the rows of ``M q'' + h`` (``E B_orig``).
+    B_orig : tuple of float
+        Input map in the Lagrangian coordinates: the generalised force of a unit input.
+    E : tuple of tuple of float
+        The constant row combination ``M q'' + h = E (B_orig tau + d)`` (2 x 2, invertible).
+    """
+
+    system: System = field(repr=False)
+    params: Mapping[str, float]
+    pvec: ca.DM = field(repr=False)
     factory: Callable[..., PDFModel] | None = field(repr=False, default=None)
+
+    def __repr__(self) -> str:
+        return f"PDFModel(name={self.name!r}, params={dict(self.params)!r})"
 
     def __reduce__(self):
         # The CasADi expressions are rebuilt by the factory, not serialised: a pickled
@@ -123,6 +256,50 @@ class PDFModel:
             )
         return (_rebuild, (self.factory, dict(self.params)))
 
+    name = property(lambda self: self.system.name)
+    param_units = property(lambda self: self.system.param_units)
+    coords = property(lambda self: self.system.coords)
+    coord_units = property(lambda self: self.system.coord_units)
+    input_name = property(lambda self: self.system.input_name)
+    input_unit = property(lambda self: self.system.input_unit)
+    q = property(lambda self: self.system.q)
+    dq = property(lambda self: self.system.dq)
+    B = property(lambda self: self.system.B)
+    B_orig = property(lambda self: self.system.B_orig)
+    E = property(lambda self: self.system.E)
+
+    def _bound(self, name: str) -> Bound:
+        fn = Bound(getattr(self.system, name), self.pvec, self.system)
+        self.__dict__[name] = fn  # built once per model: the dataclass is frozen
+        return fn
+
+    f = property(lambda self: self.__dict__.get("f") or self._bound("f"))
+    G = property(lambda self: self.__dict__.get("G") or self._bound("G"))
+    rhs = property(lambda self: self.__dict__.get("rhs") or self._bound("rhs"))
+    fiber_acc = property(lambda self: self.__dict__.get("fiber_acc") or self._bound("fiber_acc"))
+    fiber_coeff = property(
+        lambda self: self.__dict__.get("fiber_coeff") or self._bound("fiber_coeff")
+    )
+    physical_input = property(
+        lambda self: self.__dict__.get("physical_input") or self._bound("physical_input")
+    )
+    forward = property(lambda self: self.__dict__.get("forward") or self._bound("forward"))
+
+    @functools.cached_property
+    def M(self) -> ca.SX:
+        """Mass matrix (2, 2) as an expression of ``q`` at this model's parameters."""
+        return ca.substitute(self.system.M, self.system.p, self.pvec)
+
+    @functools.cached_property
+    def h(self) -> ca.SX:
+        """Coriolis, centrifugal and gravity terms (2,) at this model's parameters."""
+        return ca.substitute(self.system.h, self.system.p, self.pvec)
+
+    @functools.cached_property
+    def qb_singular(self) -> float | None:
+        """Smallest singular ``|q_b|`` [rad] on ``[0, pi]``, or None (computed on first use)."""
+        return _first_zero(self.fiber_coeff)
+
     @property
     def state_labels(self) -> tuple[str, str, str, str]:
         """Labels of the four states with units, e.g. ``"s [m]"``."""
@@ -130,7 +307,10 @@ class PDFModel:
         return (f"{qf} [{uf}]", f"d{qf}/dt [{uf}/s]", f"{qb} [{ub}]", f"d{qb}/dt [{ub}/s]")
 
     def with_params(self, **params: float) -> PDFModel:
-        """A new model of the same system with some parameters changed.
+        """A model of the same system with some parameters changed.
+
+        Cheap: the new model shares this model's :class:`System` (its expressions and
+        compiled functions); only the parameter vector differs.
 
         Parameters
         ----------
@@ -140,21 +320,23 @@ class PDFModel:
         Returns
         -------
         PDFModel
-            Built by the same factory as this model, so its definition is kept.
+            The same system at the new values.
 
         Raises
         ------
         ValueError
-            Unknown parameter, or a model built without a factory (a model from
-            :func:`from_lagrangian` without ``factory=`` has its parameters baked into its
-            expressions: build a new one instead).
+            Unknown parameter, a value outside its range, or a model whose parameters are
+            baked into its expressions and that has no factory.
         """
-        if self.factory is None:
+        if self.factory is not None:
+            return self.factory(**{**self.params, **params})
+        if not self.system.param_names:
             raise InputError(
                 f"{self.name!r} was built from expressions without a factory, so its "
                 "parameters cannot be changed: build it again with new values"
             )
-        return self.factory(**{**self.params, **params})
+        specs = {k: ParamSpec(v, self.param_units.get(k, ""), k) for k, v in self.params.items()}
+        return self.system.bind(validate_params(self.name, specs, params))
 
     def linearization(self) -> tuple[np.ndarray, np.ndarray]:
         """Linearisation (7) of eq. (6) at the origin.
@@ -182,6 +364,48 @@ def _rebuild(factory: Callable[..., PDFModel], params: dict) -> PDFModel:
     return _rebuilt(factory, tuple(sorted(params.items())))
 
 
+def parametric(
+    specs: Mapping[str, ParamSpec],
+) -> Callable[[Callable[[Mapping[str, ca.SX]], PDFModel]], Callable[..., PDFModel]]:
+    """Turn a system definition ``define(p) -> PDFModel`` into a factory ``f(**params)``.
+
+    ``define`` receives one CasADi symbol per parameter of ``specs`` and builds the
+    model once (with ``symbols=p``); every call of the factory then validates its
+    parameters against ``specs`` and binds them to that one system, in microseconds.
+
+    Parameters
+    ----------
+    specs : Mapping[str, ParamSpec]
+        The parameters, their defaults and units.
+
+    Returns
+    -------
+    callable
+        A decorator; the factory it returns keeps ``define``'s name and docstring.
+    """
+
+    def decorate(define: Callable[[Mapping[str, ca.SX]], PDFModel]) -> Callable[..., PDFModel]:
+        built: list[System] = []
+        lock = threading.Lock()
+
+        @functools.wraps(define)
+        def factory(**params: float) -> PDFModel:
+            values = validate_params(define.__name__, specs, params)
+            if not built:
+                with lock:  # threads of one worker build the system once
+                    if not built:
+                        built.append(define({k: ca.SX.sym(k) for k in specs}).system)
+            return built[0].bind(values, factory)
+
+        factory.__signature__ = inspect.Signature(
+            [inspect.Parameter("params", inspect.Parameter.VAR_KEYWORD, annotation="float")],
+            return_annotation="PDFModel",
+        )
+        return factory
+
+    return decorate
+
+
 def build_model(
     name: str,
     params: Mapping[str, float],
@@ -198,6 +422,7 @@ def build_model(
     *,
     factory: Callable[..., PDFModel] | None = None,
     E=None,
+    symbols: Mapping[str, ca.SX] | None = None,
 ) -> PDFModel:
     """Derive everything a planner or controller needs from ``M q'' + h = E (B tau + d)``.
 
@@ -228,6 +453,10 @@ def build_model(
         ballbot's eq. (45) is the sum of the hoop and body equations, so
         ``E = [[1, 1], [0, 1]]`` with ``B = (-1, 1)``; the model's ``PDFModel.B`` is then
         ``E B = (0, 1)``, and an external force ``d`` keeps its meaning in ``forward``.
+    symbols : Mapping[str, casadi.SX], optional
+        One scalar symbol per name of ``params``, as used in ``M`` and ``h``: the
+        parameters stay inputs of every function, so :meth:`PDFModel.with_params` is cheap
+        and needs no factory. Without it the values are baked into ``M`` and ``h``.
 
     Returns
     -------
@@ -240,6 +469,130 @@ def build_model(
         If the system is not PDF in the paper's sense (the fiber acceleration
         depends on q_f or q_f'), ``B`` is zero or ``E`` is not a finite invertible 2 x 2.
     """
+    if symbols is not None and set(symbols) != set(params):
+        raise InputError(f"{name}: symbols must name exactly the parameters {sorted(params)}")
+    system = build_system(
+        name, symbols or {}, param_units, coords, coord_units, input_name, input_unit,
+        q, dq, M, h, B, E=E, values=params,
+    )  # fmt: skip
+    return system.bind(params, factory)
+
+
+def build_system(
+    name: str,
+    p: Mapping[str, ca.SX],
+    param_units: Mapping[str, str],
+    coords: tuple[str, str],
+    coord_units: tuple[str, str],
+    input_name: str,
+    input_unit: str,
+    q: ca.SX,
+    dq: ca.SX,
+    M: ca.SX,
+    h: ca.SX,
+    B: tuple[float, float],
+    *,
+    E=None,
+    values: Mapping[str, float] | None = None,
+) -> System:
+    """The parametric :class:`System` of ``M q'' + h = E (B tau + d)``.
+
+    Parameters
+    ----------
+    name : str
+        System name.
+    p : Mapping[str, casadi.SX]
+        One scalar symbol per parameter, in the order of the parameter vector; ``{}`` when
+        the values are baked into ``M`` and ``h``.
+    param_units : Mapping[str, str]
+        Unit of each parameter.
+    coords, coord_units : tuple of str
+        Names and units of ``(q_f, q_b)``.
+    input_name, input_unit : str
+        Name and unit of the physical input.
+    q, dq : casadi.SX, shape (2,)
+        Symbols ``(q_f, q_b)`` and ``(q_f', q_b')``.
+    M : casadi.SX, shape (2, 2)
+        Mass matrix, an expression of ``q`` and ``p``.
+    h : casadi.SX, shape (2,)
+        Coriolis, centrifugal and gravity terms, of ``q``, ``dq`` and ``p``.
+    B : tuple of float, length 2
+        Input map in the Lagrangian coordinates (``B_orig``).
+    E : array_like, shape (2, 2), optional
+        Constant invertible row combination (see :func:`build_model`).
+    values : Mapping[str, float], optional
+        Parameter values at which the structural checks sample numbers (default 1 each).
+
+    Returns
+    -------
+    System
+        Shared by every parameter set (:meth:`System.bind`).
+
+    Raises
+    ------
+    ValueError
+        As :func:`build_model`.
+    """
+    B0, Em = _input_map(name, B, E)
+    Bv = Em @ B0  # the input map on the rows of M q'' + h
+    names = tuple(p)
+    pv = ca.vertcat(*[p[k] for k in names]) if names else ca.SX(0, 1)
+    at = ca.DM([float((values or {}).get(k, 1.0)) for k in names]) if names else ca.DM(0, 1)
+    # The unactuated equation is the combination a^T (M q'' + h) = 0 with a orthogonal to B.
+    # Using it, rather than "the first row", lets the cart-pole (input on the fiber) and the
+    # ballbot (input on the base) go through the same derivation.
+    a = ca.DM([-Bv[1], Bv[0]]).T
+    u = ca.SX.sym("u")
+    aM = a @ M
+    c_f, c_b = aM[0], aM[1]
+    ddqf = -(c_b * u + a @ h) / c_f
+    checks = (q, dq, u, pv, at)
+    ddqf = _drop_fiber(name, "fiber acceleration", ddqf, *checks)
+    c_f = _drop_fiber(name, "coefficient of q_f''", c_f, *checks)
+    _drop_fiber(name, "coefficient of q_b''", c_b, *checks)
+
+    qb, dqb = q[1], dq[1]
+    x = ca.vertcat(q[0], dq[0], qb, dqb)
+    f_expr = ca.vertcat(dq[0], ca.substitute(ddqf, u, 0.0), dqb, 0.0)
+    G_expr = ca.vertcat(0.0, ca.jacobian(ddqf, u), 0.0, 1.0)
+    tau_expr = (ca.DM(Bv).T @ (M @ ca.vertcat(ddqf, u) + h)) / float(Bv @ Bv)
+    tau = ca.SX.sym("tau")
+    d = ca.SX.sym("d", 2)
+    # d is a generalised force in the Lagrangian coordinates, like B_orig tau: both go through
+    # the same row combination E as the equations M, h are written in.
+    ddq_fwd = ca.solve(M, ca.DM(Bv) * tau + ca.DM(Em) @ d - h)
+
+    def fn(fname, ins, out, names_in, name_out):
+        return ca.Function(fname, [*ins, pv], [out], [*names_in, "p"], [name_out])
+
+    return System(
+        name=name,
+        param_names=names,
+        param_units=MappingProxyType(dict(param_units)),
+        coords=coords,
+        coord_units=coord_units,
+        input_name=input_name,
+        input_unit=input_unit,
+        p=pv,
+        q=q,
+        dq=dq,
+        M=M,
+        h=h,
+        B=(float(Bv[0]), float(Bv[1])),
+        B_orig=(float(B0[0]), float(B0[1])),
+        E=((float(Em[0, 0]), float(Em[0, 1])), (float(Em[1, 0]), float(Em[1, 1]))),
+        f=fn("f", [x], f_expr, ["x"], "f"),
+        G=fn("G", [x], G_expr, ["x"], "G"),
+        rhs=fn("rhs", [x, u], f_expr + G_expr * u, ["x", "u"], "xdot"),
+        fiber_acc=fn("fiber_acc", [qb, dqb, u], ddqf, ["q_b", "dq_b", "u"], "ddq_f"),
+        fiber_coeff=fn("fiber_coeff", [qb], c_f, ["q_b"], "c_f"),
+        physical_input=fn("physical_input", [x, u], tau_expr, ["x", "u"], input_name),
+        forward=fn("forward", [q, dq, tau, d], ddq_fwd, ["q", "dq", "tau", "d"], "ddq"),
+    )
+
+
+def _input_map(name: str, B, E) -> tuple[np.ndarray, np.ndarray]:
+    """``B`` and ``E`` as arrays, checked: a finite nonzero 2-vector, a finite invertible 2 x 2."""
     B0 = np.asarray(B, dtype=float)
     if B0.shape != (2,) or not np.all(np.isfinite(B0)) or np.allclose(B0, 0.0):
         raise InputError(f"{name}: input map B must be a finite nonzero 2-vector, got {B!r}")
@@ -250,71 +603,10 @@ def build_model(
         or abs(np.linalg.det(Em)) <= 1e-12 * max(1.0, np.abs(Em).max() ** 2)
     ):
         raise InputError(f"{name}: row combination E must be a finite invertible 2 x 2, got {E!r}")
-    Bv = Em @ B0  # the input map on the rows of M q'' + h
-    # The unactuated equation is the combination a^T (M q'' + h) = 0 with a orthogonal to B.
-    # Using it, rather than "the first row", lets the cart-pole (input on the fiber) and the
-    # ballbot (input on the base) go through the same derivation.
-    a = ca.DM([-Bv[1], Bv[0]]).T
-    u = ca.SX.sym("u")
-    aM = a @ M
-    c_f, c_b = aM[0], aM[1]
-    ah = a @ h
-    ddqf = -(c_b * u + ah) / c_f
-
-    ddqf = _drop_fiber(name, "fiber acceleration", ddqf, q, dq, u)
-    c_f = _drop_fiber(name, "coefficient of q_f''", c_f, q, dq, u)
-    c_b = _drop_fiber(name, "coefficient of q_b''", c_b, q, dq, u)
-
-    qb, dqb = q[1], dq[1]
-    x = ca.vertcat(q[0], dq[0], qb, dqb)
-    f_expr = ca.vertcat(dq[0], ca.substitute(ddqf, u, 0.0), dqb, 0.0)
-    G_expr = ca.vertcat(0.0, ca.jacobian(ddqf, u), 0.0, 1.0)
-    ddq = ca.vertcat(ddqf, u)
-    BTB = float(Bv @ Bv)
-    tau_expr = (ca.DM(Bv).T @ (M @ ddq + h)) / BTB
-
-    tau = ca.SX.sym("tau")
-    d = ca.SX.sym("d", 2)
-    # d is a generalised force in the Lagrangian coordinates, like B_orig tau: both go through
-    # the same row combination E as the equations M, h are written in.
-    ddq_fwd = ca.solve(M, ca.DM(Bv) * tau + ca.DM(Em) @ d - h)
-
-    fq = ca.Function("f", [x], [f_expr], ["x"], ["f"])
-    Gq = ca.Function("G", [x], [G_expr], ["x"], ["G"])
-    rhs = ca.Function("rhs", [x, u], [f_expr + G_expr * u], ["x", "u"], ["xdot"])
-    fiber_acc = ca.Function("fiber_acc", [qb, dqb, u], [ddqf], ["q_b", "dq_b", "u"], ["ddq_f"])
-    fiber_coeff = ca.Function("fiber_coeff", [qb], [c_f], ["q_b"], ["c_f"])
-    phys = ca.Function("physical_input", [x, u], [tau_expr], ["x", "u"], [input_name])
-    forward = ca.Function("forward", [q, dq, tau, d], [ddq_fwd], ["q", "dq", "tau", "d"], ["ddq"])
-
-    return PDFModel(
-        name=name,
-        params=MappingProxyType(dict(params)),
-        param_units=MappingProxyType(dict(param_units)),
-        coords=coords,
-        coord_units=coord_units,
-        input_name=input_name,
-        input_unit=input_unit,
-        qb_singular=_first_zero(fiber_coeff),
-        q=q,
-        dq=dq,
-        M=M,
-        h=h,
-        B=(float(Bv[0]), float(Bv[1])),
-        B_orig=(float(B0[0]), float(B0[1])),
-        E=((float(Em[0, 0]), float(Em[0, 1])), (float(Em[1, 0]), float(Em[1, 1]))),
-        f=fq,
-        G=Gq,
-        rhs=rhs,
-        fiber_acc=fiber_acc,
-        fiber_coeff=fiber_coeff,
-        physical_input=phys,
-        forward=forward,
-        factory=factory,
-    )
+    return B0, Em
 
 
-def _drop_fiber(name, what, expr, q, dq, u):
+def _drop_fiber(name, what, expr, q, dq, u, pv, at):
     """Check eq. (2): ``expr`` must not depend on q_f or q_f'; return it without them.
 
     Symbolic derivation (from a Lagrangian, say) can leave terms that cancel only
@@ -333,11 +625,11 @@ def _drop_fiber(name, what, expr, q, dq, u):
             f"non-smooth operations ({', '.join(ops)}), so its independence of them (eq. 2) "
             "cannot be proven: write the system so that q_f and q_f' do not appear there"
         )
-    jac = ca.Function("j", [q, dq, u], [ca.jacobian(expr, fib), expr])
+    jac = ca.Function("j", [q, dq, u, pv], [ca.jacobian(expr, fib), expr])
     rng = np.random.default_rng(12345)
     for _ in range(64):
         qq, dd = rng.uniform(-3, 3, 2) * (1.0, 0.5), rng.uniform(-3, 3, 2)
-        J, e = jac(qq, dd, rng.uniform(-3, 3))
+        J, e = jac(qq, dd, rng.uniform(-3, 3), at)
         if np.max(np.abs(J.full())) > 1e-9 * max(1.0, abs(float(e))):
             raise InputError(
                 f"{name}: the {what} depends on the fiber coordinate or its rate, so the "

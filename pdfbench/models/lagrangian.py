@@ -51,6 +51,7 @@ def from_lagrangian(
     input_name: str = "tau",
     input_unit: str = "N m",
     factory: Callable[..., PDFModel] | None = None,
+    symbols: Mapping[str, ca.SX] | None = None,
 ) -> PDFModel:
     """Build a PDF model from kinetic and potential energy.
 
@@ -74,7 +75,13 @@ def from_lagrangian(
         Name and unit of the physical input.
     factory : callable, optional
         ``factory(**params)`` rebuilds this system with other parameter values; it is what
-        :meth:`PDFModel.with_params` calls. Without it, ``with_params`` refuses clearly.
+        :meth:`PDFModel.with_params` calls and what a pickle names.
+    symbols : Mapping[str, casadi.SX], optional
+        One scalar symbol per name of ``params``, used in ``T_kin`` and ``V`` in place of
+        the values: the parameters then stay inputs of every function of the model, so
+        :meth:`PDFModel.with_params` is cheap and works without a factory, and every
+        parameter set shares one compiled planner. Without ``symbols`` and ``factory``,
+        the values are baked in and ``with_params`` refuses clearly.
 
     Returns
     -------
@@ -90,15 +97,19 @@ def from_lagrangian(
         if not isinstance(e, ca.SX) or e.numel() != 1:
             raise InputError(f"{nm} must be a scalar casadi.SX expression")
         free = ca.symvar(e)
-        allowed = {str(v) for v in ca.symvar(ca.vertcat(q, dq))}
+        allowed = {str(v) for v in ca.symvar(ca.vertcat(q, dq, *(symbols or {}).values()))}
         extra = sorted({str(v) for v in free} - allowed)
         if extra:
             raise InputError(f"{nm} depends on symbols other than q, dq: {', '.join(extra)}")
     M, h = lagrangian_dynamics(T_kin, V, q, dq)
-    M0 = ca.Function("M0", [q], [M])(np.zeros(2)).full()
+    params = dict(params or {})
+    if symbols is not None and set(symbols) != set(params):
+        raise InputError(f"{name}: symbols must name exactly the parameters {sorted(params)}")
+    names = list(params) if symbols is not None else []
+    M_at = ca.Function("M0", [q, *(symbols[k] for k in names)], [M])
+    M0 = M_at(np.zeros(2), *(params[k] for k in names)).full()
     if abs(np.linalg.det(M0)) < 1e-14 * max(1.0, np.abs(M0).max() ** 2):
         raise InputError(f"{name}: the mass matrix is singular at q = 0")
-    params = dict(params or {})
     return build_model(
         name,
         params,
@@ -113,4 +124,5 @@ def from_lagrangian(
         h,
         B,
         factory=factory,
+        symbols=symbols,
     )

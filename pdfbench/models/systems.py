@@ -9,7 +9,7 @@ from types import MappingProxyType
 import casadi as ca
 
 from ..validation import lookup
-from .core import ParamSpec, PDFModel, build_model, validate_params
+from .core import ParamSpec, PDFModel, build_model, parametric
 from .lagrangian import from_lagrangian
 
 __all__ = [
@@ -23,6 +23,11 @@ __all__ = [
     "upright_ballbot",
     "make",
 ]
+
+
+def _defaults(specs: Mapping[str, ParamSpec]) -> dict[str, float]:
+    """The default value of every parameter: where a definition's structural checks sample."""
+    return {k: v.default for k, v in specs.items()}
 
 
 CARTPOLE_PARAMS: Mapping[str, ParamSpec] = MappingProxyType(
@@ -51,7 +56,8 @@ BALLBOT_PARAMS: Mapping[str, ParamSpec] = MappingProxyType(
 )
 
 
-def cartpole(**params: float) -> PDFModel:
+@parametric(CARTPOLE_PARAMS)
+def cartpole(p: Mapping[str, ca.SX]) -> PDFModel:
     """Cart-pole of the paper's eqs. (43)-(44).
 
     Fiber ``s`` [m] (cart position, actuated by the force ``f`` [N]), base
@@ -73,7 +79,6 @@ def cartpole(**params: float) -> PDFModel:
     ValueError
         Unknown parameter name, or a non-positive / non-finite value.
     """
-    p = validate_params("cartpole", CARTPOLE_PARAMS, params)
     m, mp, l, g = p["m"], p["mp"], p["l"], p["g"]
     q, dq = ca.SX.sym("q", 2), ca.SX.sym("dq", 2)
     th, dth = q[1], dq[1]
@@ -83,7 +88,7 @@ def cartpole(**params: float) -> PDFModel:
     h = ca.vertcat(mp * l * s * dth**2, mp * g * l * s)
     return build_model(
         "cartpole",
-        p,
+        _defaults(CARTPOLE_PARAMS),
         {k: v.unit for k, v in CARTPOLE_PARAMS.items()},
         ("s", "theta"),
         ("m", "rad"),
@@ -94,11 +99,12 @@ def cartpole(**params: float) -> PDFModel:
         M,
         h,
         (1.0, 0.0),
-        factory=cartpole,
+        symbols=p,
     )
 
 
-def ballbot(**params: float) -> PDFModel:
+@parametric(BALLBOT_PARAMS)
+def ballbot(p: Mapping[str, ca.SX]) -> PDFModel:
     """Planar ballbot of the paper's eqs. (45)-(46).
 
     Fiber ``phi`` [rad] (hoop angle), base ``theta`` [rad] (body angle), joint
@@ -121,7 +127,6 @@ def ballbot(**params: float) -> PDFModel:
     ValueError
         Unknown parameter name, or a non-positive / non-finite value.
     """
-    p = validate_params("ballbot", BALLBOT_PARAMS, params)
     m, mp, R, l, g, kc = (p[k] for k in ("m", "mp", "R", "l", "g", "kc"))
     q, dq = ca.SX.sym("q", 2), ca.SX.sym("dq", 2)
     th, dth = q[1], dq[1]
@@ -136,7 +141,7 @@ def ballbot(**params: float) -> PDFModel:
     h = ca.vertcat(mp * l * s * (R * dth**2 + g), mp * g * l * s)
     return build_model(
         "ballbot",
-        p,
+        _defaults(BALLBOT_PARAMS),
         {k: v.unit for k, v in BALLBOT_PARAMS.items()},
         ("phi", "theta"),
         ("rad", "rad"),
@@ -147,7 +152,7 @@ def ballbot(**params: float) -> PDFModel:
         M,
         h,
         (-1.0, 1.0),
-        factory=ballbot,
+        symbols=p,
         E=((1.0, 1.0), (0.0, 1.0)),
     )
 
@@ -173,7 +178,8 @@ SEGWAY_PARAMS: Mapping[str, ParamSpec] = MappingProxyType(
 )
 
 
-def hoop_pendulum(**params: float) -> PDFModel:
+@parametric(HOOP_PENDULUM_PARAMS)
+def hoop_pendulum(p: Mapping[str, ca.SX]) -> PDFModel:
     """Hoop-pendulum: a ring spinning on a fixed horizontal axle, a pendulum hung from
     the axle and driven by a motor between ring and pendulum.
 
@@ -192,7 +198,6 @@ def hoop_pendulum(**params: float) -> PDFModel:
     PDFModel
         The model.
     """
-    p = validate_params("hoop_pendulum", HOOP_PENDULUM_PARAMS, params)
     q, dq = ca.SX.sym("q", 2), ca.SX.sym("dq", 2)
     Jh, Jp = p["M"] * p["R"] ** 2, 4.0 / 3.0 * p["mp"] * p["l"] ** 2
     T_kin = 0.5 * Jh * dq[0] ** 2 + 0.5 * Jp * dq[1] ** 2
@@ -204,15 +209,16 @@ def hoop_pendulum(**params: float) -> PDFModel:
         q,
         dq,
         (-1.0, 1.0),
-        params=p,
+        params=_defaults(HOOP_PENDULUM_PARAMS),
         param_units={k: v.unit for k, v in HOOP_PENDULUM_PARAMS.items()},
         coords=("phi", "theta"),
         coord_units=("rad", "rad"),
-        factory=hoop_pendulum,
+        symbols=p,
     )
 
 
-def segway(**params: float) -> PDFModel:
+@parametric(SEGWAY_PARAMS)
+def segway(p: Mapping[str, ca.SX]) -> PDFModel:
     """Planar wheeled inverted pendulum (segway).
 
     Fiber ``phi`` [rad] (wheel angle; the axle moves by R phi), base ``theta`` [rad] (body
@@ -231,7 +237,6 @@ def segway(**params: float) -> PDFModel:
     PDFModel
         The model.
     """
-    p = validate_params("segway", SEGWAY_PARAMS, params)
     mw, R, mb, l, g = (p[k] for k in ("mw", "R", "mb", "l", "g"))
     q, dq = ca.SX.sym("q", 2), ca.SX.sym("dq", 2)
     Jw = 0.5 * mw * R**2
@@ -250,15 +255,16 @@ def segway(**params: float) -> PDFModel:
         q,
         dq,
         (-1.0, 1.0),
-        params=p,
+        params=_defaults(SEGWAY_PARAMS),
         param_units={k: v.unit for k, v in SEGWAY_PARAMS.items()},
         coords=("phi", "theta"),
         coord_units=("rad", "rad"),
-        factory=segway,
+        symbols=p,
     )
 
 
-def inverted_cartpole(**params: float) -> PDFModel:
+@parametric(CARTPOLE_PARAMS)
+def inverted_cartpole(p: Mapping[str, ca.SX]) -> PDFModel:
     """The inverted pendulum on a cart: the physical system the paper's text describes.
 
     Geometry: the cart moves along a horizontal track, position ``s`` [m] (fiber), pushed by
@@ -280,7 +286,6 @@ def inverted_cartpole(**params: float) -> PDFModel:
     PDFModel
         The model (singular where cos(theta) = 0).
     """
-    p = validate_params("inverted_cartpole", CARTPOLE_PARAMS, params)
     m, mp, l, g = p["m"], p["mp"], p["l"], p["g"]
     q, dq = ca.SX.sym("q", 2), ca.SX.sym("dq", 2)
     th = q[1]
@@ -297,17 +302,18 @@ def inverted_cartpole(**params: float) -> PDFModel:
         q,
         dq,
         (1.0, 0.0),
-        params=p,
+        params=_defaults(CARTPOLE_PARAMS),
         param_units={k: v.unit for k, v in CARTPOLE_PARAMS.items()},
         coords=("s", "theta"),
         coord_units=("m", "rad"),
         input_name="f",
         input_unit="N",
-        factory=inverted_cartpole,
+        symbols=p,
     )
 
 
-def upright_ballbot(**params: float) -> PDFModel:
+@parametric(BALLBOT_PARAMS)
+def upright_ballbot(p: Mapping[str, ca.SX]) -> PDFModel:
     """The balancing planar ballbot: the physical system the paper's text describes.
 
     Geometry: a hoop (ball) of radius ``R`` and mass ``m`` rolls without slipping on the
@@ -332,7 +338,6 @@ def upright_ballbot(**params: float) -> PDFModel:
     PDFModel
         The model.
     """
-    p = validate_params("upright_ballbot", BALLBOT_PARAMS, params)
     m, mp, R, l, g, kc = (p[k] for k in ("m", "mp", "R", "l", "g", "kc"))
     q, dq = ca.SX.sym("q", 2), ca.SX.sym("dq", 2)
     th = q[1]
@@ -349,11 +354,11 @@ def upright_ballbot(**params: float) -> PDFModel:
         q,
         dq,
         (-1.0, 1.0),
-        params=p,
+        params=_defaults(BALLBOT_PARAMS),
         param_units={k: v.unit for k, v in BALLBOT_PARAMS.items()},
         coords=("phi", "theta"),
         coord_units=("rad", "rad"),
-        factory=upright_ballbot,
+        symbols=p,
     )
 
 
