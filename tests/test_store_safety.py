@@ -157,6 +157,8 @@ def test_check_writable_creates_nothing(tmp_path):
     (tmp_path / "f").write_text("")
     with pytest.raises(InputError, match="not a folder"):
         check_writable(tmp_path / "f")
+    with pytest.raises(InputError, match="not a folder"):
+        Store(tmp_path / "f" / STORE_NAME)
 
 
 # -- (b) -wal and -shm left by a killed process do not break the next run -----------------

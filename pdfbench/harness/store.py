@@ -234,7 +234,9 @@ def check_writable(path: str | os.PathLike) -> Path:
     probe = path.parent
     while not probe.exists() and probe.parent != probe:
         probe = probe.parent
-    if not probe.is_dir() or not os.access(probe, os.W_OK | os.X_OK):
+    if not probe.is_dir():
+        raise InputError(f"{probe}: not a folder: cannot write the store {path}")
+    if not os.access(probe, os.W_OK | os.X_OK):
         raise InputError(
             f"{probe}: read-only folder (permission denied): cannot write the store {path}"
         )
