@@ -22,6 +22,7 @@ import dataclasses
 import math
 import time
 from collections import OrderedDict
+from collections.abc import Mapping
 from typing import Protocol, runtime_checkable
 
 import casadi as ca
@@ -31,7 +32,7 @@ from ..cache import compiled
 from ..models import PDFModel
 from ..validation import InputError, InputTypeError, instance, integer
 from .limits import working_limit
-from .ocp import IPOPT_STATUS, plan_ocp
+from .ocp import IPOPT_STATUS, SolverOptions, ipopt_options, plan_ocp
 from .plan import Plan
 from .problem import Problem, candidate
 from .shooting import plan_shooting
@@ -540,6 +541,25 @@ class _ShapeTrajectory:
 # -- the optimal-control methods, on the existing transcriptions ----------------------------
 
 
+class _Options(tuple):
+    """IPOPT options already checked by :func:`~pdfbench.planning.ocp.ipopt_options`:
+    sorted ``(name, value)`` pairs, hashable, as the methods store them."""
+
+    __slots__ = ()
+
+
+def _set_options(method: object) -> None:
+    """Check a method's ``solver_options`` once and store them as :class:`_Options`."""
+    value = method.solver_options
+    if not isinstance(value, _Options):
+        object.__setattr__(method, "solver_options", _Options(ipopt_options(value)))
+
+
+def _options(method: object) -> dict | None:
+    """A method's IPOPT options as the planners take them (None for none)."""
+    return dict(method.solver_options) or None
+
+
 def _rest_effort_only(problem: Problem, what: str) -> str | None:
     if not problem.rest_to_rest:
         return f"{what} plans rest-to-rest motions only (use HermiteSimpson for a transfer)"
@@ -560,11 +580,20 @@ class Collocation:
         Intervals (default: :func:`~pdfbench.planning.plan_ocp`'s).
     degree : int, default 7
         Collocation degree.
+    name : str, default "ocp"
+        Planner name of its plans.
+    solver_options : Mapping[str, str | int | float | bool], optional
+        Further IPOPT options (see :func:`~pdfbench.planning.plan_ocp`), checked by IPOPT
+        when the method is made and stored as sorted ``(name, value)`` pairs.
     """
 
     N: int | None = None
     degree: int = 7
     name: str = "ocp"
+    solver_options: Mapping[str, object] | SolverOptions | None = None
+
+    def __post_init__(self) -> None:
+        _set_options(self)
 
     def supports(self, problem: Problem) -> str | None:
         """None for a rest-to-rest effort problem (qb and input bounds allowed).
@@ -597,6 +626,7 @@ class Collocation:
         return plan_ocp(
             problem.model, problem.shift, problem.T, method="collocation", N=self.N,
             degree=self.degree, qb_bound=problem.qb_bound, input_bounds=problem.input_bounds,
+            solver_options=_options(self),
         )  # fmt: skip
 
     def refined(self) -> Collocation:
@@ -625,11 +655,20 @@ class MultipleShooting:
         Shooting intervals.
     degree : int, default 7
         Degree of the control polynomial on each interval.
+    name : str, default "ocp"
+        Planner name of its plans.
+    solver_options : Mapping[str, str | int | float | bool], optional
+        Further IPOPT options (see :func:`~pdfbench.planning.shooting.plan_shooting`),
+        checked by IPOPT when the method is made and stored as sorted pairs.
     """
 
     N: int = 8
     degree: int = 7
     name: str = "ocp"
+    solver_options: Mapping[str, object] | SolverOptions | None = None
+
+    def __post_init__(self) -> None:
+        _set_options(self)
 
     def supports(self, problem: Problem) -> str | None:
         """None for a rest-to-rest effort problem (qb and input bounds allowed).
@@ -662,6 +701,7 @@ class MultipleShooting:
         return plan_shooting(
             problem.model, problem.shift, problem.T, N=self.N, degree=self.degree,
             qb_bound=problem.qb_bound, input_bounds=problem.input_bounds,
+            solver_options=_options(self),
         )  # fmt: skip
 
     def refined(self) -> MultipleShooting:
@@ -683,10 +723,19 @@ class HermiteSimpson:
     ----------
     N : int, default 100
         Collocation intervals.
+    name : str, default "transfer"
+        Planner name of its plans.
+    solver_options : Mapping[str, str | int | float | bool], optional
+        Further IPOPT options (see :func:`~pdfbench.planning.transfer.plan_transfer`),
+        checked by IPOPT when the method is made and stored as sorted pairs.
     """
 
     N: int = 100
     name: str = "transfer"
+    solver_options: Mapping[str, object] | SolverOptions | None = None
+
+    def __post_init__(self) -> None:
+        _set_options(self)
 
     def supports(self, problem: Problem) -> str | None:
         """None: every problem (any states, either cost, every bound).
@@ -724,6 +773,7 @@ class HermiteSimpson:
         plan = plan_transfer(
             problem.model, problem.x0, problem.xf, problem.T, cost=problem.cost,
             input_bounds=problem.input_bounds, position_bounds=pb or None, N=self.N, refine=0,
+            solver_options=_options(self),
         )  # fmt: skip
         if plan.status == "Solve_Succeeded" and not plan.success:
             text = IPOPT_STATUS.get(plan.status, plan.status)

@@ -33,10 +33,13 @@ solve from the previous one).
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import functools
+import io
 import math
 import time
+from collections.abc import Mapping
 from dataclasses import dataclass
 from types import MappingProxyType
 from typing import TYPE_CHECKING
@@ -78,6 +81,8 @@ __all__ = [
     "DEFAULT_N",
     "DEGREE",
     "CHECK_STEPS",
+    "ipopt_options",
+    "options_note",
 ]
 
 #: Convergence order of J for the shooting discretisation (first-order hold + RK4).
@@ -117,6 +122,133 @@ IPOPT_STATUS = MappingProxyType(
 
 #: IPOPT statuses that mean "no point satisfies the constraints" (or none was found).
 _INFEASIBLE = ("Infeasible_Problem_Detected", "Restoration_Failed")
+
+#: Normalised IPOPT options: sorted ``(name, value)`` pairs, hashable (a cache key).
+SolverOptions = tuple[tuple[str, "str | int | float | bool"], ...]
+
+
+# --------------------------------------------------------------------------------------
+# User IPOPT options (``solver_options``)
+# --------------------------------------------------------------------------------------
+
+
+def ipopt_options(options: object, name: str = "solver_options") -> SolverOptions:
+    """Validate user IPOPT options and return them as sorted ``(name, value)`` pairs.
+
+    The pairs are hashable, so they can be part of a solver's cache key, and are passed
+    to IPOPT as ``ipopt.<name>`` over pdfbench's own defaults (a user value wins). Every
+    name and value is checked by IPOPT itself, on a solver of a one-variable problem built
+    once per set of options (no solve), so a bad option is refused before any work.
+
+    Parameters
+    ----------
+    options : Mapping[str, str | int | float | bool] or None
+        IPOPT option names and values (e.g. ``{"max_iter": 3}``); None for none.
+    name : str, default "solver_options"
+        Argument name, for the message.
+
+    Returns
+    -------
+    tuple of (str, value) pairs
+        Sorted by name; empty for None or an empty mapping.
+
+    Raises
+    ------
+    InputTypeError
+        Not a mapping, a name that is not a str, or a value that is not a str, int, float
+        or bool.
+    InputError
+        A name IPOPT does not know or a value it refuses (one line naming the option), or
+        a NaN value.
+    """
+    if options is None:
+        return ()
+    if not isinstance(options, Mapping):
+        raise InputTypeError(
+            f"{name} must be a mapping of IPOPT option names to values, got "
+            f"{type(options).__name__}"
+        )
+    items = tuple(sorted(_option_item(k, v, name) for k, v in options.items()))
+    why = _probe(items)
+    if why is not None:
+        raise InputError(f"{name}: {why}")
+    return items
+
+
+def _option_item(key: object, value: object, name: str) -> tuple[str, object]:
+    """One option as a (str, exact scalar) pair; a wrong type is refused."""
+    if not isinstance(key, str) or not key:
+        raise InputTypeError(f"{name}: option names must be non-empty strings, got {key!r:.60}")
+    if isinstance(value, np.generic):
+        value = value.item()
+    for kind in (bool, int, float, str):  # bool first: it is an int too
+        if isinstance(value, kind):
+            value = kind(value)
+            break
+    else:
+        raise InputTypeError(
+            f"{name}[{key!r}] must be a str, int, float or bool, got {type(value).__name__}"
+        )
+    if isinstance(value, float) and math.isnan(value):
+        raise InputError(f"{name}[{key!r}] must not be NaN")
+    return key, value
+
+
+@functools.lru_cache(maxsize=256)
+def _probe(items: SolverOptions) -> str | None:
+    """None if IPOPT accepts the options, else one line naming the first it refuses."""
+    if _try_options(items) is None:
+        return None
+    for item in items:  # find the culprit, for a message that names it
+        why = _try_options((item,))
+        if why is not None:
+            return why
+    return _try_options(items)  # only the combination is refused
+
+
+def _try_options(items: SolverOptions) -> str | None:
+    x = ca.SX.sym("x")
+    opts = {"ipopt": {"print_level": 0, "sb": "yes", **dict(items)}, "print_time": False}
+    out = io.StringIO()
+    try:
+        with contextlib.redirect_stdout(out):  # IPOPT's own explanation goes to stdout
+            ca.nlpsol("solver_options_probe", "ipopt", {"x": x, "f": x**2}, opts)
+    except RuntimeError as e:
+        return _refusal(str(e), out.getvalue(), items)
+    return None
+
+
+def _refusal(error: str, printed: str, items: SolverOptions) -> str:
+    """One line from CasADi's error and IPOPT's printed explanation."""
+    lines = [ln.strip() for ln in error.splitlines() if ln.strip()]
+    last = lines[-1] if lines else "refused"
+    if "No such IPOPT option" in last:
+        return "IPOPT has no option " + repr(last.rsplit(":", 1)[-1].strip())
+    said = [ln.strip() for ln in printed.splitlines() if "Option:" in ln or "option" in ln]
+    if said:
+        return "IPOPT: " + said[0]
+    if "type mismatch" in error and len(items) == 1:
+        key, value = items[0]
+        return f"IPOPT option {key!r} does not take a {type(value).__name__} ({value!r})"
+    return "IPOPT refused " + ", ".join(f"{k}={v!r}" for k, v in items) + f" ({last})"
+
+
+def options_note(options: SolverOptions) -> str:
+    """``"; IPOPT options: a=1, b='x'"``, or "" for none (the plan's message records them).
+
+    Parameters
+    ----------
+    options : tuple of (str, value) pairs
+        As :func:`ipopt_options` returns.
+
+    Returns
+    -------
+    str
+        The note to append to a plan's message.
+    """
+    if not options:
+        return ""
+    return "; IPOPT options: " + ", ".join(f"{k}={v!r}" for k, v in options)
 
 
 # --------------------------------------------------------------------------------------
@@ -184,11 +316,13 @@ def _layout(N: int, d: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     return mesh, cidx, uidx
 
 
-def _colloc_solver(model, N, d, tol, max_iter, verbose):
-    return compiled(model, _build_colloc, N, d, tol, max_iter, verbose)
+def _colloc_solver(model, N, d, tol, max_iter, verbose, extra: SolverOptions = ()):
+    return compiled(model, _build_colloc, N, d, tol, max_iter, verbose, extra)
 
 
-def _build_colloc(model: PDFModel, N: int, d: int, tol: float, max_iter: int, verbose: bool):
+def _build_colloc(
+    model: PDFModel, N: int, d: int, tol: float, max_iter: int, verbose: bool, extra=()
+):
     tb = collocation_tables(d)
     P = ca.SX.sym("P", 6)  # T, J scale, four state scales
     T, Js, Sx = P[0], P[1], P[2:6]
@@ -213,11 +347,21 @@ def _build_colloc(model: PDFModel, N: int, d: int, tol: float, max_iter: int, ve
         g.append((Xend - Xn) / Sx)
     g = ca.vertcat(*g)
     return ca.nlpsol(
-        "ocp_colloc", "ipopt", {"x": w, "p": P, "f": J / Js, "g": g}, _opts(tol, max_iter, verbose)
+        "ocp_colloc",
+        "ipopt",
+        {"x": w, "p": P, "f": J / Js, "g": g},
+        _opts(tol, max_iter, verbose, extra),
     )
 
 
-def _opts(tol: float, max_iter: int, verbose: bool) -> dict:
+def _opts(tol: float, max_iter: int, verbose: bool, extra: SolverOptions = ()) -> dict:
+    """pdfbench's IPOPT options with the user's ``extra`` ones over them."""
+    out = _default_opts(tol, max_iter, verbose)
+    out["ipopt"].update(extra)
+    return out
+
+
+def _default_opts(tol: float, max_iter: int, verbose: bool) -> dict:
     return {
         "ipopt": {
             "tol": tol,
@@ -405,6 +549,7 @@ def plan_ocp(
     check_tol: float = 1e-6,
     check: str | None = None,
     refine: int = 2,
+    solver_options: Mapping[str, object] | None = None,
 ) -> Plan:
     """Minimum-effort rest-to-rest plan by direct collocation (or multiple shooting) and IPOPT.
 
@@ -460,6 +605,11 @@ def plan_ocp(
         If IPOPT converges but the independent simulation misses the target (the grid
         is too coarse for a fast, large motion), solve again on a grid twice as fine, at
         most this many times. ``n_grid`` reports the grid used; 0 never refines.
+    solver_options : Mapping[str, str | int | float | bool], optional
+        Further IPOPT options (``{"max_iter": 3}``, ``{"mu_strategy": "monotone"}``),
+        set over pdfbench's own (a value here wins, also over ``tol`` and ``max_iter``);
+        checked by IPOPT before any solve (see :func:`ipopt_options`), part of the
+        solver's cache key, and named at the end of the plan's message.
 
     Returns
     -------
@@ -474,7 +624,8 @@ def plan_ocp(
     Raises
     ------
     InputError
-        Bad arguments (a ValueError), including ``N * 2**refine`` above 100000 intervals.
+        Bad arguments (a ValueError), including ``N * 2**refine`` above 100000 intervals
+        and an IPOPT option IPOPT refuses.
     InputTypeError
         An argument of the wrong type (a TypeError and a ValueError).
     """
@@ -509,6 +660,7 @@ def plan_ocp(
     if N * 2**refine > 100_000:  # the finest grid refinement may reach: memory and time
         raise InputError(f"N * 2**refine must be at most 100000, got {N} * 2**{refine}")
     verbose = boolean(verbose, "verbose")
+    extra = ipopt_options(solver_options)
     qlim, why = working_limit(model, qb_bound)
     if method == "collocation":
         opts = (degree, check, warm)
@@ -517,18 +669,20 @@ def plan_ocp(
         opts = (substeps, check, ib)
         solve = _solve_shooting
     args = (model, shift, T, guess, qb_bound, float(tol), max_iter, verbose, check_tol, qlim, why)
-    plan = solve(N, *args, *opts)
+    plan = solve(N, *args, *opts, extra=extra)
     spent = plan.solve_time_s
     for _ in range(refine):
         if plan.success or plan.status != "Solve_Succeeded":
             break
         if method == "collocation":
             opts = (degree, check, None)
-        plan = solve(2 * plan.n_grid, *args, *opts)
+        plan = solve(2 * plan.n_grid, *args, *opts, extra=extra)
         spent += plan.solve_time_s
         plan = dataclasses.replace(
             plan, solve_time_s=spent, message=plan.message + f" (grid refined to N = {plan.n_grid})"
         )
+    if extra:
+        plan = dataclasses.replace(plan, message=plan.message + options_note(extra))
     return plan
 
 
@@ -600,9 +754,10 @@ def _solve_colloc(
     d,
     check,
     warm,
+    extra=(),
 ) -> Plan:
     disc = _disc_colloc(N, d)
-    solver = _colloc_solver(model, N, d, tol, max_iter, verbose)
+    solver = _colloc_solver(model, N, d, tol, max_iter, verbose, extra)
     bp, Sx, Js = _scales(model, shift, T, qb_bound)
     if warm is not None and warm.size == _n_var(N, d):
         w0, used = warm, "previous solution"
@@ -646,6 +801,7 @@ def _solve_colloc(
             why,
             4,
             "cvodes",
+            extra=extra,
         )
         note = f"the bound on |q_b| ({why}) is active: solved by multiple shooting; "
         return dataclasses.replace(
@@ -736,11 +892,11 @@ def _build_interval(model: PDFModel, substeps: int) -> ca.Function:
     return ca.Function("interval", [x, u0, u1, h, frac], [xs])
 
 
-def _solver(model, N, substeps, tol, max_iter, verbose, bounded=False):
-    return compiled(model, _build_solver, N, substeps, tol, max_iter, verbose, bounded)
+def _solver(model, N, substeps, tol, max_iter, verbose, bounded=False, extra=()):
+    return compiled(model, _build_solver, N, substeps, tol, max_iter, verbose, bounded, extra)
 
 
-def _build_solver(model, N, substeps, tol, max_iter, verbose, bounded):
+def _build_solver(model, N, substeps, tol, max_iter, verbose, bounded, extra=()):
     F = _interval(model, substeps)
     T = ca.SX.sym("T")
     h = T / N
@@ -758,7 +914,7 @@ def _build_solver(model, N, substeps, tol, max_iter, verbose, bounded):
     J = h / 3 * ca.sumsqr(us[:-1]) + h / 3 * ca.sumsqr(us[1:]) + h / 3 * ca.dot(us[:-1], us[1:])
     J = 0.5 * J
     return ca.nlpsol(
-        "ocp", "ipopt", {"x": w, "p": T, "f": J, "g": g}, _opts(tol, max_iter, verbose)
+        "ocp", "ipopt", {"x": w, "p": T, "f": J, "g": g}, _opts(tol, max_iter, verbose, extra)
     )
 
 
@@ -822,9 +978,10 @@ def _solve_shooting(
     substeps,
     check,
     ib=None,
+    extra=(),
 ) -> Plan:
     disc = _disc(N, substeps)
-    solver = _solver(model, N, substeps, float(tol), max_iter, verbose, ib is not None)
+    solver = _solver(model, N, substeps, float(tol), max_iter, verbose, ib is not None, extra)
     w0, used = _guess(model, shift, T, N, guess, qb_bound)
     lbw = np.tile([-np.inf, -np.inf, -qlim, -np.inf, -np.inf], N + 1)
     ubw = -lbw

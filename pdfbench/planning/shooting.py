@@ -52,9 +52,11 @@ exactly for ``degree >= 3``).
 
 from __future__ import annotations
 
+import dataclasses
 import functools
 import math
 import time
+from collections.abc import Mapping
 from dataclasses import dataclass
 
 import casadi as ca
@@ -66,7 +68,7 @@ from ..models import PDFModel, pdf_model
 from ..validation import InputError, boolean, integer, positive
 from .beta import plan_beta
 from .limits import bound_pair, validate_problem, working_limit
-from .ocp import IPOPT_STATUS
+from .ocp import IPOPT_STATUS, SolverOptions, ipopt_options, options_note
 from .plan import Plan
 from .problem import Problem, candidate
 from .shape import beta_base
@@ -183,7 +185,7 @@ def _interval_map(model: PDFModel, tb: _Tables, X, c, h):
     return end, qbn, xn, u.T
 
 
-def _build_nlp(model, N, d, n, kind, tol, max_iter, verbose):
+def _build_nlp(model, N, d, n, kind, tol, max_iter, verbose, extra=()):
     tb = shooting_tables(d, n)
     P = ca.SX.sym("P", 7)  # T, J scale, four state scales, input scale
     T, Js, Sx, tau_s = P[0], P[1], P[2:6], P[6]
@@ -203,10 +205,11 @@ def _build_nlp(model, N, d, n, kind, tol, max_iter, verbose):
             g.append(model.physical_input.map(n)(xn, un).T / tau_s)
         J = J + 0.5 * h * ca.dot(ca.DM(tb.gram), c**2)
     nlp = {"x": w, "p": P, "f": J / Js, "g": ca.vertcat(*g)}
-    return ca.nlpsol("ocp_shooting", "ipopt", nlp, _opts(tol, max_iter, verbose))
+    return ca.nlpsol("ocp_shooting", "ipopt", nlp, _opts(tol, max_iter, verbose, extra))
 
 
-def _opts(tol: float, max_iter: int, verbose: bool) -> dict:
+def _opts(tol: float, max_iter: int, verbose: bool, extra: SolverOptions = ()) -> dict:
+    """pdfbench's IPOPT options with the user's ``extra`` ones over them."""
     return {
         "ipopt": {
             "tol": tol,
@@ -217,13 +220,14 @@ def _opts(tol: float, max_iter: int, verbose: bool) -> dict:
             "linear_solver": "mumps",
             "honor_original_bounds": "yes",
             "constr_mult_init_max": 0.0,
+            **dict(extra),  # the user's solver_options win
         },
         "print_time": verbose,
     }
 
 
-def _solver(model, N, d, n, kind, tol, max_iter, verbose):
-    return compiled(model, _build_nlp, N, d, n, kind, tol, max_iter, verbose)
+def _solver(model, N, d, n, kind, tol, max_iter, verbose, extra: SolverOptions = ()):
+    return compiled(model, _build_nlp, N, d, n, kind, tol, max_iter, verbose, extra)
 
 
 def _build_propagate(model: PDFModel, N: int, d: int, n: int) -> ca.Function:
@@ -417,6 +421,7 @@ def plan_shooting(
     tol: float = 1e-10,
     max_iter: int = 200,
     verbose: bool = False,
+    solver_options: Mapping[str, object] | None = None,
 ) -> Plan:
     """Minimum-effort rest-to-rest OCP by multiple shooting with exact interval maps.
 
@@ -451,6 +456,11 @@ def plan_shooting(
         IPOPT's iteration limit per solve.
     verbose : bool, default False
         Show IPOPT's log.
+    solver_options : Mapping[str, str | int | float | bool], optional
+        Further IPOPT options, set over pdfbench's own (a value here wins, also over
+        ``tol`` and ``max_iter``); checked by IPOPT before any solve (see
+        :func:`~pdfbench.planning.ocp.ipopt_options`), part of the solver's cache key, and
+        named at the end of the plan's message.
 
     Returns
     -------
@@ -464,14 +474,18 @@ def plan_shooting(
     Raises
     ------
     InputError
-        A bad argument (a ValueError); InputTypeError (also a TypeError) for a wrong type.
+        A bad argument (a ValueError), including an IPOPT option IPOPT refuses;
+        InputTypeError (also a TypeError) for a wrong type.
     """
     t0 = time.perf_counter()
-    st = _setup(model, shift, T, N, degree, nodes, qb_bound, input_bounds)
     tol, max_iter = positive(tol, "tol"), integer(max_iter, "max_iter", 1, 1_000_000)
     verbose = boolean(verbose, "verbose")
-    out = _solve(st, (float(tol), max_iter, verbose))
-    return _plan(st, out, t0)
+    extra = ipopt_options(solver_options)
+    st = _setup(model, shift, T, N, degree, nodes, qb_bound, input_bounds)
+    plan = _plan(st, _solve(st, (float(tol), max_iter, verbose, extra)), t0)
+    if extra:
+        plan = dataclasses.replace(plan, message=plan.message + options_note(extra))
+    return plan
 
 
 def _plan(st: _Setup, out: tuple, t0: float) -> Plan:

@@ -54,7 +54,7 @@ from ..validation import (
 )
 from .check import forced_checker, forward_dynamics
 from .limits import bound_pair, validate_problem
-from .ocp import IPOPT_STATUS
+from .ocp import IPOPT_STATUS, SolverOptions, ipopt_options, options_note
 from .plan import Plan
 
 if TYPE_CHECKING:
@@ -93,11 +93,13 @@ def _quad_sq(a, b, c):
     return (4 * a * a + 16 * b * b + 4 * c * c + 4 * a * b + 4 * b * c - 2 * a * c) / 30
 
 
-def _solver(model, N, cost, tol, max_iter, verbose):
-    return compiled(model, _build_solver, N, cost, tol, max_iter, verbose)
+def _solver(model, N, cost, tol, max_iter, verbose, extra: SolverOptions = ()):
+    return compiled(model, _build_solver, N, cost, tol, max_iter, verbose, extra)
 
 
-def _build_solver(model: PDFModel, N: int, cost: str, tol: float, max_iter: int, verbose: bool):
+def _build_solver(
+    model: PDFModel, N: int, cost: str, tol: float, max_iter: int, verbose: bool, extra=()
+):
     f = forward_dynamics(model)
     M = 2 * N + 1  # nodes and midpoints, interleaved: node k at 2k, its midpoint at 2k + 1
     w = ca.SX.sym("w", 5 * M)
@@ -128,6 +130,7 @@ def _build_solver(model: PDFModel, N: int, cost: str, tol: float, max_iter: int,
             # IPOPT relaxes every bound by 1e-8 by default; on an active state limit that
             # moves the optimum (Bryson-Denham: dJ/dl = -4/(9 l^2), so 3.6e-7 in J).
             "bound_relax_factor": 0.0,
+            **dict(extra),  # the user's solver_options win
         },
         "print_time": verbose,
     }
@@ -325,6 +328,7 @@ def plan_transfer(
     check_tol: float = 1e-6,
     refine: int = 3,
     verbose: bool = False,
+    solver_options: Mapping[str, object] | None = None,
 ) -> Plan:
     """Optimal motion from any state ``x0`` to any state ``xf`` in ``T`` on the full dynamics.
 
@@ -367,6 +371,11 @@ def plan_transfer(
         20000 intervals; ``n_grid`` reports the mesh used. 0 never refines.
     verbose : bool, default False
         Show IPOPT's log.
+    solver_options : Mapping[str, str | int | float | bool], optional
+        Further IPOPT options, set over pdfbench's own (a value here wins, also over
+        ``tol`` and ``max_iter``); checked by IPOPT before any solve (see
+        :func:`~pdfbench.planning.ocp.ipopt_options`), part of the solver's cache key, and
+        named at the end of the plan's message.
 
     Returns
     -------
@@ -381,7 +390,8 @@ def plan_transfer(
     Raises
     ------
     InputError
-        Bad arguments (a ValueError): wrong lengths, an unknown coordinate name, lo >= hi.
+        Bad arguments (a ValueError): wrong lengths, an unknown coordinate name, lo >= hi,
+        an IPOPT option IPOPT refuses.
     InputTypeError
         An argument of the wrong type (a TypeError and a ValueError).
     """
@@ -425,8 +435,9 @@ def plan_transfer(
     max_iter = integer(max_iter, "max_iter", 1, 1_000_000)
     refine = integer(refine, "refine", 0, 8)
     verbose = boolean(verbose, "verbose")
+    extra = ipopt_options(solver_options)
     args = (model, x0, xf, T, cost, ib, pb, ends)
-    plan = _solve(*args, frac, guess, tol, max_iter, check_tol, verbose)
+    plan = _solve(*args, frac, guess, tol, max_iter, check_tol, verbose, extra)
     spent = plan.solve_time_s
     for _ in range(refine):
         if plan.success or plan.status != "Solve_Succeeded":
@@ -437,11 +448,13 @@ def plan_transfer(
             )
             break
         frac = np.repeat(frac / 2, 2)
-        plan = _solve(*args, frac, plan, tol, max_iter, check_tol, verbose)
+        plan = _solve(*args, frac, plan, tol, max_iter, check_tol, verbose, extra)
         spent += plan.solve_time_s
         plan = dataclasses.replace(
             plan, solve_time_s=spent, message=plan.message + f" (mesh refined to N = {frac.size})"
         )
+    if extra:
+        plan = dataclasses.replace(plan, message=plan.message + options_note(extra))
     return plan
 
 
@@ -455,6 +468,7 @@ def transfer_planner(
     cost: str = "effort",
     input_limit: float | None = None,
     N: int = 100,
+    solver_options: Mapping[str, object] | None = None,
 ) -> Plan:
     """:func:`plan_transfer` as a registered rest-to-rest planner (``"transfer"``).
 
@@ -481,6 +495,8 @@ def transfer_planner(
         Symmetric bound on the physical input [N or N m].
     N : int, default 100
         Collocation intervals (bisected up to three times if the check needs it).
+    solver_options : Mapping[str, str | int | float | bool], optional
+        Further IPOPT options, as :func:`plan_transfer`.
 
     Returns
     -------
@@ -507,6 +523,7 @@ def transfer_planner(
         position_bounds=pb,
         N=N,
         verbose=verbose,
+        solver_options=solver_options,
     )
 
 
@@ -519,7 +536,9 @@ def _guess_plan(value, model) -> Plan:
     return value
 
 
-def _solve(model, x0, xf, T, cost, ib, pb, ends, frac, guess, tol, max_iter, check_tol, verbose):
+def _solve(
+    model, x0, xf, T, cost, ib, pb, ends, frac, guess, tol, max_iter, check_tol, verbose, extra=()
+):
     N = frac.size
     shift = float(xf[0] - x0[0])
     h = T * frac
@@ -566,7 +585,7 @@ def _solve(model, x0, xf, T, cost, ib, pb, ends, frac, guess, tol, max_iter, che
         )
     z0 = _plan_guess(guess, tm) if guess is not None else _linear_guess(x0, xf, tm)
     z0 = np.clip(z0, np.where(np.isfinite(lo), lo, -np.inf), np.where(np.isfinite(hi), hi, np.inf))
-    solver = _solver(model, N, cost, tol, max_iter, verbose)
+    solver = _solver(model, N, cost, tol, max_iter, verbose, extra)
     t0 = time.perf_counter()
     try:
         sol = solver(x0=z0.ravel(), p=h, lbx=lo.ravel(), ubx=hi.ravel(), lbg=0.0, ubg=0.0)
