@@ -411,6 +411,15 @@ def _build_parser() -> argparse.ArgumentParser:
     sp.add_argument(
         "--points", type=_int_arg, default=201, help="samples in the JSON (201..100001)"
     )
+    sp.add_argument(
+        "--solver-option",
+        action="append",
+        default=None,
+        metavar="NAME=VALUE",
+        help="an IPOPT option for --planner ocp or transfer, repeatable; VALUE is read as an "
+        "int, else a float, else text (max_iter=50, tol=1e-8, mu_strategy=adaptive; "
+        "default pdfbench's own settings)",
+    )
     tr = sp.add_argument_group("--planner transfer (any states, full dynamics, limits)")
     tr.add_argument(
         "--x0", type=_vector, default=None, help="initial state q_f,dq_f,q_b,dq_b (default 0)"
@@ -909,6 +918,68 @@ def _transfer_args(args, model) -> dict | None:
     )
 
 
+def _option_value(text: str) -> int | float | str:
+    """A ``--solver-option`` value: an int, else a float, else the text itself."""
+    for kind in (int, float):
+        try:
+            return kind(text)
+        except ValueError:
+            pass
+    return text
+
+
+def _solver_options(items: Sequence[str] | None, planner: str) -> dict[str, int | float | str]:
+    """The ``--solver-option NAME=VALUE`` pairs, checked by IPOPT before any work.
+
+    Parameters
+    ----------
+    items : sequence of str or None
+        The option's values as given.
+    planner : str
+        The planner they are for.
+
+    Returns
+    -------
+    dict
+        IPOPT option name -> value (:func:`_option_value`); empty without the option.
+
+    Raises
+    ------
+    UsageError
+        Not NAME=VALUE, a name given twice, or a planner that runs no IPOPT.
+    InputError
+        An option IPOPT does not know or a value it refuses (one line naming it).
+    """
+    import inspect
+
+    options: dict[str, int | float | str] = {}
+    for item in items or ():
+        name, sep, text = item.partition("=")
+        name, text = name.strip(), text.strip()
+        if not sep or not name or not text or any(c.isspace() for c in name):
+            raise UsageError(f"--solver-option must be NAME=VALUE, got {item!r}")
+        if name in options:
+            raise UsageError(f"--solver-option names {name!r} twice")
+        options[name] = _option_value(text)
+    if not options:
+        return options
+    registry = _planners()
+    takes = [
+        n
+        for n in PLANNER_NAMES
+        if n == "transfer" or "solver_options" in inspect.signature(registry[n]).parameters
+    ]
+    if planner not in takes:
+        raise UsageError(
+            f"--solver-option sets IPOPT options of --planner {' or '.join(takes)}; "
+            f"{planner!r} takes none"
+        )
+    from .planning.ocp import ipopt_options
+
+    ipopt_options(options, "--solver-option")
+    return options
+
+
 def _cmd_plan(args) -> int:
     import numpy as np
 
@@ -916,13 +987,20 @@ def _cmd_plan(args) -> int:
     args.planner = _load_planner(args.planner)
     points = integer(args.points, "--points", 201, 100_001)
     transfer = _transfer_args(args, model)
+    options = _solver_options(args.solver_option, args.planner)
+    extra = {"solver_options": options} if options else {}
     head = {"system": model.name, "planner": args.planner, "shift": args.shift, "T": args.T}
     if transfer is not None:
         head.update(x0=list(transfer["x0"]), xf=list(transfer["xf"]))
     try:
         with solver_output(args.verbose):
             if transfer is not None:
-                plan = plan_transfer(model, T=args.T, verbose=args.verbose, **transfer)
+                plan = plan_transfer(model, T=args.T, verbose=args.verbose, **transfer, **extra)
+            elif extra:  # a built-in, which checks its own plan: called as run_planner does
+                fn = _planners()[args.planner]
+                plan = fn(
+                    model, args.shift, args.T, qb_bound=args.qb_bound, verbose=args.verbose, **extra
+                )
             else:
                 plan = run_planner(
                     args.planner,
