@@ -19,8 +19,11 @@ from collections.abc import Callable, Hashable
 from pathlib import Path
 from typing import TypeVar
 
+from .models.core import Bound
+
 __all__ = [
     "compiled",
+    "shared",
     "clear",
     "cache_dir",
     "private_cache_dir",
@@ -60,6 +63,38 @@ def compiled(model: object, builder: Callable[..., R], *args: Hashable) -> R:
     except KeyError:
         out = per_model[key] = builder(model, *args)
         return out
+
+
+def shared(model: object, builder: Callable[..., object], *args: Hashable):
+    """``builder``'s function, built once per *system*, bound to ``model``'s parameters.
+
+    ``builder(sym, *args)`` receives a model of ``model.system`` whose parameter vector
+    ``sym.pvec`` is the CasADi symbol ``p`` and returns a ``casadi.Function`` whose last
+    input is that symbol. It runs once per (system, builder, args); every parameter set of
+    the system then shares the function (and its compiled code), which is what makes a new
+    parameter set cost microseconds instead of a symbolic build.
+
+    Parameters
+    ----------
+    model : PDFModel
+        The model whose parameter values are bound.
+    builder : callable
+        ``builder(sym, *args) -> casadi.Function`` with ``p`` as its last input.
+    *args : hashable
+        Build arguments; part of the key.
+
+    Returns
+    -------
+    pdfbench.models.Bound
+        Callable like the function without its last input; ``.map(n)`` maps it.
+    """
+    system = model.system
+    fn = compiled(system, _build_shared, builder, args)
+    return Bound(fn, model.pvec, system)
+
+
+def _build_shared(system, builder, args):
+    return builder(system.symbolic(), *args)
 
 
 #: Lookup tables kept beside the cache for speed (e.g. plan_beta's model -> fast path);

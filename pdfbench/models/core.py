@@ -72,20 +72,22 @@ class Bound:
     def __repr__(self) -> str:
         return f"Bound({self.fn.name()!r}, p={self.p.full().ravel().tolist()})"
 
-    def map(self, n: int) -> Bound:
+    def map(self, n: int, *how: object) -> Bound:
         """The same function evaluated on ``n`` columns at once (``p`` shared).
 
         Parameters
         ----------
         n : int
             Number of columns.
+        *how : object
+            Passed on to ``casadi.Function.map`` (e.g. ``"thread", 2``).
 
         Returns
         -------
         Bound
             The mapped function with the same parameter values.
         """
-        return Bound(self._system.mapped(self.fn, n), self.p, self._system)
+        return Bound(self._system.mapped(self.fn, n, *how), self.p, self._system)
 
 
 #: Mapped functions a system keeps (per function and column count), oldest dropped first.
@@ -138,8 +140,8 @@ class System:
     forward: ca.Function = field(repr=False)
     _maps: dict = field(default_factory=dict, repr=False, compare=False)
 
-    def mapped(self, fn: ca.Function, n: int) -> ca.Function:
-        """``fn.map(n)``, built once per (function, n) for this system.
+    def mapped(self, fn: ca.Function, n: int, *how: object) -> ca.Function:
+        """``fn.map(n, *how)``, built once per (function, n, how) for this system.
 
         Parameters
         ----------
@@ -147,19 +149,35 @@ class System:
             One of this system's functions.
         n : int
             Number of columns.
+        *how : object
+            Parallelisation arguments of ``casadi.Function.map``.
 
         Returns
         -------
         casadi.Function
             The mapped function (kept for later calls).
         """
-        key = (fn.name(), n)
+        key = (id(fn), n, how)
         hit = self._maps.get(key)
-        if hit is None:
-            hit = self._maps[key] = fn.map(n)
+        if hit is None or hit[0] is not fn:  # an id can be reused once fn is gone
+            hit = self._maps[key] = (fn, fn.map(n, *how) if how else fn.map(n))
             if len(self._maps) > _MAPS_KEPT:
                 self._maps.pop(next(iter(self._maps)))
-        return hit
+        return hit[1]
+
+    def symbolic(self) -> PDFModel:
+        """The model of this system at the symbolic parameters :attr:`p`.
+
+        Its functions give expressions of ``p``: a builder that makes a function of them
+        passes ``model.pvec`` (that is, ``p``) as the function's last input, so the function
+        serves every parameter set (see :func:`pdfbench.cache.shared`).
+
+        Returns
+        -------
+        PDFModel
+            ``pvec`` is the SX symbol ``p``; ``params`` is empty.
+        """
+        return PDFModel(self, MappingProxyType({}), self.p, None)
 
     def bind(
         self, params: Mapping[str, float], factory: Callable[..., PDFModel] | None = None
@@ -680,10 +698,19 @@ def _nonsmooth_ops(expr: ca.SX, fib: ca.SX) -> list[str]:
     return sorted(found)
 
 
-def _first_zero(c: ca.Function, span: float = math.pi, n: int = 4001) -> float | None:
-    """Smallest |q_b| <= span where c(q_b) changes sign or vanishes, refined by bisection."""
+#: Points per refinement round of :func:`_first_zero` (one vectorised call each).
+_REFINE = 63
+
+
+def _first_zero(c: Bound, span: float = math.pi, n: int = 4001) -> float | None:
+    """Smallest |q_b| <= span where c(q_b) changes sign or vanishes, located to rounding.
+
+    A grid of ``n`` points brackets the first sign change; each round then evaluates
+    ``_REFINE`` points inside the bracket in one call, so the bracket shrinks 64-fold per
+    call instead of 2-fold (a new parameter set pays ten calls, not sixty).
+    """
     grid = np.linspace(0.0, span, n)
-    cf = c.map(n)
+    cf, fine = c.map(n), c.map(_REFINE)
     best = None
     for sgn in (1.0, -1.0):
         vals = cf(sgn * grid).full().ravel()
@@ -693,12 +720,14 @@ def _first_zero(c: ca.Function, span: float = math.pi, n: int = 4001) -> float |
         if hits.size == 0:
             continue
         lo, hi = grid[hits[0]], grid[hits[0] + 1]
-        for _ in range(60):
-            mid = 0.5 * (lo + hi)
-            if np.sign(float(c(sgn * mid))) == np.sign(vals[0]):
-                lo = mid
-            else:
-                hi = mid
+        while True:
+            pts = np.linspace(lo, hi, _REFINE + 2)[1:-1]
+            pts = pts[(pts > lo) & (pts < hi)]  # distinct doubles strictly inside
+            if pts.size == 0:
+                break
+            v = np.sign(fine(sgn * np.resize(pts, _REFINE)).full().ravel()[: pts.size])
+            k = np.nonzero(v != np.sign(vals[0]))[0]
+            lo, hi = (pts[-1], hi) if k.size == 0 else (pts[k[0] - 1] if k[0] else lo, pts[k[0]])
         best = hi if best is None else min(best, hi)
     return best
 

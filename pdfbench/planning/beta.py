@@ -30,8 +30,8 @@ from dataclasses import dataclass
 import casadi as ca
 import numpy as np
 
-from ..cache import compiled, shortcut
-from ..models import PDFModel, pdf_model
+from ..cache import compiled, shared, shortcut
+from ..models import Bound, PDFModel, pdf_model
 from ..validation import boolean, integer, positive
 from . import native
 from .check import check_final_state, checker
@@ -66,7 +66,7 @@ class _BetaTrajectory:
 
     def sample(self, t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         qb, dqb, u = beta_base(t / self.T, self.q_max, self.T)
-        fn = compiled(self.model, _fiber_at, self.nodes)
+        fn = shared(self.model, _fiber_at, self.nodes)
         qf, dqf = fn.map(t.size)(self.q_max, self.T, t.reshape(1, -1))
         x = np.column_stack([qf.full().ravel(), dqf.full().ravel(), qb, dqb])
         return x, u
@@ -83,8 +83,8 @@ def _h_at(model: PDFModel, qm: ca.SX, T: ca.SX, s: np.ndarray | ca.SX) -> ca.SX:
     return model.fiber_acc.map(n)(*beta_base(s, qm, T))
 
 
-def residual_function(model: PDFModel, nodes: int = 32) -> ca.Function:
-    """The compiled residual ``(q_max, T) -> (q_f(T), q_f'(T), d q_f(T) / d q_max)``.
+def residual_function(model: PDFModel, nodes: int = 32) -> Bound:
+    """The residual ``(q_max, T) -> (q_f(T), q_f'(T), d q_f(T) / d q_max)``.
 
     Parameters
     ----------
@@ -95,10 +95,11 @@ def residual_function(model: PDFModel, nodes: int = 32) -> ca.Function:
 
     Returns
     -------
-    casadi.Function
-        Compiled once per (model, nodes).
+    pdfbench.models.Bound
+        The system's residual ``(q_max, T, p)``, built once per (system, nodes), with this
+        model's parameters bound.
     """
-    return compiled(model, _build_residual, nodes)
+    return shared(model, _build_residual, nodes)
 
 
 def _build_residual(model: PDFModel, nodes: int) -> ca.Function:
@@ -109,9 +110,9 @@ def _build_residual(model: PDFModel, nodes: int) -> ca.Function:
     dqfT = T * ca.dot(ca.DM(w), hq.T)
     return ca.Function(
         "beta_residual",
-        [qm, T],
+        [qm, T, model.pvec],
         [qfT, dqfT, ca.jacobian(qfT, qm)],
-        ["q_max", "T"],
+        ["q_max", "T", "p"],
         ["q_f_T", "dq_f_T", "dqfT_dqmax"],
     )
 
@@ -124,12 +125,12 @@ def _fiber_at(model: PDFModel, nodes: int) -> ca.Function:
     hq = _h_at(model, qm, T, s)
     qf = t**2 * ca.dot(ca.DM(w * (1.0 - sg)), hq.T)
     dqf = t * ca.dot(ca.DM(w), hq.T)
-    return ca.Function("beta_fiber_at", [qm, T, t], [qf, dqf])
+    return ca.Function("beta_fiber_at", [qm, T, t, model.pvec], [qf, dqf])
 
 
 def _speed_scale(model: PDFModel, nodes: int, q_max: float, T: float) -> tuple[float, str]:
     """Scale of the plan's velocities, max(T int |q_f''| ds, max |q_b'|), and its unit."""
-    fiber = float(compiled(model, _build_speed, nodes)(q_max, T))
+    fiber = float(shared(model, _build_speed, nodes)(q_max, T))
     base = abs(q_max) / T * _PEAK_DP
     return (fiber, model.coord_units[0]) if fiber >= base else (base, model.coord_units[1])
 
@@ -138,7 +139,9 @@ def _build_speed(model: PDFModel, nodes: int) -> ca.Function:
     qm, T = ca.SX.sym("q_max"), ca.SX.sym("T")
     s, w = _nodes(nodes)
     return ca.Function(
-        "beta_speed", [qm, T], [T * ca.dot(ca.DM(w), ca.fabs(_h_at(model, qm, T, s)).T)]
+        "beta_speed",
+        [qm, T, model.pvec],
+        [T * ca.dot(ca.DM(w), ca.fabs(_h_at(model, qm, T, s)).T)],
     )
 
 
@@ -146,11 +149,7 @@ def _build_speed(model: PDFModel, nodes: int) -> ca.Function:
 _PEAK_DP = float(np.max(np.abs(beta_base(np.linspace(0.0, 1.0, 2001), 1.0, 1.0)[1])))
 
 
-def _scan_fn(model: PDFModel, nodes: int, n: int) -> ca.Function:
-    return compiled(model, _build_scan, nodes, n)
-
-
-def _build_scan(model: PDFModel, nodes: int, n: int) -> ca.Function:
+def _scan_fn(model: PDFModel, nodes: int, n: int) -> Bound:
     return residual_function(model, nodes).map(n)
 
 

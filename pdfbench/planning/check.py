@@ -13,7 +13,7 @@ from typing import Protocol
 import casadi as ca
 import numpy as np
 
-from ..cache import compiled
+from ..cache import compiled, shared
 from ..models import PDFModel
 from ..numerics import rk4_step
 from ..validation import lookup
@@ -156,6 +156,8 @@ def checker(model: PDFModel, spec: InputSpec, method: str, steps: int) -> ca.Fun
     casadi.Function
         ``(p, T) -> (x(T), max |q_b|, max |input|)``.
     """
+    if method == "rk4":  # one function per system, every parameter set shares it
+        return shared(model, _build_checker, spec, method, steps)
     return compiled(model, _build_checker, spec, method, steps)
 
 
@@ -185,21 +187,30 @@ def rk4_parts(model: PDFModel, spec: InputSpec, steps: int) -> tuple[ca.Function
     Returns
     -------
     step : casadi.Function
-        ``(x, s, p, T) -> x`` one step of length ``1 / steps`` in normalised time.
+        ``(x, s, p, T[, mp]) -> x`` one step of length ``1 / steps`` in normalised time.
     tau : casadi.Function
-        ``(x, s, p) -> physical input``.
+        ``(x, s, p[, mp]) -> physical input``. Both take the model parameters ``mp`` as
+        their last input when ``model`` is symbolic (:meth:`pdfbench.models.System.symbolic`).
     """
     x = ca.SX.sym("x", 4)
     s = ca.SX.sym("s")
     p = ca.SX.sym("p", spec.n_par)
     T = ca.SX.sym("T")
+    mp = _model_inputs(model)
     u = spec(s, p)
-    f = ca.Function("f", [x, s, p, T], [T * model.rhs(x, u)])
+    f = ca.Function("f", [x, s, p, T, *mp], [T * model.rhs(x, u)])
     step = ca.Function(
-        "rk4_step", [x, s, p, T], [rk4_step(lambda xx, ss: f(xx, ss, p, T), x, s, 1.0 / steps)]
+        "rk4_step",
+        [x, s, p, T, *mp],
+        [rk4_step(lambda xx, ss: f(xx, ss, p, T, *mp), x, s, 1.0 / steps)],
     )
-    tau = ca.Function("phys_tau", [x, s, p], [model.physical_input(x, u)])
+    tau = ca.Function("phys_tau", [x, s, p, *mp], [model.physical_input(x, u)])
     return step, tau
+
+
+def _model_inputs(model: PDFModel) -> list[ca.SX]:
+    """``[p]`` for a symbolic model (its parameters are a function input), else ``[]``."""
+    return [model.pvec] if isinstance(model.pvec, ca.SX) else []
 
 
 def _build_checker(model: PDFModel, spec: InputSpec, method: str, steps: int) -> ca.Function:
@@ -210,10 +221,15 @@ def _build_checker(model: PDFModel, spec: InputSpec, method: str, steps: int) ->
     u = spec(s, p)
     ode = T * model.rhs(x, u)
     grid = np.linspace(0.0, 1.0, steps + 1)
+    mp = _model_inputs(model)
     if method == "rk4":
         step = rk4_parts(model, spec, steps)[0]
         X = step.mapaccum(steps)(
-            ca.DM.zeros(4), ca.DM(grid[:-1]).T, ca.repmat(p, 1, steps), ca.repmat(T, 1, steps)
+            ca.DM.zeros(4),
+            ca.DM(grid[:-1]).T,
+            ca.repmat(p, 1, steps),
+            ca.repmat(T, 1, steps),
+            *(ca.repmat(m, 1, steps) for m in mp),
         )
         X = ca.horzcat(ca.DM.zeros(4), X)
         pin, Tin = p, T
@@ -247,9 +263,13 @@ def _build_checker(model: PDFModel, spec: InputSpec, method: str, steps: int) ->
     else:
         lookup(dict.fromkeys(CHECK_METHODS), method, "check method")
     tau_f = rk4_parts(model, spec, steps)[1]
-    taus = tau_f.map(steps + 1)(X, ca.DM(grid).T, ca.repmat(pin, 1, steps + 1))
+    taus = tau_f.map(steps + 1)(
+        X, ca.DM(grid).T, ca.repmat(pin, 1, steps + 1), *(ca.repmat(m, 1, steps + 1) for m in mp)
+    )
     return ca.Function(
-        "checker", [pin, Tin], [X[:, -1], ca.mmax(ca.fabs(X[2, :])), ca.mmax(ca.fabs(taus))]
+        "checker",
+        [pin, Tin, *mp],
+        [X[:, -1], ca.mmax(ca.fabs(X[2, :])), ca.mmax(ca.fabs(taus))],
     )
 
 

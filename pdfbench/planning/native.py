@@ -59,6 +59,7 @@ import tempfile
 import threading
 import time
 import warnings
+import weakref
 from collections import OrderedDict
 from collections.abc import Iterator
 from dataclasses import dataclass, field
@@ -67,8 +68,8 @@ from pathlib import Path
 import casadi as ca
 import numpy as np
 
-from ..cache import UntrustedCacheError, owner_only, private_cache_dir
-from ..models import PDFModel
+from ..cache import UntrustedCacheError, cache_dir, owner_only, private_cache_dir, shortcut
+from ..models import Bound, PDFModel, System
 from .check import rk4_parts
 from .shape import BetaInput
 
@@ -78,6 +79,7 @@ __all__ = [
     "cache_key",
     "compiler",
     "FAST_NODES",
+    "Library",
     "FAST_STEPS",
     "OUT_SIZE",
 ]
@@ -115,30 +117,31 @@ static double pdf_now(void) {
   return (double) t.tv_sec + 1e-9 * (double) t.tv_nsec;
 }
 
-static void pdf_res(double q, double T, double* o) {
+static void pdf_res(double q, double T, const double* mp, double* o) {
   const casadi_real* arg[@RES_ARG@];
   casadi_real* res[@RES_RES@];
   casadi_int iw[@RES_IW@ + 1];
   casadi_real w[@RES_W@ + 1];
-  arg[0] = &q; arg[1] = &T;
+  arg[0] = &q; arg[1] = &T; arg[2] = mp;
   res[0] = o; res[1] = o + 1; res[2] = o + 2;
   beta_residual(arg, res, iw, w, 0);
 }
 
-static double pdf_tau(const double* x, double s, const double* p) {
+static double pdf_tau(const double* x, double s, const double* p, const double* mp) {
   const casadi_real* arg[@TAU_ARG@];
   casadi_real* res[@TAU_RES@];
   casadi_int iw[@TAU_IW@ + 1];
   casadi_real w[@TAU_W@ + 1];
   double o;
-  arg[0] = x; arg[1] = &s; arg[2] = p;
+  arg[0] = x; arg[1] = &s; arg[2] = p; arg[3] = mp;
   res[0] = &o;
   phys_tau(arg, res, iw, w, 0);
   return o;
 }
 
 /* x(T), max |q_b| and max |input| on the grid, as checker() computes them. */
-static void pdf_check(double q, double T, double* x, double* qb_peak, double* in_peak) {
+static void pdf_check(double q, double T, const double* mp, double* x, double* qb_peak,
+                      double* in_peak) {
   const casadi_real* arg[@STEP_ARG@];
   casadi_real* res[@STEP_RES@];
   casadi_int iw[@STEP_IW@ + 1];
@@ -149,14 +152,14 @@ static void pdf_check(double q, double T, double* x, double* qb_peak, double* in
   for (i = 0; i < 4; ++i) x[i] = 0.0;
   for (k = 0; k < PDF_STEPS; ++k) {
     s = PDF_GRID[k];
-    arg[0] = x; arg[1] = &s; arg[2] = p; arg[3] = &T;
+    arg[0] = x; arg[1] = &s; arg[2] = p; arg[3] = &T; arg[4] = mp;
     res[0] = xn; res[1] = &tk;
     rk4_step(arg, res, iw, w, 0); /* x at node k + 1 and the input at node k */
     tin = k == 0 ? fabs(tk) : fmax(tin, fabs(tk));
     for (i = 0; i < 4; ++i) x[i] = xn[i];
     qb = fmax(qb, fabs(x[2]));
   }
-  tin = fmax(tin, fabs(pdf_tau(x, PDF_GRID[PDF_STEPS], p)));
+  tin = fmax(tin, fabs(pdf_tau(x, PDF_GRID[PDF_STEPS], p, mp)));
   *qb_peak = qb;
   *in_peak = tin;
 }
@@ -184,13 +187,13 @@ static double pdf_hermite(double lo, double hi, double wl, double wh, double dl,
 }
 
 /* _hybrid_newton of beta.py. Returns 1 if converged. */
-static int pdf_hybrid(double shift, double T, double lo, double hi, double q, double tol,
-                      int maxit, double* q_out, int* it_out) {
+static int pdf_hybrid(double shift, double T, const double* mp, double lo, double hi,
+                      double q, double tol, int maxit, double* q_out, int* it_out) {
   double s0 = -copysign(1.0, shift), step_old = fabs(hi - lo), o[3], r, dr, a, b, qn;
   int it;
   const double eps = 2.220446049250313e-16;
   for (it = 1; it <= maxit; ++it) {
-    pdf_res(q, T, o);
+    pdf_res(q, T, mp, o);
     r = o[0] - shift; dr = o[2];
     if (fabs(r) <= tol) { *q_out = q; *it_out = it; return 1; }
     if (!isfinite(r)) hi = q;
@@ -213,8 +216,8 @@ static int pdf_hybrid(double shift, double T, double lo, double hi, double q, do
 /* _solve_q_max of beta.py on a packed response table of m points per row:
    g, vpos, vneg, dpos, dneg, then the running maxima for (side, shift sign) =
    (+,+), (+,-), (-,+), (-,-). Returns 0 with q_max, or 1: the reference path decides. */
-static int pdf_solve(double shift, double T, const double* tab, int m, double* q_out,
-                     int* it_out) {
+static int pdf_solve(double shift, double T, const double* mp, const double* tab, int m,
+                     double* q_out, int* it_out) {
   const double *g = tab, *vpos = tab + m, *vneg = tab + 2 * m, *dpos = tab + 3 * m,
                *dneg = tab + 4 * m, *rm, *vals, *ders;
   double slope, sgn, ssg, as, lo, hi, wl, wh, dl, dh, a, tol, o[3], r, dr, step, q1, curv, q0;
@@ -240,7 +243,7 @@ static int pdf_solve(double shift, double T, const double* tab, int m, double* q
   wl = vals[j - 1]; wh = vals[j]; dl = ders[j - 1]; dh = ders[j];
   a = pdf_hermite(lo, hi, wl, wh, dl, dh, shift);
   tol = 1e-11 * py_max(1.0, fabs(shift));
-  pdf_res(sgn * a, T, o);
+  pdf_res(sgn * a, T, mp, o);
   r = o[0] - shift; dr = o[2];
   if (fabs(r) <= tol) { *q_out = sgn * a; *it_out = 1; return 0; }
   step = dr != 0.0 ? -r / dr : NAN;
@@ -249,23 +252,23 @@ static int pdf_solve(double shift, double T, const double* tab, int m, double* q
   inside = isfinite(step) && lo <= sgn * q1 && sgn * q1 <= hi;
   if (inside && 0.5 * curv * step * step <= tol) { *q_out = q1; *it_out = 1; return 0; }
   q0 = inside ? q1 : sgn * a;
-  ok = pdf_hybrid(shift, T, sgn * lo, sgn * hi, q0, tol, 100, q_out, &it);
+  ok = pdf_hybrid(shift, T, mp, sgn * lo, sgn * hi, q0, tol, 100, q_out, &it);
   if (!ok) return 1;
   *it_out = it + 1;
   return 0;
 }
 
-static int pdf_one(double shift, double T, const double* tab, int m, int verify,
+static int pdf_one(double shift, double T, const double* mp, const double* tab, int m, int verify,
                    double check_tol, int timed, double* out) {
   double t0 = timed ? pdf_now() : 0.0, t1, q, x[4], tol, worst = 0.0, d;
   int it = 0, i, good = 1;
-  if (pdf_solve(shift, T, tab, m, &q, &it)) { out[0] = 1.0; return 1; }
+  if (pdf_solve(shift, T, mp, tab, m, &q, &it)) { out[0] = 1.0; return 1; }
   t1 = timed ? pdf_now() : 0.0;
   out[1] = q; out[2] = (double) it;
   out[9] = t1 - t0;
   out[10] = 0.0;
   if (!verify) { out[0] = 0.0; return 0; }
-  pdf_check(q, T, x, out + 7, out + 8);
+  pdf_check(q, T, mp, x, out + 7, out + 8);
   out[3] = x[0] - shift; out[4] = x[1] - 0.0; out[5] = x[2] - 0.0; out[6] = x[3] - 0.0;
   tol = check_tol * py_max(1.0, fabs(shift));
   for (i = 0; i < 4; ++i) {
@@ -280,36 +283,39 @@ static int pdf_one(double shift, double T, const double* tab, int m, int verify,
 }
 
 CASADI_SYMBOL_EXPORT int pdf_plan(double shift, double T, const double* tab, int m,
-                                  int verify, double check_tol, double* out) {
-  return pdf_one(shift, T, tab, m, verify, check_tol, 1, out);
+                                  int verify, double check_tol, double* out,
+                                  const double* mp) {
+  return pdf_one(shift, T, mp, tab, m, verify, check_tol, 1, out);
 }
 
 /* The same through a context (int64: table address, points per row, output address):
    fewer arguments for ctypes to convert, so less Python around each plan. */
 CASADI_SYMBOL_EXPORT int pdf_plan_v(double shift, double T, double check_tol,
                                     const long long* ctx) {
-  return pdf_one(shift, T, (const double*) (size_t) ctx[0], (int) ctx[1], 1, check_tol, 1,
+  return pdf_one(shift, T, (const double*) (size_t) ctx[3], (const double*) (size_t) ctx[0],
+                 (int) ctx[1], 1, check_tol, 1,
                  (double*) (size_t) ctx[2]);
 }
 
 CASADI_SYMBOL_EXPORT int pdf_plan_u(double shift, double T, const long long* ctx) {
-  return pdf_one(shift, T, (const double*) (size_t) ctx[0], (int) ctx[1], 0, 0.0, 1,
+  return pdf_one(shift, T, (const double*) (size_t) ctx[3], (const double*) (size_t) ctx[0],
+                 (int) ctx[1], 0, 0.0, 1,
                  (double*) (size_t) ctx[2]);
 }
 
 CASADI_SYMBOL_EXPORT void pdf_scan(int n, const double* qs, double T, double* vals,
-                                   double* ders) {
+                                   double* ders, const double* mp) {
   double o[3];
   int i;
   for (i = 0; i < n; ++i) {
-    pdf_res(qs[i], T, o);
+    pdf_res(qs[i], T, mp, o);
     vals[i] = o[0]; ders[i] = o[2];
   }
 }
 
 typedef struct {
   int lo, hi, m, verify;
-  const double *shifts, *tab;
+  const double *shifts, *tab, *mp;
   double T, check_tol, *out;
 } pdf_job;
 
@@ -317,8 +323,8 @@ typedef struct {
    a chain of dependent operations (its time is latency), so independent plans side by side
    keep the core busy. Each plan's arithmetic is exactly pdf_check's. */
 #define PDF_LANES 4
-static void pdf_check_lanes(int nl, const double* q, double T, double* x, double* qbpk,
-                            double* inpk) {
+static void pdf_check_lanes(int nl, const double* q, double T, const double* mp, double* x,
+                            double* qbpk, double* inpk) {
   const casadi_real* arg[@STEP_ARG@];
   casadi_real* res[@STEP_RES@];
   casadi_int iw[@STEP_IW@ + 1];
@@ -332,7 +338,7 @@ static void pdf_check_lanes(int nl, const double* q, double T, double* x, double
   for (k = 0; k < PDF_STEPS; ++k) {
     s = PDF_GRID[k];
     for (l = 0; l < nl; ++l) {
-      arg[0] = x + 4 * l; arg[1] = &s; arg[2] = p[l]; arg[3] = &T;
+      arg[0] = x + 4 * l; arg[1] = &s; arg[2] = p[l]; arg[3] = &T; arg[4] = mp;
       res[0] = xn; res[1] = &tk;
       rk4_step(arg, res, iw, w, 0);
       tin[l] = k == 0 ? fabs(tk) : fmax(tin[l], fabs(tk));
@@ -342,7 +348,7 @@ static void pdf_check_lanes(int nl, const double* q, double T, double* x, double
   }
   for (l = 0; l < nl; ++l) {
     qbpk[l] = qb[l];
-    inpk[l] = fmax(tin[l], fabs(pdf_tau(x + 4 * l, PDF_GRID[PDF_STEPS], p[l])));
+    inpk[l] = fmax(tin[l], fabs(pdf_tau(x + 4 * l, PDF_GRID[PDF_STEPS], p[l], mp)));
   }
 }
 
@@ -353,7 +359,7 @@ static void* pdf_run(void* arg) {
   double t0, t1, dt;
   if (!J->verify) {
     for (i = J->lo; i < J->hi; ++i)
-      pdf_one(J->shifts[i], J->T, J->tab, J->m, 0, J->check_tol, 1, J->out + @OUT@ * i);
+      pdf_one(J->shifts[i], J->T, J->mp, J->tab, J->m, 0, J->check_tol, 1, J->out + @OUT@ * i);
     return 0;
   }
   for (i = J->lo; i < J->hi;) {
@@ -361,13 +367,15 @@ static void* pdf_run(void* arg) {
     t0 = pdf_now();
     while (nl < PDF_LANES && i < J->hi) {  /* solve the next plans, keep those to check */
       o = J->out + @OUT@ * i;
-      if (pdf_solve(J->shifts[i], J->T, J->tab, J->m, &q[nl], &it)) { o[0] = 1.0; ++i; continue; }
+      if (pdf_solve(J->shifts[i], J->T, J->mp, J->tab, J->m, &q[nl], &it)) {
+        o[0] = 1.0; ++i; continue;
+      }
       o[1] = q[nl]; o[2] = (double) it; o[9] = 0.0; o[10] = 0.0;
       idx[nl++] = i++;
     }
     if (nl == 0) continue;
     t1 = pdf_now();
-    pdf_check_lanes(nl, q, J->T, x, qbpk, inpk);
+    pdf_check_lanes(nl, q, J->T, J->mp, x, qbpk, inpk);
     dt = pdf_now() - t1;
     for (l = 0; l < nl; ++l) {
       o = J->out + @OUT@ * idx[l];
@@ -391,7 +399,7 @@ static void* pdf_run(void* arg) {
 /* Every shift through pdf_one on up to 8 threads; out holds @OUT@ doubles per shift. */
 CASADI_SYMBOL_EXPORT void pdf_batch(int n, const double* shifts, double T, const double* tab,
                                     int m, int verify, double check_tol, double* out,
-                                    int threads) {
+                                    int threads, const double* mp) {
   pthread_t th[8];
   pdf_job jobs[8];
   int k, started[8];
@@ -401,7 +409,7 @@ CASADI_SYMBOL_EXPORT void pdf_batch(int n, const double* shifts, double T, const
     jobs[k].lo = (int) ((long long) n * k / threads);
     jobs[k].hi = (int) ((long long) n * (k + 1) / threads);
     jobs[k].m = m; jobs[k].verify = verify; jobs[k].shifts = shifts; jobs[k].tab = tab;
-    jobs[k].T = T; jobs[k].check_tol = check_tol; jobs[k].out = out;
+    jobs[k].T = T; jobs[k].check_tol = check_tol; jobs[k].out = out; jobs[k].mp = mp;
     started[k] = k > 0 && pthread_create(&th[k], 0, pdf_run, &jobs[k]) == 0;
   }
   pdf_run(&jobs[0]);
@@ -422,21 +430,25 @@ def _work(fn: ca.Function, prefix: str) -> dict[str, str]:
     }
 
 
-def source(model: PDFModel, residual: ca.Function) -> str:
-    """The C source of the fast path for ``model``: generated functions, then the driver.
+def source(model: PDFModel, residual: Bound | ca.Function) -> str:
+    """The C source of the fast path for a system: generated functions, then the driver.
 
     Parameters
     ----------
     model : PDFModel
-        The system.
-    residual : casadi.Function
-        The planner's residual with :data:`FAST_NODES` nodes (named ``beta_residual``).
+        Any model of the system. The generated functions take the parameter vector as their
+        last input, so the source (and the library) is the same for every parameter set.
+    residual : pdfbench.models.Bound or casadi.Function
+        The planner's residual with :data:`FAST_NODES` nodes (named ``beta_residual``), or
+        the system's function ``(q_max, T, p)`` behind it.
 
     Returns
     -------
     str
         One translation unit.
     """
+    model = model.system.symbolic()
+    residual = getattr(residual, "fn", residual)
     step1, tau = rk4_parts(model, BetaInput(), FAST_STEPS)
     # One step and the input at its start node in one function: they share the trigonometry
     # of the state at that node. The check's time is mostly libm's sincos, one call per RK4
@@ -444,11 +456,14 @@ def source(model: PDFModel, residual: ca.Function) -> str:
     # overlap and their throughput, not their latency, sets the time. (Inline fdlibm
     # kernels instead of libm were slower here: 27.4 against 24.9 us on the cart-pole.)
     x, s, p, T = (ca.SX.sym(n, k) for n, k in (("x", 4), ("s", 1), ("p", 2), ("T", 1)))
+    mp = ca.SX.sym("mp", model.pvec.numel())
     # Common subexpressions merged (ca.cse): the same operations on the same values, done
     # once, so the results do not change (the upright ballbot's generated step has 8 sin/cos
     # calls instead of 35; gcc merged most of them itself, so this shrinks the source more
     # than the time).
-    step = ca.Function("rk4_step", [x, s, p, T], ca.cse([step1(x, s, p, T), tau(x, s, p)]))
+    step = ca.Function(
+        "rk4_step", [x, s, p, T, mp], ca.cse([step1(x, s, p, T, mp), tau(x, s, p, mp)])
+    )
     ins = residual.sx_in()
     residual = ca.Function(
         "beta_residual", ins, ca.cse(residual.call(ins)), residual.name_in(), residual.name_out()
@@ -698,8 +713,8 @@ def _install(so: Path, digest: str, size: int, key: str, lib: Path, meta: Path) 
 
 
 @dataclass
-class FastBeta:
-    """The loaded library of one model, with its preallocated buffers.
+class Library:
+    """The loaded library of one system (shared by every parameter set of it).
 
     Attributes
     ----------
@@ -723,24 +738,42 @@ class FastBeta:
         lib = ctypes.CDLL(str(self.loaded_from or self.path))
         self._lib = lib
         d, i, vp = ctypes.c_double, ctypes.c_int, ctypes.c_void_p
-        #: The C entry point (shift, T, table, m, verify, check_tol, out) -> 0 done / 1 not.
+        #: (shift, T, table, m, verify, check_tol, out, params) -> 0 done / 1 not.
         self.cplan = lib.pdf_plan
-        self.cplan.argtypes = [d, d, vp, i, i, d, vp]
+        self.cplan.argtypes = [d, d, vp, i, i, d, vp, vp]
         self.cplan.restype = i
         #: (shift, T, check_tol, ctx) and (shift, T, ctx): the same with a context
-        #: (see :meth:`context`).
+        #: (see :meth:`FastBeta.context`).
         self.cplan_v = lib.pdf_plan_v
         self.cplan_v.argtypes = [d, d, d, vp]
         self.cplan_v.restype = i
         self.cplan_u = lib.pdf_plan_u
         self.cplan_u.argtypes = [d, d, vp]
         self.cplan_u.restype = i
-        self._scan = lib.pdf_scan
-        self._scan.argtypes = [i, vp, d, vp, vp]
-        self._scan.restype = None
-        self._batch = lib.pdf_batch
-        self._batch.argtypes = [i, vp, d, vp, i, i, d, vp, i]
-        self._batch.restype = None
+        self.cscan = lib.pdf_scan
+        self.cscan.argtypes = [i, vp, d, vp, vp, vp]
+        self.cscan.restype = None
+        self.cbatch = lib.pdf_batch
+        self.cbatch.argtypes = [i, vp, d, vp, i, i, d, vp, i, vp]
+        self.cbatch.restype = None
+
+
+class FastBeta:
+    """A system's library bound to one model's parameters, with preallocated buffers.
+
+    Parameters
+    ----------
+    lib : Library
+        The system's loaded library.
+    params : ndarray, shape (n_p,)
+        The model's parameter vector (``model.pvec``).
+    """
+
+    def __init__(self, lib: Library, params: np.ndarray) -> None:
+        self.lib = lib
+        self.params = np.ascontiguousarray(params, dtype=float).ravel()
+        self.params_ptr = self.params.ctypes.data
+        self.cplan_v, self.cplan_u = lib.cplan_v, lib.cplan_u
         self.out = np.zeros(OUT_SIZE)
         #: Held around a call of the driver and the read of :attr:`out` (threads share it).
         self.lock = threading.Lock()
@@ -749,8 +782,12 @@ class FastBeta:
         self.limit: tuple[float, str] | None = None  # the working limit without a bound
         self.templates: tuple[dict, dict] = ({}, {})  # the planner's shared Plan fields
 
+    path = property(lambda self: self.lib.path, doc="The shared library.")
+    compiled_now = property(lambda self: self.lib.compiled_now, doc="Compiled by this process.")
+    build_time_s = property(lambda self: self.lib.build_time_s, doc="Build or load time [s].")
+
     def context(self, packed: np.ndarray) -> np.ndarray:
-        """The driver's context for a packed table: its address, size and the output buffer.
+        """The driver's context for a packed table: its address, size, output and parameters.
 
         Parameters
         ----------
@@ -759,10 +796,12 @@ class FastBeta:
 
         Returns
         -------
-        ndarray of int64, shape (3,)
+        ndarray of int64, shape (4,)
             Pass its ``ctypes.data`` to :attr:`cplan_v` or :attr:`cplan_u`.
         """
-        return np.array([packed.ctypes.data, packed.size // 9, self.out_ptr], dtype=np.int64)
+        return np.array(
+            [packed.ctypes.data, packed.size // 9, self.out_ptr, self.params_ptr], dtype=np.int64
+        )
 
     def scan(self, qs: np.ndarray, T: float) -> tuple[np.ndarray, np.ndarray]:
         """``q_f(T; q)`` and ``d q_f(T)/dq`` at every ``q`` of ``qs``, in one C loop.
@@ -780,7 +819,9 @@ class FastBeta:
         """
         qs = np.ascontiguousarray(qs, dtype=float)
         vals, ders = np.empty(qs.size), np.empty(qs.size)
-        self._scan(qs.size, qs.ctypes.data, T, vals.ctypes.data, ders.ctypes.data)
+        self.lib.cscan(
+            qs.size, qs.ctypes.data, T, vals.ctypes.data, ders.ctypes.data, self.params_ptr
+        )
         return vals, ders
 
     def plan(self, shift: float, T: float, tab_ptr: int, m: int, verify: bool, tol: float):
@@ -804,7 +845,7 @@ class FastBeta:
         int
             0 when the plan is complete in :attr:`out`, 1 when the reference path must run.
         """
-        return self.cplan(shift, T, tab_ptr, m, verify, tol, self.out_ptr)
+        return self.lib.cplan(shift, T, tab_ptr, m, verify, tol, self.out_ptr, self.params_ptr)
 
     def batch(
         self, shifts: np.ndarray, T: float, packed: np.ndarray, verify: bool, tol: float
@@ -829,9 +870,10 @@ class FastBeta:
         out = np.zeros((s.size, OUT_SIZE))
         threads = min(2, os.cpu_count() or 1) if s.size >= 2000 else 1
         m = packed.size // 9
-        self._batch(
-            s.size, s.ctypes.data, T, packed.ctypes.data, m, verify, tol, out.ctypes.data, threads
-        )
+        self.lib.cbatch(
+            s.size, s.ctypes.data, T, packed.ctypes.data, m, verify, tol, out.ctypes.data,
+            threads, self.params_ptr,
+        )  # fmt: skip
         return out
 
 
@@ -854,43 +896,61 @@ def pack_table(g, vpos, vneg, dpos, dneg, runmax) -> np.ndarray:
     return np.ascontiguousarray(np.concatenate(rows), dtype=float)
 
 
-def build(model: PDFModel, residual: ca.Function) -> FastBeta | str:
-    """The model's fast path: loaded from the cache, or compiled now; or why there is none.
+#: system -> {(cache folder, compiler): its loaded library, or why there is none}: one per
+#: system, shared by every parameter set of it.
+_LIBS: weakref.WeakKeyDictionary = shortcut(weakref.WeakKeyDictionary())
+_LIBS_LOCK = threading.Lock()
+
+
+def build(model: PDFModel, residual: Bound) -> FastBeta | str:
+    """The model's fast path: its system's library, loaded or compiled once; or why not.
 
     Parameters
     ----------
     model : PDFModel
-        The system.
-    residual : casadi.Function
-        Its residual with :data:`FAST_NODES` nodes.
+        The system and its parameters.
+    residual : pdfbench.models.Bound
+        Its residual with :data:`FAST_NODES` nodes (``residual.fn`` is the system's).
 
     Returns
     -------
     FastBeta or str
-        The loaded library, or the reason the reference CasADi path runs instead.
+        The library bound to the model's parameters, or the reason the reference CasADi
+        path runs instead.
     """
-    t0 = time.perf_counter()
-    cc, why = compiler()
+    cc, why = compiler()  # decided per model, as the environment says now
     if cc is None:
         return why
+    where = (str(cache_dir()), cc)
+    with _LIBS_LOCK:  # threads of one worker load (or compile) a system's library once
+        libs = _LIBS.setdefault(model.system, {})
+        lib = libs.get(where)
+        if lib is None:
+            lib = libs[where] = _library(model.system, residual.fn, cc)
+    return lib if isinstance(lib, str) else FastBeta(lib, np.asarray(model.pvec, dtype=float))
+
+
+def _library(system: System, residual: ca.Function, cc: str) -> Library | str:
+    """Load the system's library from the cache, or compile it now; or say why not."""
+    t0 = time.perf_counter()
     try:
         folder = private_cache_dir()
-        src = source(model, residual)
+        src = source(system.symbolic(), residual)
         key = cache_key(src, cc)
         lib, meta = folder / f"beta-{key}.so", folder / f"beta-{key}.json"
         if _verified(lib, meta, key):
-            return FastBeta(lib, False, time.perf_counter() - t0)
+            return Library(lib, False, time.perf_counter() - t0)
         # missing, damaged or not what the sidecar recorded: compile afresh, never load it
         with _fresh_build(src, cc, folder, lib.name) as (so, digest, size):
-            fast = FastBeta(lib, True, 0.0, loaded_from=so)  # the file just hashed
+            fast = Library(lib, True, 0.0, loaded_from=so)  # the file just hashed
             _install(so, digest, size, key, lib, meta)
         fast.build_time_s = time.perf_counter() - t0
         return fast
     except UntrustedCacheError as e:  # another user could have written it: never executed
         msg = f"refused the compiled-code cache: {e}"
-        warnings.warn(f"pdfbench: {msg}; plan_beta uses CasADi", RuntimeWarning, stacklevel=3)
+        warnings.warn(f"pdfbench: {msg}; plan_beta uses CasADi", RuntimeWarning, stacklevel=4)
         return msg
     except Exception as e:  # a broken compiler or cache: reported, and the reference path runs
         msg = f"compilation of the fast path failed: {type(e).__name__}: {e}"
-        warnings.warn(f"pdfbench: {msg}; plan_beta uses CasADi", RuntimeWarning, stacklevel=3)
+        warnings.warn(f"pdfbench: {msg}; plan_beta uses CasADi", RuntimeWarning, stacklevel=4)
         return msg

@@ -1,0 +1,148 @@
+"""Parametric models (issue 20): parameters are inputs of one shared System per definition.
+
+A model from ``with_params`` (or a factory call) binds values to the system its
+definition built once; these tests check that this binding plans exactly as a model with
+the same values baked into freshly derived expressions, that no per-parameter code or
+library is created, and that bad values are refused.
+"""
+
+import math
+import pickle
+
+import casadi as ca
+import numpy as np
+import pytest
+
+import pdfbench
+from pdfbench import cache, models
+from pdfbench.planning import beta, native
+
+pytestmark = pytest.mark.fast
+
+#: One changed parameter per built-in system (a length: it moves the plan everywhere).
+CHANGES = {
+    "cartpole": {"l": 0.23},
+    "ballbot": {"l": 0.41, "R": 0.17},
+    "hoop_pendulum": {"l": 0.27},
+    "segway": {"l": 0.36},
+    "inverted_cartpole": {"l": 0.23},
+    "upright_ballbot": {"l": 0.41},
+}
+
+
+def _baked(model: models.PDFModel) -> models.PDFModel:
+    """The same system at the same values, derived afresh with the values as constants."""
+    return models.build_model(
+        model.name,
+        dict(model.params),
+        dict(model.param_units),
+        model.coords,
+        model.coord_units,
+        model.input_name,
+        model.input_unit,
+        model.q,
+        model.dq,
+        model.M,
+        model.h,
+        model.B_orig,
+        E=model.E,
+    )
+
+
+def _lagrangian_system():
+    """A hoop-pendulum-like system from from_lagrangian with symbolic parameters."""
+    q, dq = ca.SX.sym("q", 2), ca.SX.sym("dq", 2)
+    sym = {k: ca.SX.sym(k) for k in ("J", "m", "l")}
+    T_kin = 0.5 * sym["J"] * dq[0] ** 2 + 0.5 * sym["m"] * sym["l"] ** 2 * dq[1] ** 2
+    V = -sym["m"] * 9.81 * sym["l"] * ca.cos(q[1])
+    return models.from_lagrangian(
+        "lagr", T_kin, V, q, dq, (-1.0, 1.0), params={"J": 0.1, "m": 0.5, "l": 0.2}, symbols=sym
+    )
+
+
+def _same_plan(a, b):
+    assert a.success and b.success, (a.message, b.message)
+    assert a.J == pytest.approx(b.J, rel=1e-12, abs=0)
+    assert a.q_max == pytest.approx(b.q_max, rel=1e-12, abs=0)
+
+
+@pytest.mark.parametrize("name", list(CHANGES))
+def test_with_params_plans_like_a_freshly_derived_model(name):
+    m = models.make(name).with_params(**CHANGES[name])
+    assert m.system is models.make(name).system  # shared, not rebuilt
+    fresh = _baked(m)
+    assert fresh.system is not m.system and fresh.system.param_names == ()
+    for shift in (0.7, -3 * math.pi):
+        _same_plan(pdfbench.plan_beta(m, shift, 8.0), pdfbench.plan_beta(fresh, shift, 8.0))
+    x, u = np.array([0.1, -0.2, 0.3, 0.4]), 0.7
+    np.testing.assert_allclose(m.rhs(x, u).full(), fresh.rhs(x, u).full(), rtol=1e-14)
+    assert m.qb_singular == fresh.qb_singular
+
+
+def test_from_lagrangian_symbols_make_with_params_cheap_and_exact():
+    m = _lagrangian_system()
+    m2 = m.with_params(l=0.3)  # no factory needed: the parameters are inputs
+    assert m2.system is m.system and dict(m2.params) == {"J": 0.1, "m": 0.5, "l": 0.3}
+    _same_plan(pdfbench.plan_beta(m2, 2.0, 6.0), pdfbench.plan_beta(_baked(m2), 2.0, 6.0))
+
+
+def test_ocp_on_with_params_matches_a_freshly_derived_model():
+    m = models.cartpole(l=0.17)
+    a, b = pdfbench.plan_ocp(m, 4 * math.pi), pdfbench.plan_ocp(_baked(m), 4 * math.pi)
+    assert a.success and b.success
+    assert a.J == pytest.approx(b.J, rel=1e-9, abs=0)
+
+
+def test_no_library_per_parameter_set(tmp_path, monkeypatch):
+    monkeypatch.setenv("PDFBENCH_CACHE_DIR", str(tmp_path))
+    cache.clear()
+    base = models.cartpole()
+    if isinstance(beta.fast_path(base), str):
+        pytest.skip(beta.fast_path(base))
+    plans = [pdfbench.plan_beta(base.with_params(l=0.05 + 0.01 * k), 6.0, 10.0) for k in range(12)]
+    assert all(p.success for p in plans)
+    assert len({p.J for p in plans}) == 12  # each plan used its own parameters
+    assert len(list(tmp_path.glob("beta-*.so"))) == 1
+    paths = {beta.fast_path(base.with_params(mp=v)).path for v in (0.5, 2.0)}
+    assert paths == {beta.fast_path(base).path}
+
+
+def test_native_source_is_the_same_for_every_parameter_set():
+    a, b = models.ballbot(), models.ballbot(m=3.0, kc=5.0 / 3.0)
+    ra = beta.residual_function(a, native.FAST_NODES)
+    rb = beta.residual_function(b, native.FAST_NODES)
+    assert ra.fn is rb.fn
+    assert native.source(a, ra) == native.source(b, rb)
+
+
+def test_parameter_values_are_inputs_not_constants():
+    m = models.cartpole(l=0.2)
+    x = np.array([0, 0, 0.3, 0])
+    assert float(m.rhs(x, 1.0)[1]) != float(models.cartpole(l=0.3).rhs(x, 1.0)[1])
+    assert m.system.param_names == ("m", "mp", "l", "g")
+    np.testing.assert_array_equal(np.asarray(m.pvec).ravel(), [1.0, 1.0, 0.2, 9.8])
+
+
+def test_pickled_model_shares_the_system():
+    m = models.segway(mb=12.0)
+    back = pickle.loads(pickle.dumps(m))
+    assert back.system is m.system and dict(back.params) == dict(m.params)
+
+
+@pytest.mark.parametrize(
+    "bad,match",
+    [
+        ({"l": -0.1}, "positive"),
+        ({"l": 0.0}, "positive"),
+        ({"mp": math.nan}, "positive"),
+        ({"g": math.inf}, "positive"),
+        ({"zz": 1.0}, "unknown parameter"),
+    ],
+)
+def test_bad_values_are_refused_in_one_line(bad, match):
+    with pytest.raises(ValueError, match=match) as e:
+        models.cartpole().with_params(**bad)
+    assert "\n" not in str(e.value)
+    with pytest.raises(ValueError, match=match):
+        rename = {"mp": "m", "g": "J"}  # the same kind of value on the other system
+        _lagrangian_system().with_params(**{rename.get(k, k): v for k, v in bad.items()})
