@@ -9,6 +9,14 @@ is a query of that store. Finished cases are committed one by one (a killed swee
 only the cases it was computing), concurrent sweeps into one store share the work
 through claims and never compute a case twice, and the CSV written at the end is a view
 of the store, replaced atomically.
+
+With ``folder=`` the CSV is named by the sweep's whole configuration,
+``sweep_<system>_<hash>.csv`` (:func:`sweep_file`; the configuration itself is written
+beside it as ``sweep_<system>_<hash>.json``): another sweep into the same folder (other
+planners, grid, T, parameters, repeat or options) writes its own file and never replaces
+this one, while the same configuration run again, resumed, or run by two processes at
+once, writes the same file (the pdfbench version is not part of the name: after an
+upgrade the same configuration rewrites its file with the recomputed rows).
 """
 
 from __future__ import annotations
@@ -35,9 +43,17 @@ from ..validation import InputError, InputTypeError, lookup
 from .engine import InterruptFlag, compute_cases, slots, user_interrupt
 from .executors import CaseTimeout, SerialExecutor, check_timeout
 from .executors import executor as make_executor
-from .files import write_csv
+from .files import write_atomic, write_csv
 from .progress import counter
-from .store import MEASURED, STORE_NAME, Store, case_key, case_version, is_retried
+from .store import (
+    MEASURED,
+    STORE_NAME,
+    Store,
+    canonical_json,
+    case_key,
+    case_version,
+    is_retried,
+)
 
 __all__ = [
     "sweep",
@@ -46,6 +62,9 @@ __all__ = [
     "solve_row",
     "case_config",
     "planner_options",
+    "sweep_config",
+    "sweep_file",
+    "CONFIG_DIGITS",
 ]
 
 #: Timed repetitions per planner (the median is reported): cheap plans get more.
@@ -73,6 +92,13 @@ COLUMNS = (
     "qb_diff_rad",
     "params",
 )
+
+#: Hexadecimal digits of the configuration hash in a sweep file's name (48 bits).
+CONFIG_DIGITS = 12
+
+#: Options left out of a case's key while they have these defaults: they leave the planner
+#: as it was before they existed, so cases stored before then are still found.
+_UNKEYED_DEFAULTS = MappingProxyType({"solver_options": None})
 
 _SAMPLES = 1001  # time grid on which the planners' base motions are compared
 _SHIFT_DIGITS = 12  # shifts equal to this many significant digits are the same case
@@ -219,10 +245,13 @@ def planner_options(name: str, qb_bound: float | None = None) -> dict:
     -------
     dict
         The planner function's keyword-only options with their defaults (grid sizes,
-        tolerances, ...; ``verbose`` left out), ``qb_bound`` set to the sweep's.
+        tolerances, ...; ``verbose`` left out, and ``solver_options`` while it is None),
+        ``qb_bound`` set to the sweep's.
     """
     opts = {}
     for p in inspect.signature(PLANNERS[name]).parameters.values():
+        if p.name in _UNKEYED_DEFAULTS and p.default is _UNKEYED_DEFAULTS[p.name]:
+            continue
         if p.kind is p.KEYWORD_ONLY and p.name != "verbose":
             d = p.default
             opts[p.name] = d if isinstance(d, (bool, int, float, str, type(None))) else repr(d)
@@ -266,10 +295,90 @@ def case_config(
         "planner": planner,
         "options": planner_options(planner, qb_bound),
         "repeat": int(repeat),
-        "shift": float(f"{float(shift):.{_SHIFT_DIGITS}g}") + 0.0,
+        "shift": _rounded(shift),
         "version": case_version(),
         "code": {"planner": planner_code(planner), "system": system_code(model)},
     }
+
+
+def _rounded(shift: float) -> float:
+    """A shift as cases key it: 12 significant digits, no negative zero."""
+    return float(f"{float(shift):.{_SHIFT_DIGITS}g}") + 0.0
+
+
+def sweep_config(
+    model: PDFModel,
+    shifts: Sequence[float],
+    *,
+    T: float = 10.0,
+    planners: Sequence[str] = ("beta", "ocp"),
+    repeat: dict | None = None,
+    qb_bound: float | None = None,
+) -> dict:
+    """The whole configuration of a sweep, whose hash names its CSV (:func:`sweep_file`).
+
+    Parameters
+    ----------
+    model : PDFModel
+        The system; its name and every parameter enter the configuration.
+    shifts : sequence of float
+        The grid; as a set of shifts rounded as cases round them (order and repeated
+        values do not matter).
+    T : float, default 10.0
+        Duration [s].
+    planners : sequence of str, default ("beta", "ocp")
+        In order (``qb_diff_rad`` compares the first two).
+    repeat : dict, optional
+        Timed repetitions per planner; defaults to :data:`DEFAULT_REPEAT` (1 if missing).
+    qb_bound : float, optional
+        Bound on |q_b| [rad].
+
+    Returns
+    -------
+    dict
+        Keys ``system``, ``params``, ``T``, ``planners``, ``shifts`` (sorted, distinct),
+        ``repeat`` and ``options`` (per planner, :func:`planner_options`) and
+        ``qb_bound``.
+    """
+    planners = [str(p) for p in planners]
+    rep = dict(DEFAULT_REPEAT if repeat is None else repeat)
+    return {
+        "system": model.name,
+        "params": {k: float(v) for k, v in model.params.items()},
+        "T": float(T),
+        "planners": planners,
+        "shifts": sorted({_rounded(x) for x in shifts}),
+        "repeat": {p: int(rep.get(p, 1)) for p in planners},
+        "options": {p: planner_options(p, qb_bound) for p in planners},
+        "qb_bound": None if qb_bound is None else float(qb_bound),
+    }
+
+
+def sweep_file(folder: str | os.PathLike, model: PDFModel, shifts: Sequence[float], **kw) -> Path:
+    """``<folder>/sweep_<system>_<hash>.csv``, the CSV of one sweep configuration.
+
+    Parameters
+    ----------
+    folder : path
+        The output folder.
+    model : PDFModel
+        The system.
+    shifts : sequence of float
+        The grid.
+    **kw
+        ``T``, ``planners``, ``repeat``, ``qb_bound`` as :func:`sweep_config` takes them.
+
+    Returns
+    -------
+    pathlib.Path
+        The file; ``<hash>`` is the first :data:`CONFIG_DIGITS` hexadecimal digits of the
+        SHA-256 of the configuration's canonical JSON.
+    """
+    return _config_file(folder, model.name, sweep_config(model, shifts, **kw))
+
+
+def _config_file(folder: str | os.PathLike, system: str, config: dict) -> Path:
+    return Path(folder) / f"sweep_{system}_{case_key(config)[:CONFIG_DIGITS]}.csv"
 
 
 @dataclass(frozen=True)
@@ -313,6 +422,7 @@ def sweep(
     store: str | os.PathLike | None = None,
     timeout: float | None = None,
     retry_failed: bool = False,
+    folder: str | os.PathLike | None = None,
 ):
     """Solve every shift with every planner, through the store of the output folder.
 
@@ -332,8 +442,9 @@ def sweep(
         Bound on |q_b| [rad] for every planner.
     out : path, optional
         CSV export of this sweep's rows, written at the end (atomically, through a
-        temporary file of a unique name). The store defaults to
-        ``<folder of out>/pdfbench-store.sqlite``.
+        temporary file of a unique name), whatever the configuration: a later sweep
+        with the same ``out`` replaces it (use ``folder`` to keep one file per
+        configuration). The store defaults to ``<folder of out>/pdfbench-store.sqlite``.
     resume : bool
         Take the cases already in the store as they are and compute only the missing
         ones. Otherwise every case of this configuration is computed again (replacing
@@ -365,12 +476,20 @@ def sweep(
         With ``resume``, compute again the stored cases whose status is an error, a
         timeout or a crash (:data:`~pdfbench.harness.store.FAILED_STATUSES`), e.g. after
         fixing a planner; the other stored cases are kept.
+    folder : path, optional
+        Output folder (created if missing; not with ``out``): the CSV is
+        :func:`sweep_file`, ``<folder>/sweep_<system>_<hash>.csv``, keyed by the sweep's
+        configuration (:func:`sweep_config`, written beside it as the ``.json`` of the
+        same name), so a sweep of another configuration never replaces it, and the same
+        configuration run again or resumed rewrites it with its rows. The store
+        defaults to ``<folder>/pdfbench-store.sqlite``.
 
     Returns
     -------
     pandas.DataFrame
         One row per (planner, shift) of this configuration, columns :data:`COLUMNS`,
         sorted by planner and shift. ``qb_diff_rad`` compares the first two planners.
+        ``attrs["csv"]`` is the path of the CSV written (absent if none).
         A case whose worker process died (a segfault) is a failed row, status
         ``"crashed"``, message ``"worker died: SIGSEGV while computing planner P at
         shift S"``; the pool replaces the process and every other case is computed.
@@ -388,19 +507,8 @@ def sweep(
         The Dask scheduler was lost (one line); the committed rows stay in the store.
     """
     planners = tuple(planners)
-    if not planners:
-        raise InputError("at least one planner is needed")
-    for p in planners:
-        lookup(PLANNERS, p, "planner")
-    dup = [p for i, p in enumerate(planners) if p in planners[:i]]
-    if dup:
-        raise InputError(f"planner {dup[0]!r} is given twice")
-    if isinstance(workers, bool) or not isinstance(workers, int) or workers < 1:
-        raise InputError(f"workers must be a positive integer, got {workers!r}")
-    if executor is not None and not isinstance(executor, cf.Executor):
-        raise InputTypeError(
-            f"executor must be a concurrent.futures.Executor, got {type(executor).__name__}"
-        )
+    _check_planners(planners)
+    _check_running(workers, executor)
     timeout = check_timeout(timeout)
     if timeout is not None and executor is not None:
         raise InputError(
@@ -415,34 +523,13 @@ def sweep(
     for p, n in counts.items():
         if isinstance(n, bool) or not isinstance(n, (int, np.integer)) or n < 1:
             raise InputError(f"repeat of {p!r} must be a positive integer, got {n!r}")
-    out_path = None
-    if out is not None:
-        if str(out) == "":
-            raise InputError("out must be a file path, got ''")
-        out_path = Path(out)
-        if out_path.is_dir():
-            raise InputError(f"out must be a CSV file path, got the directory {out_path}")
-    if store is None:
-        store = out_path.parent / STORE_NAME if out_path is not None else ":memory:"
-    elif str(store) == "":
-        raise InputError("store must be a file path, got ''")
-    if resume and out_path is not None:
-        journal = out_path.with_suffix(".partial.csv")
-        if journal.exists():
-            raise InputError(
-                f"{journal}: journal of an older pdfbench sweep, which cannot be resumed (its "
-                "rows lack T, parameters and options); delete it or move it away"
-            )
-
-    cases, seen = [], set()
-    for s in shifts:
-        for p in planners:
-            config = case_config(model, p, s, T, int(counts[p]), qb_bound)
-            key = case_key(config)
-            if key not in seen:
-                seen.add(key)
-                cases.append(_Case(s, p, int(counts[p]), config, key))
-
+    config = None
+    if folder is not None:
+        config = sweep_config(
+            model, shifts, T=T, planners=planners, repeat=counts, qb_bound=qb_bound
+        )
+    out_path, store = _outputs(out, folder, store, resume, model, config)
+    cases = _cases(model, shifts, planners, counts, T, qb_bound)
     with Store(store) as st:
         fresh_after = None if resume else time.time()
         retry_before = time.time() if retry_failed else None
@@ -462,9 +549,78 @@ def sweep(
         results = st.results(c.key for c in cases)
     df = _frame(model, cases, results, planners, T)
     if out_path is not None:
-        out_path.parent.mkdir(parents=True, exist_ok=True)
-        write_csv(out_path, df)
+        _write(out_path, df, config)
+        df.attrs["csv"] = str(out_path)
     return df
+
+
+def _check_planners(planners: tuple) -> None:
+    if not planners:
+        raise InputError("at least one planner is needed")
+    for p in planners:
+        lookup(PLANNERS, p, "planner")
+    dup = [p for i, p in enumerate(planners) if p in planners[:i]]
+    if dup:
+        raise InputError(f"planner {dup[0]!r} is given twice")
+
+
+def _check_running(workers, executor) -> None:
+    if isinstance(workers, bool) or not isinstance(workers, int) or workers < 1:
+        raise InputError(f"workers must be a positive integer, got {workers!r}")
+    if executor is not None and not isinstance(executor, cf.Executor):
+        raise InputTypeError(
+            f"executor must be a concurrent.futures.Executor, got {type(executor).__name__}"
+        )
+
+
+def _outputs(out, folder, store, resume, model, config) -> tuple[Path | None, object]:
+    """(CSV path or None, store) from ``out`` / ``folder`` / ``store``, checked."""
+    out_path = None
+    if out is not None and folder is not None:
+        raise InputError("give out (a CSV file) or folder (one file per configuration), not both")
+    if folder is not None:
+        if str(folder) == "" or Path(folder).is_file():
+            raise InputError(f"folder must be a folder path, got {str(folder)!r}")
+        out_path = _config_file(folder, model.name, config)
+    elif out is not None:
+        if str(out) == "":
+            raise InputError("out must be a file path, got ''")
+        out_path = Path(out)
+        if out_path.is_dir():
+            raise InputError(f"out must be a CSV file path, got the directory {out_path}")
+    if store is None:
+        store = out_path.parent / STORE_NAME if out_path is not None else ":memory:"
+    elif str(store) == "":
+        raise InputError("store must be a file path, got ''")
+    if resume and out_path is not None:
+        journal = out_path.with_suffix(".partial.csv")
+        if journal.exists():
+            raise InputError(
+                f"{journal}: journal of an older pdfbench sweep, which cannot be resumed (its "
+                "rows lack T, parameters and options); delete it or move it away"
+            )
+    return out_path, store
+
+
+def _cases(model, shifts, planners, counts, T, qb_bound) -> list[_Case]:
+    """One case per distinct (shift, planner), in the order given."""
+    cases, seen = [], set()
+    for s in shifts:
+        for p in planners:
+            config = case_config(model, p, s, T, int(counts[p]), qb_bound)
+            key = case_key(config)
+            if key not in seen:
+                seen.add(key)
+                cases.append(_Case(s, p, int(counts[p]), config, key))
+    return cases
+
+
+def _write(path: Path, df: pd.DataFrame, config: dict | None) -> None:
+    """The CSV (and, for a configuration-keyed file, its configuration as JSON)."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    if config is not None:
+        write_atomic(path.with_suffix(".json"), canonical_json(config) + "\n")
+    write_csv(path, df)
 
 
 def _fresh(result: dict | None, fresh_after: float | None, retry_before=None) -> bool:
