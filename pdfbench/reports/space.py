@@ -1,8 +1,11 @@
 """Render a parameter-space study (``pdfbench study``) into Markdown and figures.
 
-A planning study with the ``beta`` planner and the ``optimum`` gets the Beta planner's
-relative cost gap over (model parameter, shift); a control study gets the distribution of
-the final tracking error per controller (with and without adaptation).
+A planning study of any planners gets each planner's success rate and the relative gap of
+its cost to the best successful planner's on each case (median and largest), with a
+figure; a study of exactly ``beta`` and the ``optimum`` gets, instead, the Beta planner's
+gap to the optimum over (model parameter, shift) and its heatmap (and a study of more
+planners, both). A control study gets the distribution of the final tracking error per
+controller (with and without adaptation).
 """
 
 from __future__ import annotations
@@ -15,9 +18,16 @@ import pandas as pd
 
 from ..harness.records import RecordSet
 from . import figures as _fig
-from .markdown import num, pct, table, verdict
+from .markdown import num, pct, percent, table, verdict
 
-__all__ = ["render", "space_figures", "gap_frame", "error_summary"]
+__all__ = [
+    "render",
+    "space_figures",
+    "gap_frame",
+    "best_gap_frame",
+    "planner_summary",
+    "error_summary",
+]
 
 _G = ".3g"
 _BETA, _OPTIMUM = "beta", "optimum"
@@ -57,6 +67,74 @@ def gap_frame(df: pd.DataFrame) -> pd.DataFrame:
     return out.reset_index()
 
 
+def _case_keys(df: pd.DataFrame) -> list[str]:
+    """The columns that identify a planning case apart from its planner."""
+    keys = [c for c in df.columns if c.startswith("params.")] + ["T", "shift"]
+    return (["sample"] if "sample" in df.columns else []) + keys
+
+
+def best_gap_frame(df: pd.DataFrame) -> pd.DataFrame:
+    """Each record's relative gap to the best successful planner's J on its case.
+
+    Parameters
+    ----------
+    df : pandas.DataFrame
+        A planning study's records (any planners).
+
+    Returns
+    -------
+    pandas.DataFrame
+        The case columns, ``planner``, ``success``, ``J``, ``J_best`` (the smallest J of
+        the planners that solved the case, NaN if none did) and ``gap`` =
+        J / J_best - 1 (NaN where the planner failed or J_best is not positive).
+    """
+    keys = _case_keys(df)
+    out = df[[*keys, "planner", "success", "J"]].copy()
+    out["success"] = out["success"].fillna(False).astype(bool)
+    solved = out["J"].where(out["success"] & np.isfinite(out["J"]))
+    out["J_best"] = solved.groupby([out[k] for k in keys], dropna=False).transform("min")
+    gap = out["J"] / out["J_best"].where(out["J_best"] > 0) - 1
+    out["gap"] = gap.where(out["success"])
+    return out
+
+
+def planner_summary(df: pd.DataFrame) -> pd.DataFrame:
+    """Per planner: cases, solved, success rate and the gap to the best per case.
+
+    Parameters
+    ----------
+    df : pandas.DataFrame
+        A planning study's records (any planners).
+
+    Returns
+    -------
+    pandas.DataFrame
+        One row per planner, in the records' order: ``planner``, ``cases``, ``solved``,
+        ``rate`` (solved / cases), ``compared`` (solved cases with a positive best J),
+        ``best`` (cases where its J is the best), ``median`` and ``max`` of the gap to
+        the best successful planner's J, and ``argmax`` (the shift of the largest).
+    """
+    gaps = best_gap_frame(df)
+    rows = []
+    for name, g in gaps.groupby("planner", sort=False):
+        d = g.dropna(subset=["gap"])
+        top = d.loc[d["gap"].idxmax(), "shift"] if len(d) else np.nan
+        rows.append(
+            {
+                "planner": name,
+                "cases": len(g),
+                "solved": int(g["success"].sum()),
+                "rate": float(g["success"].mean()),
+                "compared": len(d),
+                "best": int((d["gap"] <= 0).sum()),
+                "median": d["gap"].median() if len(d) else np.nan,
+                "max": d["gap"].max() if len(d) else np.nan,
+                "argmax": top,
+            }
+        )
+    return pd.DataFrame(rows)
+
+
 def error_summary(df: pd.DataFrame) -> pd.DataFrame:
     """Final tracking error per controller of a control study.
 
@@ -83,6 +161,11 @@ def error_summary(df: pd.DataFrame) -> pd.DataFrame:
     ).reset_index()
 
 
+def _only_beta_and_optimum(df: pd.DataFrame) -> bool:
+    """The study of the Beta planner against the optimum, whose report is specialised."""
+    return set(df["planner"]) == {_BETA, _OPTIMUM}
+
+
 def _planning(records: RecordSet) -> str:
     cfg, df = records.config, _frame(records)
     lines = [
@@ -92,8 +175,60 @@ def _planning(records: RecordSet) -> str:
         f"planners {', '.join(dict.fromkeys(df['planner']))}.",
         "",
     ]
-    if not {_BETA, _OPTIMUM} <= set(df["planner"]):
-        return "\n".join(lines)
+    if not _only_beta_and_optimum(df):
+        lines += _planners_lines(df)
+    if {_BETA, _OPTIMUM} <= set(df["planner"]):
+        lines += _beta_lines(df)
+    return "\n".join(lines)
+
+
+def _planners_lines(df: pd.DataFrame) -> list[str]:
+    """Success rate and gap to the best successful planner, for any planners."""
+    s = planner_summary(df)
+    per_case = best_gap_frame(df).groupby(_case_keys(df), dropna=False)["J_best"].first()
+    n_cases, n_solved = len(per_case), int(per_case.notna().sum())
+    top = s.loc[s["best"].idxmax()]
+    steady = s.loc[s["rate"].idxmax()]
+    return [
+        "Success of each planner, and the relative gap of its cost to the best successful "
+        "planner's on the same case, J / J_best - 1 [%], over the cases it solved:",
+        "",
+        table(
+            s,
+            {
+                "planner": "planner",
+                "cases": "cases",
+                "solved": "solved",
+                "rate": "success [%]",
+                "best": "best on",
+                "median": "median gap [%]",
+                "max": "max gap [%]",
+                "argmax": "at shift [rad]",
+            },
+            {
+                "cases": "d",
+                "solved": "d",
+                "rate": lambda v: pct(v, ".0f"),
+                "best": "d",
+                "median": lambda v: pct(v, _G),
+                "max": lambda v: pct(v, _G),
+                "argmax": _G,
+            },
+        ),
+        "",
+        f"At least one planner solved {num(n_solved, 'd')} of the {num(n_cases, 'd')} "
+        f"cases; {top['planner']} has the best cost on {num(top['best'], 'd')} of them.",
+        verdict(
+            s["rate"].nunique() == 1,
+            f"Every planner solved {pct(steady['rate'], '.0f')} % of its cases.",
+            f"Highest success rate: {steady['planner']}, {pct(steady['rate'], '.0f')} %.",
+        ),
+        "",
+    ]
+
+
+def _beta_lines(df: pd.DataFrame) -> list[str]:
+    """The Beta planner's gap to the optimum over the varied parameter."""
     gaps = gap_frame(df)
     by = _varied(df)[:1] or ["T"]
     g = gaps[gaps["ok"]].groupby(by[0])["gap"]
@@ -102,7 +237,7 @@ def _planning(records: RecordSet) -> str:
     summary = summary.reset_index()
     trend = summary["max"].to_numpy()
     rising, falling = bool(np.all(np.diff(trend) >= 0)), bool(np.all(np.diff(trend) <= 0))
-    lines += [
+    return [
         "Relative gap of the Beta planner to the converged optimum, "
         "J_beta / J_opt - 1 [%], over the shifts where both solved:",
         "",
@@ -131,7 +266,6 @@ def _planning(records: RecordSet) -> str:
         f"{num(int(gaps['ok'].sum()), 'd')} of {num(len(gaps), 'd')} points.",
         "",
     ]
-    return "\n".join(lines)
 
 
 def _control(records: RecordSet) -> str:
@@ -209,6 +343,23 @@ def _heatmap(gaps: pd.DataFrame, param: str, path: Path) -> Path:
     return _fig.save(fig, path)
 
 
+def _planners_figure(df: pd.DataFrame, path: Path) -> Path:
+    """Success rate per planner, and each planner's gap to the best over the shift."""
+    plt = _fig._plt()
+    s, gaps = planner_summary(df), best_gap_frame(df)
+    fig, (a, b) = plt.subplots(1, len(("rate", "gap")))
+    a.bar(s["planner"], s["rate"].map(percent))
+    a.set_ylabel("cases solved [%]")
+    a.set_title("success rate")
+    for name in s["planner"]:
+        g = gaps[gaps["planner"] == name].groupby("shift")["gap"].max().dropna()
+        b.plot(g.index, g.map(percent), marker="o", label=name)
+    b.set_xlabel("shift [rad]")
+    b.set_ylabel("J / J_best - 1 [%]")
+    b.set_title("gap to the best (largest per shift)")
+    return _fig.save(fig, path, b)
+
+
 def _errors(df: pd.DataFrame, path: Path) -> Path:
     plt = _fig._plt()
     fig, (a, b) = plt.subplots(1, len((_ON, _OFF)))
@@ -226,7 +377,12 @@ def _errors(df: pd.DataFrame, path: Path) -> Path:
 
 
 def space_figures(records: RecordSet, out: str | os.PathLike) -> list[Path]:
-    """Figures of a study: the gap heatmap, or the final-error distributions.
+    """Figures of a study: planners' success and gaps, the Beta gap heatmap, or errors.
+
+    A planning study gets the success rate and gap to the best of each planner, except a
+    study of exactly ``beta`` and the ``optimum``, which gets the heatmap of the Beta
+    planner's gap instead (and a study of more planners, both); a control study gets the
+    distributions of the final error.
 
     Parameters
     ----------
@@ -245,8 +401,11 @@ def space_figures(records: RecordSet, out: str | os.PathLike) -> list[Path]:
     folder.mkdir(parents=True, exist_ok=True)
     name = cfg["name"]
     if cfg["kind"] == "planning":
-        if not {_BETA, _OPTIMUM} <= set(df["planner"]):
-            return []
-        param = (_varied(df) or ["T"])[0]
-        return [_heatmap(gap_frame(df), param, folder / f"{name}_gap.png")]
+        paths = []
+        if not _only_beta_and_optimum(df):
+            paths.append(_planners_figure(df, folder / f"{name}_planners.png"))
+        if {_BETA, _OPTIMUM} <= set(df["planner"]):
+            param = (_varied(df) or ["T"])[0]
+            paths.append(_heatmap(gap_frame(df), param, folder / f"{name}_gap.png"))
+        return paths
     return [_errors(df, folder / f"{name}_final_error.png")]

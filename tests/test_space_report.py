@@ -1,0 +1,125 @@
+"""The planning-study report for any planners (issue 23, task 3): success rate of each
+planner, its gap to the best successful planner's J per case (median, max), a figure."""
+
+import math
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from pdfbench.harness.records import RecordSet
+from pdfbench.reports import space as report
+from pdfbench.reports.markdown import num, pct
+from pdfbench.studies import space as study
+
+STUDY = {
+    "study": {"name": "two", "kind": "planning", "system": "cartpole"},
+    "grid": {
+        "params": {"l": [0.1]},
+        "T": 10.0,
+        "shift": ["pi", "6pi", 300.0, 700.0],  # 700: beyond both planners' reach
+        "planners": ["beta", "poly2"],
+    },
+}
+
+
+def _records(df: pd.DataFrame, name: str = "syn") -> RecordSet:
+    cfg = {"name": name, "kind": "planning", "system": "cartpole"}
+    return RecordSet(name, {name: df}, cfg, {})
+
+
+def _synthetic(planners=("a", "b")) -> pd.DataFrame:
+    """Three cases: a beats nobody, b fails once, both fail on the last."""
+    a, b = planners
+    rows = [
+        (a, 1.0, True, 2.0),
+        (b, 1.0, True, 1.0),
+        (a, 2.0, True, 3.0),
+        (b, 2.0, False, 0.5),  # a failed plan's J never counts as the best
+        (a, 3.0, False, np.nan),
+        (b, 3.0, False, np.nan),
+    ]
+    df = pd.DataFrame(rows, columns=["planner", "shift", "success", "J"])
+    df.insert(0, "system", "cartpole")
+    df.insert(1, "params.l", 0.1)
+    df.insert(2, "T", 10.0)
+    return df
+
+
+@pytest.fixture(scope="module")
+def two():
+    cfg = study.config_of(STUDY, "two")
+    df = study.run(cfg, progress=False)
+    return _records(df, "two")
+
+
+def test_gaps_to_the_best_successful_planner():
+    g = report.best_gap_frame(_synthetic())
+    assert g["J_best"].tolist()[:4] == [1.0, 1.0, 3.0, 3.0]
+    assert math.isnan(g["J_best"].iloc[4]) and math.isnan(g["J_best"].iloc[5])
+    assert g["gap"].tolist()[:3] == [1.0, 0.0, 0.0]
+    assert g["gap"].iloc[3:].isna().all()  # failed: no gap
+    s = report.planner_summary(_synthetic()).set_index("planner")
+    assert s.loc["a", ["cases", "solved", "compared", "best"]].tolist() == [3, 2, 2, 1]
+    assert s.loc["b", ["cases", "solved", "compared", "best"]].tolist() == [3, 1, 1, 1]
+    assert s.loc["a", "rate"] == pytest.approx(2 / 3) and s.loc["b", "rate"] == 1 / 3
+    assert s.loc["a", "median"] == 0.5 and s.loc["a", "max"] == 1.0
+    assert s.loc["a", "argmax"] == 1.0
+    assert s.loc["b", "median"] == 0.0 and s.loc["b", "max"] == 0.0
+
+
+def test_report_formats_every_number_from_the_records(tmp_path):
+    recs = _records(_synthetic())
+    text = report.render(recs)["syn.md"]
+    s = report.planner_summary(recs["syn"])
+    for _, r in s.iterrows():
+        row = next(line for line in text.splitlines() if line.startswith(f"| {r['planner']} "))
+        cells = [c.strip() for c in row.strip("|").split("|")]
+        assert cells == [
+            r["planner"],
+            num(r["cases"], "d"),
+            num(r["solved"], "d"),
+            pct(r["rate"], ".0f"),
+            num(r["best"], "d"),
+            pct(r["median"], ".3g"),
+            pct(r["max"], ".3g"),
+            num(r["argmax"], ".3g"),
+        ]
+    assert "At least one planner solved 2 of the 3 cases" in text
+    assert f"Highest success rate: a, {pct(2 / 3, '.0f')} %." in text
+    paths = report.space_figures(recs, tmp_path)
+    assert [p.name for p in paths] == ["syn_planners.png"] and paths[0].stat().st_size > 0
+
+
+def test_real_study_of_two_planners(two, tmp_path):
+    df = two["two"]
+    text = report.render(two)["two.md"]
+    s = report.planner_summary(df).set_index("planner")
+    assert list(s.index) == ["beta", "poly2"]
+    for name, g in df.groupby("planner"):
+        assert s.loc[name, "solved"] == g["success"].sum()
+        assert s.loc[name, "cases"] == len(g) == 4
+        assert f"| {name} " in text
+    ok = df[df["success"]]
+    best = ok.groupby("shift")["J"].min()
+    for name in ("beta", "poly2"):  # the gaps, recomputed from the records here
+        mine = ok[ok["planner"] == name].set_index("shift")["J"]
+        gap = mine / best.loc[mine.index] - 1
+        assert s.loc[name, "max"] == pytest.approx(gap.max(), rel=1e-12, abs=1e-15)
+        assert s.loc[name, "median"] == pytest.approx(gap.median(), rel=1e-12, abs=1e-15)
+    assert not df.loc[df["shift"] == 700.0, "success"].any()
+    assert "Relative gap of the Beta planner" not in text  # no optimum: not that section
+    paths = report.space_figures(two, tmp_path)
+    assert [p.name for p in paths] == ["two_planners.png"] and paths[0].stat().st_size > 0
+
+
+def test_beta_and_optimum_keep_their_report(tmp_path):
+    pair = _synthetic(("beta", "optimum"))
+    text = report.render(_records(pair))["syn.md"]
+    assert "Relative gap of the Beta planner" in text and "best on" not in text
+    assert [p.name for p in report.space_figures(_records(pair), tmp_path)] == ["syn_gap.png"]
+    more = pd.concat([pair, _synthetic(("ocp", "poly2")).iloc[:2]], ignore_index=True)
+    text = report.render(_records(more))["syn.md"]
+    assert "Relative gap of the Beta planner" in text and "best on" in text
+    names = [p.name for p in report.space_figures(_records(more), tmp_path)]
+    assert names == ["syn_planners.png", "syn_gap.png"]
