@@ -153,8 +153,8 @@ def checker(model: PDFModel, spec: InputSpec, method: str, steps: int) -> ca.Fun
 
     Returns
     -------
-    casadi.Function
-        ``(p, T) -> (x(T), max |q_b|, max |input|)``.
+    casadi.Function or pdfbench.models.Bound
+        ``(p, T) -> (x(T), max |q_b|, max |input|)``; the RK4 one is built once per system.
     """
     if method == "rk4":  # one function per system, every parameter set shares it
         return shared(model, _build_checker, spec, method, steps)
@@ -286,18 +286,19 @@ def forward_dynamics(model: PDFModel) -> ca.Function:
 
     Returns
     -------
-    casadi.Function
-        State ``x`` (shape (4,), model order) and physical input ``tau`` to ``x'``; one per
-        model (cached).
+    pdfbench.models.Bound
+        State ``x`` (shape (4,), model order) and physical input ``tau`` to ``x'``; one
+        function per system, with the model's parameters bound.
     """
-    return compiled(model, _build_forward_dynamics)
+    return shared(model, _build_forward_dynamics)
 
 
 def _build_forward_dynamics(model: PDFModel) -> ca.Function:
     x, tau = ca.SX.sym("x", 4), ca.SX.sym("tau")
     q, dq = ca.vertcat(x[0], x[2]), ca.vertcat(x[1], x[3])
     ddq = model.forward(q, dq, tau, ca.DM.zeros(2))
-    return ca.Function("fwd", [x, tau], [ca.vertcat(dq[0], ddq[0], dq[1], ddq[1])])
+    out = ca.vertcat(dq[0], ddq[0], dq[1], ddq[1])
+    return ca.Function("fwd", [x, tau, model.pvec], [out])
 
 
 def forced_checker(model: PDFModel, N: int) -> ca.Function:

@@ -47,7 +47,7 @@ from typing import TYPE_CHECKING
 import casadi as ca
 import numpy as np
 
-from ..cache import compiled
+from ..cache import compiled, shared
 from ..models import PDFModel, pdf_model
 from ..numerics import observed_order, richardson, rk4
 from ..validation import (
@@ -317,12 +317,13 @@ def _layout(N: int, d: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
 
 
 def _colloc_solver(model, N, d, tol, max_iter, verbose, extra: SolverOptions = ()):
-    return compiled(model, _build_colloc, N, d, tol, max_iter, verbose, extra)
+    # One NLP per system and discretisation: the model parameters are NLP parameters
+    # (after T, the J scale and the state scales), so a new parameter set builds nothing.
+    return compiled(model.system, _build_colloc, N, d, tol, max_iter, verbose, extra)
 
 
-def _build_colloc(
-    model: PDFModel, N: int, d: int, tol: float, max_iter: int, verbose: bool, extra=()
-):
+def _build_colloc(system, N: int, d: int, tol: float, max_iter: int, verbose: bool, extra=()):
+    model = system.symbolic()
     tb = collocation_tables(d)
     P = ca.SX.sym("P", 6)  # T, J scale, four state scales
     T, Js, Sx = P[0], P[1], P[2:6]
@@ -349,7 +350,7 @@ def _build_colloc(
     return ca.nlpsol(
         "ocp_colloc",
         "ipopt",
-        {"x": w, "p": P, "f": J / Js, "g": g},
+        {"x": w, "p": ca.vertcat(P, model.pvec), "f": J / Js, "g": g},
         _opts(tol, max_iter, verbose, extra),
     )
 
@@ -770,7 +771,7 @@ def _solve_colloc(
     lbw[mesh[0]] = ubw[mesh[0]] = 0.0
     lbw[mesh[-1]] = ubw[mesh[-1]] = np.array([shift, 0.0, 0.0, 0.0]) / Sx
     lbg = ubg = np.zeros(N * (4 * d + 4))
-    P = np.r_[T, Js, Sx]
+    P = np.r_[T, Js, Sx, np.asarray(model.pvec, dtype=float).ravel()]
     # The bound on |q_b| is left out of the first solve where the guess stays well inside
     # it (bounds cost IPOPT two or three more iterations); it is added, and the problem
     # solved again from that solution, only if the solution crosses it.
@@ -878,7 +879,7 @@ def _disc_colloc(N: int, d: int) -> str:
 
 def _interval(model: PDFModel, substeps: int) -> ca.Function:
     """(x_k, u_k, u_k+1, h, frac) -> x after frac*h, u linear from u_k to u_k+1 over h."""
-    return compiled(model, _build_interval, substeps)
+    return shared(model, _build_interval, substeps)
 
 
 def _build_interval(model: PDFModel, substeps: int) -> ca.Function:
@@ -889,14 +890,17 @@ def _build_interval(model: PDFModel, substeps: int) -> ca.Function:
         return model.rhs(xx, u0 + (u1 - u0) * t / h)
 
     xs = rk4(f, x, 0.0, frac * h / substeps, substeps)
-    return ca.Function("interval", [x, u0, u1, h, frac], [xs])
+    return ca.Function("interval", [x, u0, u1, h, frac, model.pvec], [xs])
 
 
 def _solver(model, N, substeps, tol, max_iter, verbose, bounded=False, extra=()):
-    return compiled(model, _build_solver, N, substeps, tol, max_iter, verbose, bounded, extra)
+    # One NLP per system and discretisation; the model parameters follow T in its p.
+    args = (N, substeps, tol, max_iter, verbose, bounded, extra)
+    return compiled(model.system, _build_solver, *args)
 
 
-def _build_solver(model, N, substeps, tol, max_iter, verbose, bounded, extra=()):
+def _build_solver(system, N, substeps, tol, max_iter, verbose, bounded, extra=()):
+    model = system.symbolic()
     F = _interval(model, substeps)
     T = ca.SX.sym("T")
     h = T / N
@@ -914,7 +918,10 @@ def _build_solver(model, N, substeps, tol, max_iter, verbose, bounded, extra=())
     J = h / 3 * ca.sumsqr(us[:-1]) + h / 3 * ca.sumsqr(us[1:]) + h / 3 * ca.dot(us[:-1], us[1:])
     J = 0.5 * J
     return ca.nlpsol(
-        "ocp", "ipopt", {"x": w, "p": T, "f": J, "g": g}, _opts(tol, max_iter, verbose, extra)
+        "ocp",
+        "ipopt",
+        {"x": w, "p": ca.vertcat(T, model.pvec), "f": J, "g": g},
+        _opts(tol, max_iter, verbose, extra),
     )
 
 
@@ -990,7 +997,8 @@ def _solve_shooting(
     lbg, ubg = np.zeros(4 * N), np.zeros(4 * N)
     if ib is not None:
         lbg, ubg = np.r_[lbg, np.full(N + 1, ib[0])], np.r_[ubg, np.full(N + 1, ib[1])]
-    out, failed = _run(solver, w0, T, lbw, ubw, lbg, ubg, model, shift, T, N, disc)
+    P = np.r_[T, np.asarray(model.pvec, dtype=float).ravel()]
+    out, failed = _run(solver, w0, P, lbw, ubw, lbg, ubg, model, shift, T, N, disc)
     if failed is not None:
         return failed
     sol, status, iters, converged, solve_time = out

@@ -185,7 +185,8 @@ def _interval_map(model: PDFModel, tb: _Tables, X, c, h):
     return end, qbn, xn, u.T
 
 
-def _build_nlp(model, N, d, n, kind, tol, max_iter, verbose, extra=()):
+def _build_nlp(system, N, d, n, kind, tol, max_iter, verbose, extra=()):
+    model = system.symbolic()
     tb = shooting_tables(d, n)
     P = ca.SX.sym("P", 7)  # T, J scale, four state scales, input scale
     T, Js, Sx, tau_s = P[0], P[1], P[2:6], P[6]
@@ -204,7 +205,7 @@ def _build_nlp(model, N, d, n, kind, tol, max_iter, verbose, extra=()):
         if kind == "input":
             g.append(model.physical_input.map(n)(xn, un).T / tau_s)
         J = J + 0.5 * h * ca.dot(ca.DM(tb.gram), c**2)
-    nlp = {"x": w, "p": P, "f": J / Js, "g": ca.vertcat(*g)}
+    nlp = {"x": w, "p": ca.vertcat(P, model.pvec), "f": J / Js, "g": ca.vertcat(*g)}
     return ca.nlpsol("ocp_shooting", "ipopt", nlp, _opts(tol, max_iter, verbose, extra))
 
 
@@ -227,7 +228,8 @@ def _opts(tol: float, max_iter: int, verbose: bool, extra: SolverOptions = ()) -
 
 
 def _solver(model, N, d, n, kind, tol, max_iter, verbose, extra: SolverOptions = ()):
-    return compiled(model, _build_nlp, N, d, n, kind, tol, max_iter, verbose, extra)
+    # One NLP per system and discretisation; the model parameters follow P in its p.
+    return compiled(model.system, _build_nlp, N, d, n, kind, tol, max_iter, verbose, extra)
 
 
 def _build_propagate(model: PDFModel, N: int, d: int, n: int) -> ca.Function:
@@ -596,7 +598,8 @@ def _run(st: _Setup, kind: str, opts: tuple, w0, qlim: float, ib, lam=None):
     """One IPOPT solve: (solution vector, status, iterations, converged, multipliers)."""
     solver = _solver(st.model, st.N, st.d, st.n, kind, *opts)
     lbx, ubx, lbg, ubg = _bounds(st, kind, qlim, ib)
-    args = dict(x0=w0, p=st.P, lbx=lbx, ubx=ubx, lbg=lbg, ubg=ubg)
+    p = np.r_[st.P, np.asarray(st.model.pvec, dtype=float).ravel()]
+    args = dict(x0=w0, p=p, lbx=lbx, ubx=ubx, lbg=lbg, ubg=ubg)
     if lam is not None:
         args.update(lam_x0=lam[0], lam_g0=lam[1])
     try:

@@ -94,12 +94,12 @@ def _quad_sq(a, b, c):
 
 
 def _solver(model, N, cost, tol, max_iter, verbose, extra: SolverOptions = ()):
-    return compiled(model, _build_solver, N, cost, tol, max_iter, verbose, extra)
+    # One NLP per system and discretisation; the model parameters follow h in its p.
+    return compiled(model.system, _build_solver, N, cost, tol, max_iter, verbose, extra)
 
 
-def _build_solver(
-    model: PDFModel, N: int, cost: str, tol: float, max_iter: int, verbose: bool, extra=()
-):
+def _build_solver(system, N: int, cost: str, tol: float, max_iter: int, verbose: bool, extra=()):
+    model = system.symbolic()
     f = forward_dynamics(model)
     M = 2 * N + 1  # nodes and midpoints, interleaved: node k at 2k, its midpoint at 2k + 1
     w = ca.SX.sym("w", 5 * M)
@@ -134,7 +134,8 @@ def _build_solver(
         },
         "print_time": verbose,
     }
-    return ca.nlpsol("transfer", "ipopt", {"x": w, "p": ca.vec(h), "f": J, "g": g}, opts)
+    nlp = {"x": w, "p": ca.vertcat(ca.vec(h), model.pvec), "f": J, "g": g}
+    return ca.nlpsol("transfer", "ipopt", nlp, opts)
 
 
 @dataclass(frozen=True)
@@ -588,7 +589,8 @@ def _solve(
     solver = _solver(model, N, cost, tol, max_iter, verbose, extra)
     t0 = time.perf_counter()
     try:
-        sol = solver(x0=z0.ravel(), p=h, lbx=lo.ravel(), ubx=hi.ravel(), lbg=0.0, ubg=0.0)
+        P = np.r_[np.ravel(h), np.asarray(model.pvec, dtype=float).ravel()]
+        sol = solver(x0=z0.ravel(), p=P, lbx=lo.ravel(), ubx=hi.ravel(), lbg=0.0, ubg=0.0)
     except RuntimeError as e:
         return _failed(
             model,
