@@ -28,7 +28,7 @@ from typing import Protocol, runtime_checkable
 import casadi as ca
 import numpy as np
 
-from ..cache import compiled
+from ..cache import compiled, shared
 from ..models import PDFModel
 from ..validation import InputError, InputTypeError, instance, integer
 from .limits import working_limit
@@ -314,7 +314,7 @@ class ShapeBasis:
         model, T, shift = problem.model, problem.T, problem.shift
         t0 = time.perf_counter()
         qlim, why = working_limit(model, problem.qb_bound)
-        first = compiled(model, _first_residual, self)
+        first = shared(model, _first_residual, self)
         amax = qlim / self.peak * (1.0 - 1e-9)
         scan = _scan(compiled(model, _scans, self), first, T, amax, self.grid)
         a, iters = _smallest_root(first, T, shift, scan)
@@ -329,7 +329,7 @@ class ShapeBasis:
         c = np.zeros(self.k)
         c[0] = a
         if self.k > 1:
-            c, more, ok = _kkt_newton(compiled(model, _kkt_function, self), self._G, T, shift, c)
+            c, more, ok = _kkt_newton(shared(model, _kkt_function, self), self._G, T, shift, c)
             iters += more
             if not ok:
                 text = f"Newton on the KKT system did not converge in {more} iterations"
@@ -394,7 +394,7 @@ def _first_residual(model: PDFModel, basis: ShapeBasis) -> ca.Function:
     """(a, T) -> q_f(T) of ``a * shape_1``."""
     a, T = ca.SX.sym("a"), ca.SX.sym("T")
     c = ca.vertcat(a, ca.SX.zeros(basis.k - 1))
-    return ca.Function("shape_residual", [a, T], [_qf_T(model, basis, c, T)])
+    return ca.Function("shape_residual", [a, T, model.pvec], [_qf_T(model, basis, c, T)])
 
 
 def _kkt_function(model: PDFModel, basis: ShapeBasis) -> ca.Function:
@@ -402,7 +402,7 @@ def _kkt_function(model: PDFModel, basis: ShapeBasis) -> ca.Function:
     c, T = ca.SX.sym("c", basis.k), ca.SX.sym("T")
     g = _qf_T(model, basis, c, T)
     grad, hess = ca.hessian(g, c)[::-1]
-    return ca.Function("shape_kkt", [c, T], [g, grad, hess])
+    return ca.Function("shape_kkt", [c, T, model.pvec], [g, grad, hess])
 
 
 def _kkt_newton(kkt: ca.Function, G: np.ndarray, T: float, shift: float, c: np.ndarray):
@@ -445,7 +445,7 @@ def _shape_point(model: PDFModel, basis: ShapeBasis) -> ca.Function:
     S, dS, ddS = basis._S(tau)
     qb, dqb, u = ca.dot(c, S), ca.dot(c, dS) / T, ca.dot(c, ddS) / T**2
     out = ca.vertcat(qb, dqb, u, model.fiber_acc(qb, dqb, u))
-    return ca.Function("shape_point", [c, T, tau], [out], {"cse": True})
+    return ca.Function("shape_point", [c, T, tau, model.pvec], [out], {"cse": True})
 
 
 #: Uniform breakpoints of a ShapeBasis trajectory's fiber quadrature, and nodes per piece.
@@ -519,7 +519,7 @@ class _ShapeTrajectory:
         self.model, self.basis, self.c, self.T = model, basis, np.asarray(c, float), T
 
     def _point(self, tau: np.ndarray) -> np.ndarray:
-        fn = compiled(self.model, _shape_point, self.basis).map(tau.size)
+        fn = shared(self.model, _shape_point, self.basis).map(tau.size)
         return fn(self.c, self.T, tau.reshape(1, -1)).full()
 
     def sample(self, t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

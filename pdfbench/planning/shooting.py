@@ -63,7 +63,7 @@ import casadi as ca
 import numpy as np
 from numpy.polynomial import legendre as leg
 
-from ..cache import compiled
+from ..cache import compiled, shared
 from ..models import PDFModel, pdf_model
 from ..validation import InputError, boolean, integer, positive
 from .beta import plan_beta
@@ -239,12 +239,7 @@ def _build_propagate(model: PDFModel, N: int, d: int, n: int) -> ca.Function:
     X = [ca.SX.zeros(4)]
     for k in range(N):
         X.append(_interval_map(model, tb, X[-1], C[:, k], T / N)[0])
-    return ca.Function("shooting_propagate", [C, T], [ca.horzcat(*X)])
-
-
-def _fiber_map(model: PDFModel, size: int) -> ca.Function:
-    """``fiber_acc`` mapped over ``size`` points (built once per model and size)."""
-    return model.fiber_acc.map(size)
+    return ca.Function("shooting_propagate", [C, T, model.pvec], [ca.horzcat(*X)])
 
 
 # --------------------------------------------------------------------------------------
@@ -337,7 +332,7 @@ class ShootingTrajectory:
         tb = shooting_tables(self.cs.shape[1] - 1, self.nodes)
         n = tb.tau.size
         qbq, dqbq, uq = self._base(np.repeat(k, n), (sig[:, None] * tb.tau[None, :]).ravel())
-        a = compiled(self.model, _fiber_map, qbq.size)(qbq[None], dqbq[None], uq[None]).full()
+        a = self.model.fiber_acc.map(qbq.size)(qbq[None], dqbq[None], uq[None]).full()
         a = a.reshape(k.size, n)
         X, hs = self.xs[k], self.T / self.cs.shape[0] * sig
         dqf = X[:, 1] + hs * (a @ tb.w)
@@ -566,7 +561,7 @@ def _guess(model, shift, T, N, d, n, bp, Sx, Js) -> tuple[np.ndarray, str, float
         s = ((np.arange(N)[:, None] + tb.tau[None, :]) / N).ravel()
         _, _, u = beta_base(s, bp.q_max, T)
         c = (u.reshape(N, n) * tb.w[None, :]) @ tb.V / tb.gram[None, :]
-        X = compiled(model, _build_propagate, N, d, n)(c.T, T).full().T
+        X = shared(model, _build_propagate, N, d, n)(c.T, T).full().T
         w0[xs_i], w0[cs_i] = X / Sx, c / math.sqrt(Js / T)
         return w0, "beta", float(np.max(np.abs(beta_base(np.linspace(0, 1, 65), bp.q_max, T)[0])))
     tm = np.arange(N + 1) * T / N

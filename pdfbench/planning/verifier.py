@@ -30,8 +30,8 @@ from dataclasses import dataclass
 import casadi as ca
 import numpy as np
 
-from ..cache import compiled
-from ..models import PDFModel
+from ..cache import compiled, shared
+from ..models import PDFModel, System
 from ..numerics import rk4_step
 from .plan import Plan
 from .problem import Problem
@@ -99,15 +99,16 @@ def _build_step(model: PDFModel) -> ca.Function:
         u = u0 * (1 - s) * (1 - 2 * s) + um * 4 * s * (1 - s) + u1 * s * (2 * s - 1)
         return h * model.rhs(xx, u)
 
-    return ca.Function("step", [x, u0, um, u1, h], [rk4_step(f, x, 0.0, 1.0)])
+    return ca.Function("step", [x, u0, um, u1, h, model.pvec], [rk4_step(f, x, 0.0, 1.0)])
 
 
-def _build_segments(model: PDFModel, steps: int, segments: int) -> ca.Function:
-    return compiled(model, _build_step).mapaccum(steps).map(segments)
+def _build_segments(system: System, steps: int, segments: int) -> ca.Function:
+    # One per system: the parameters are an input, one column per step.
+    return shared(system.symbolic(), _build_step).fn.mapaccum(steps).map(segments)
 
 
-def _build_chain(model: PDFModel, n: int) -> ca.Function:
-    return compiled(model, _build_step).mapaccum(n)
+def _build_chain(system: System, n: int) -> ca.Function:
+    return shared(system.symbolic(), _build_step).fn.mapaccum(n)
 
 
 def _replay(model, plan, segments, steps):
@@ -122,9 +123,12 @@ def _replay(model, plan, segments, steps):
     h = np.full(n, plan.T / n)
     args = tuple(a.reshape(1, -1) for a in (u[0:-1:2], u[1::2], u[2::2], h))
     starts = x[0 : 2 * n : 2 * steps].T
-    X = compiled(model, _build_segments, steps, segments)(starts, *args).full()
+    p = np.asarray(model.pvec, dtype=float).reshape(-1, 1)
+    seg = compiled(model.system, _build_segments, steps, segments)
+    X = seg(starts, *args, np.repeat(p, n, axis=1)).full()
     ends = X[:, steps - 1 :: steps].T
-    chain = compiled(model, _build_chain, n)(x[0], *args).full()[:, -1]
+    chain = compiled(model.system, _build_chain, n)(x[0], *args, np.repeat(p, n, axis=1))
+    chain = chain.full()[:, -1]
     return ends - x[2 * steps :: 2 * steps], ends[-1], chain
 
 
