@@ -29,7 +29,15 @@ from typing import Any, Protocol
 from .executors import CaseFailure, IsolatedPool
 from .store import Store
 
-__all__ = ["Case", "InterruptFlag", "compute_cases", "slots", "user_interrupt"]
+__all__ = [
+    "Case",
+    "InterruptFlag",
+    "compute_cases",
+    "run_chunk",
+    "slots",
+    "user_interrupt",
+    "CHUNK_TARGET_S",
+]
 
 _ACTIVE: list = []  # the InterruptFlags installed now
 _GRACE_S = 1.0  # after Ctrl-C, a case still running in this process is interrupted
@@ -154,6 +162,54 @@ def slots(ex: cf.Executor, per_worker: int) -> int:
     return 1
 
 
+def run_chunk(fn: Callable[[Any], Any], args: list) -> tuple[list, float]:
+    """``[fn(a) for a in args]`` and the seconds they took: one task of a chunk of cases.
+
+    Parameters
+    ----------
+    fn : callable
+        The computation of one case (it must not raise for a case's own failure).
+    args : list
+        One argument per case.
+
+    Returns
+    -------
+    results : list
+        ``fn(a)`` for every ``a``, in order.
+    seconds : float
+        Their wall time in the worker, which sizes the next chunks.
+    """
+    t0 = time.perf_counter()
+    out = [fn(a) for a in args]
+    return out, time.perf_counter() - t0
+
+
+#: Work per task that chunking aims at [s]: long enough that an executor's per-task cost
+#: (a Dask round trip is milliseconds) is a few percent, short enough to balance the load.
+CHUNK_TARGET_S = 0.3
+#: Most cases in one task.
+CHUNK_MAX = 512
+
+
+class _Chunker:
+    """The size of the next chunk, from the measured time per case (starts at 1)."""
+
+    def __init__(self, enabled: bool) -> None:
+        self.enabled, self.per_case = enabled, None
+
+    def size(self, pending: int, in_flight: int) -> int:
+        if not self.enabled or self.per_case is None:
+            return 1
+        want = int(CHUNK_TARGET_S / max(self.per_case, 1e-9))
+        # never so large that the last cases wait on one worker while the others idle
+        fair = max(1, pending // max(1, 2 * in_flight))
+        return max(1, min(want, fair, CHUNK_MAX))
+
+    def measured(self, n: int, seconds: float) -> None:
+        per = seconds / max(n, 1)
+        self.per_case = per if self.per_case is None else 0.5 * (self.per_case + per)
+
+
 def compute_cases(
     st: Store,
     ex: cf.Executor,
@@ -168,6 +224,7 @@ def compute_cases(
     on_result: Callable[[int], None] | None = None,
     on_failure: Callable[[Any, CaseFailure], Any] | None = None,
     retry_before: float | None = None,
+    submit_many: Callable[[cf.Executor, list], cf.Future] | None = None,
 ) -> int:
     """Claim, compute and commit every case of ``todo`` (or see another process do it).
 
@@ -188,7 +245,7 @@ def compute_cases(
         A stored result older than this (``time.time()``) does not count as done; None:
         any stored result counts.
     in_flight : int
-        Cases submitted at a time (:func:`slots`).
+        Tasks submitted at a time (:func:`slots`).
     bar : object
         A :func:`~pdfbench.harness.progress.counter`, advanced once per case finished
         here or elsewhere.
@@ -204,6 +261,12 @@ def compute_cases(
     retry_before : float, optional
         A stored result whose status is a failure (``Store.claim``'s ``retry_before``)
         and that finished before this time is computed again.
+    submit_many : callable, optional
+        ``submit_many(ex, cases)`` submits several cases as one task whose result is
+        :func:`run_chunk`'s ``(results, seconds)``. Given, cases go in chunks sized from
+        the measured time per case to about ``CHUNK_TARGET_S`` of work per task (one
+        case per task on an executor with a per-case timeout). A chunk whose process
+        dies is run again case by case, so only the case that killed it fails.
 
     Returns
     -------
@@ -219,19 +282,32 @@ def compute_cases(
     Exception
         What a case's computation raised (the same release applies).
     """
-    pending, waiting, inflight, computed = list(todo)[::-1], [], {}, 0
+    chunker = _Chunker(submit_many is not None and getattr(ex, "timeout", None) is None)
+    pending, waiting, inflight = list(todo)[::-1], [], {}
+    done_count = [0]
+
+    def launch(batch: list) -> None:
+        if not chunker.enabled:
+            for c in batch:
+                inflight[_guard(ex, submit, ex, c)] = ([c], False)
+        else:
+            inflight[_guard(ex, submit_many, ex, batch)] = (batch, True)
+
+    def finish(c, result) -> None:
+        commit(c, result)
+        done_count[0] += 1
+        bar.update(1)
+        if on_result is not None:
+            on_result(done_count[0])
+
     try:
         while pending or waiting or inflight:
             _check(stop)
             while pending and len(inflight) < in_flight:
-                c = pending.pop()
-                state = st.claim(c.key, fresh_after=fresh_after, retry_before=retry_before)
-                if state == "busy":
-                    waiting.append(c)
-                elif state == "done":
-                    bar.update(1)
-                else:
-                    inflight[_guard(ex, submit, ex, c)] = c
+                batch = _claim_batch(st, pending, waiting, bar, fresh_after, retry_before,
+                                     chunker.size(len(pending), in_flight))  # fmt: skip
+                if batch:
+                    launch(batch)
             if not inflight:
                 if waiting:  # other processes compute these: look again
                     time.sleep(_POLL_S)
@@ -240,25 +316,45 @@ def compute_cases(
             done, _ = cf.wait(list(inflight), timeout=_POLL_S, return_when="FIRST_COMPLETED")
             done = set(done) | {f for f in inflight if f.cancelled()}  # cf.wait misses some
             for fut in done:
-                c = inflight.pop(fut)
+                batch, chunked = inflight.pop(fut)
                 try:
                     result = _guard(ex, fut.result)
                 except CaseFailure as e:
+                    if len(batch) > 1:  # find the case that killed the chunk: one by one
+                        for c in batch:
+                            inflight[_guard(ex, submit, ex, c)] = ([c], False)
+                        continue
                     if on_failure is None:
                         raise
-                    result = on_failure(c, e)
-                commit(c, result)
-                computed += 1
-                bar.update(1)
-                if on_result is not None:
-                    on_result(computed)
+                    finish(batch[0], on_failure(batch[0], e))
+                    continue
+                results = result[0] if chunked else [result]
+                if chunked:
+                    chunker.measured(len(batch), result[1])
+                for c, r in zip(batch, results, strict=True):
+                    finish(c, r)
             if not pending and waiting and not done:
                 pending, waiting = waiting[::-1], []
     finally:
         for fut in inflight:
             fut.cancel()
         st.release_all()
-    return computed
+    return done_count[0]
+
+
+def _claim_batch(st, pending, waiting, bar, fresh_after, retry_before, size: int) -> list:
+    """Claim up to ``size`` cases from the end of ``pending``: those this process computes."""
+    batch = []
+    while pending and len(batch) < size:
+        c = pending.pop()
+        state = st.claim(c.key, fresh_after=fresh_after, retry_before=retry_before)
+        if state == "busy":
+            waiting.append(c)
+        elif state == "done":
+            bar.update(1)
+        else:
+            batch.append(c)
+    return batch
 
 
 def _guard(ex: cf.Executor, fn, *args):

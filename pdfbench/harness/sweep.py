@@ -22,6 +22,7 @@ upgrade the same configuration rewrites its file with the recomputed rows).
 from __future__ import annotations
 
 import concurrent.futures as cf
+import functools
 import inspect
 import json
 import math
@@ -395,14 +396,14 @@ def _worker(args):
     return _safe_case(_model_cache(system, params), planner, shift, T, n, qb_bound)
 
 
-_MODELS: dict = {}
-
-
 def _model_cache(system: str, params: dict) -> PDFModel:
-    key = (system, tuple(sorted(params.items())))
-    if key not in _MODELS:
-        _MODELS[key] = make(system, **params)
-    return _MODELS[key]
+    return _model_of(system, tuple(sorted(params.items())))
+
+
+@functools.lru_cache(maxsize=256)
+def _model_of(system: str, params: tuple) -> PDFModel:
+    # Bounded: a model is a cheap binding of its system's shared functions.
+    return make(system, **dict(params))
 
 
 def sweep(

@@ -22,9 +22,11 @@ A study file names a system and a kind of case, and the axes it varies::
 
 In ``[grid]`` a list is the axis's values and a single value is fixed; a vector axis
 (``friction`` = (b_f, b_b), ``x0``) takes one vector or a list of vectors. In
-``[sample]`` ``{ uniform = [lo, hi] }`` draws uniformly (bounds may be vectors), a list
-draws one of its values and a single value is fixed; draws come from
-``numpy.random.default_rng(seed)`` in the order of the axes' names.
+``[sample]`` ``{ uniform = [lo, hi] }`` draws uniformly (bounds may be vectors),
+``{ normal = [mean, std] }`` from a normal distribution, a list draws one of its values
+and a single value is fixed; draws come from ``numpy.random.default_rng(seed)`` in the
+order of the axes' names. A drawn model parameter outside its range (a negative mass) is
+that case's failure (status ``"invalid"``, the reason in its message); the study goes on.
 
 Planning axes: ``params.NAME`` (model parameters), ``T``, ``shift``, ``planners`` (a
 registered planner, or ``"optimum"``: the OCP's extrapolated optimum,
@@ -45,6 +47,7 @@ values are kept in the store's columns where they mean the same (``success``, ``
 from __future__ import annotations
 
 import concurrent.futures as cf
+import functools
 import json
 import math
 import os
@@ -60,7 +63,7 @@ import numpy as np
 import pandas as pd
 
 from ..control import TOL, fat_controller, simulate
-from ..harness.engine import InterruptFlag, compute_cases, slots, user_interrupt
+from ..harness.engine import InterruptFlag, compute_cases, run_chunk, slots, user_interrupt
 from ..harness.executors import CaseTimeout, check_timeout
 from ..harness.executors import executor as make_executor
 from ..harness.progress import counter
@@ -196,9 +199,14 @@ def _grid_values(axis: str, v, where: str) -> list:
 
 
 def _distribution(axis: str, v, where: str) -> dict:
+    if isinstance(v, dict) and set(v) == {"normal"}:
+        return _normal(axis, v["normal"], where)
     if isinstance(v, dict):
         if set(v) != {"uniform"}:
-            raise InputError(f"{where}: a distribution is {{ uniform = [lo, hi] }}, got {v!r}")
+            raise InputError(
+                f"{where}: a distribution is {{ uniform = [lo, hi] }} or "
+                f"{{ normal = [mean, std] }}, got {v!r}"
+            )
         b = v["uniform"]
         if not isinstance(b, list) or len(b) != 2:
             raise InputError(f"{where}: uniform needs [lo, hi], got {b!r}")
@@ -209,6 +217,17 @@ def _distribution(axis: str, v, where: str) -> dict:
             raise InputError(f"{where}: uniform needs lo <= hi, got {b!r}")
         return {"uniform": [lo, hi]}
     return {"choice": _grid_values(axis, v, where)}
+
+
+def _normal(axis: str, b, where: str) -> dict:
+    if not isinstance(b, list) or len(b) != 2:
+        raise InputError(f"{where}: normal needs [mean, std], got {b!r}")
+    if axis in ("planners", "adaptation"):
+        raise InputError(f"{where}: {axis} cannot be drawn from a normal; give a list")
+    mean, std = (_value(axis, x, where) for x in b)
+    if np.any(np.asarray(std) < 0):
+        raise InputError(f"{where}: normal needs std >= 0, got {b!r}")
+    return {"normal": [mean, std]}
 
 
 def _axis_name(kind: str, name: str, where: str) -> None:
@@ -350,9 +369,9 @@ class _Case:
 
 
 def _draw(rng: np.random.Generator, dist: dict):
-    if "uniform" in dist:
-        lo, hi = (np.asarray(b, dtype=float) for b in dist["uniform"])
-        v = rng.uniform(lo, hi)
+    if "uniform" in dist or "normal" in dist:
+        a, b = (np.asarray(x, dtype=float) for x in dist.get("uniform") or dist["normal"])
+        v = rng.uniform(a, b) if "uniform" in dist else rng.normal(a, b)
         return [_round(x) for x in np.atleast_1d(v)] if np.ndim(v) else _round(v)
     values = dist["choice"]
     return values[int(rng.integers(len(values)))]
@@ -372,19 +391,29 @@ def _points(cfg: Mapping) -> list[tuple[dict, dict]]:
     return [({**d, **c}, {"sample": i}) for i, d in enumerate(drawn) for c in combos]
 
 
-_MODELS: dict = {}
-
-
 def _model(system: str, params: Mapping):
-    key = (system, tuple(sorted(params.items())))
-    if key not in _MODELS:
-        _MODELS[key] = make(system, **params)
-    return _MODELS[key]
+    return _model_of(system, tuple(sorted(params.items())))
 
 
-def _case_config(cfg: Mapping, point: Mapping) -> dict:
+@functools.lru_cache(maxsize=256)
+def _model_of(system: str, params: tuple):
+    # A model is a binding of its system's shared functions (microseconds, a few kB), so
+    # a worker keeps only the recent ones: memory stays flat over any number of samples.
+    return make(system, **dict(params))
+
+
+def _case_config(cfg: Mapping, point: Mapping, drawn: frozenset = frozenset()) -> dict:
     overrides = {k.split(".", 1)[1]: v for k, v in point.items() if k.startswith("params.")}
-    model = _model(cfg["system"], overrides)
+    try:
+        model = _model(cfg["system"], overrides)
+    except InputError as e:
+        # a value written in the file is the study's error; a drawn one, the case's failure
+        _model(cfg["system"], {k: v for k, v in overrides.items() if f"params.{k}" not in drawn})
+        if not any(f"params.{k}" in drawn for k in overrides):
+            raise
+        config = _case_config(cfg, {k: v for k, v in point.items() if not k.startswith("params.")})
+        config["params"] = {**config["params"], **{k: float(v) for k, v in overrides.items()}}
+        return {**config, "invalid": f"invalid parameters: {e}"}
     params = {k: float(v) for k, v in model.params.items()}
     if cfg["kind"] == "planning":
         planner = point["planners"]
@@ -444,8 +473,9 @@ def expand(cfg: Mapping) -> list[_Case]:
         Cases with ``key``, ``config`` (the hashed configuration) and ``tags``.
     """
     cases, seen = [], set()
+    drawn = frozenset(cfg["sample"]) - {"n", "seed"}
     for point, tags in _points(cfg):
-        config = _case_config(cfg, point)
+        config = _case_config(cfg, point, drawn if "sample" in tags else frozenset())
         key = case_key(config)
         if key not in seen:
             seen.add(key)
@@ -528,6 +558,8 @@ def run_case(config: Mapping) -> dict:
         ``sys.exit`` or a KeyboardInterrupt that is not the user's Ctrl-C becomes a
         failed case (status ``"error"``) whose message names it.
     """
+    if "invalid" in config:
+        return {"success": False, "message": config["invalid"], "status": "invalid"}
     try:
         if config["space"] == "planning":
             return _planning_case(config)
@@ -675,6 +707,7 @@ def run(
                         ex,
                         todo,
                         submit=_submit,
+                        submit_many=_submit_many,
                         commit=lambda c, r: st.finish(c.key, c.config, _store_row(r), None),
                         fresh_after=fresh_after,
                         in_flight=slots(ex, _PER_WORKER),
@@ -708,6 +741,10 @@ def _fresh(result, fresh_after, retry_before=None) -> bool:
 
 def _submit(ex: cf.Executor, c: _Case) -> cf.Future:
     return ex.submit(run_case, c.config)
+
+
+def _submit_many(ex: cf.Executor, cases: list[_Case]) -> cf.Future:
+    return ex.submit(run_chunk, run_case, [c.config for c in cases])
 
 
 def compute(config: Mapping, show_progress: bool = True) -> dict[str, pd.DataFrame]:
