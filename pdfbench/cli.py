@@ -234,11 +234,12 @@ STUDY_NAMES = (
     "reproduction",
     "space_gap",
     "space_tracking",
+    "space_random",
 )
 
 #: The shipped study files ``study NAME`` finds (a test checks them against
 #: ``pdfbench.studies.space.FILES``).
-STUDY_FILES = ("space_gap", "space_tracking")
+STUDY_FILES = ("space_gap", "space_tracking", "space_random")
 
 
 def _systems():

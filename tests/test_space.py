@@ -85,6 +85,7 @@ def test_shipped_studies_load_and_expand():
     sizes = {name: len(space.expand(space.load_study(f))) for name, f in space.FILES.items()}
     assert sizes["space_gap"] == 5 * 10 * 2
     assert sizes["space_tracking"] == 60 * 2
+    assert sizes["space_random"] == 2000 * 5 * 2  # issue 20's 20,000-case study
     # a seeded sample is the same sample every time
     a = space.expand(space.load_study(space.FILES["space_tracking"]))
     b = space.expand(space.load_study(space.FILES["space_tracking"]))

@@ -79,14 +79,14 @@ def test_report_formats_every_number_from_the_records(tmp_path):
             r["planner"],
             num(r["cases"], "d"),
             num(r["solved"], "d"),
-            pct(r["rate"], ".0f"),
+            pct(r["rate"], ".3g"),
             num(r["best"], "d"),
             pct(r["median"], ".3g"),
             pct(r["max"], ".3g"),
             num(r["argmax"], ".3g"),
         ]
     assert "At least one planner solved 2 of the 3 cases" in text
-    assert f"Highest success rate: a, {pct(2 / 3, '.0f')} %." in text
+    assert f"Highest success rate: a, {pct(2 / 3, '.3g')} %." in text
     paths = report.space_figures(recs, tmp_path)
     assert [p.name for p in paths] == ["syn_planners.png"] and paths[0].stat().st_size > 0
 
@@ -123,3 +123,34 @@ def test_beta_and_optimum_keep_their_report(tmp_path):
     assert "Relative gap of the Beta planner" in text and "best on" in text
     names = [p.name for p in report.space_figures(_records(more), tmp_path)]
     assert names == ["syn_planners.png", "syn_gap.png"]
+
+
+def test_sampled_study_reports_the_gap_distribution_and_its_worst_draw(tmp_path):
+    """A [sample] study: gap quantiles over the drawn sets, the worst set named, a figure."""
+    path = tmp_path / "s.toml"
+    path.write_text(
+        '[study]\nname = "smp"\nkind = "planning"\nsystem = "ballbot"\n'
+        '[grid]\nT = 10.0\nshift = [6.0, 30.0]\nplanners = ["beta", "ocp"]\n'
+        "[sample]\nn = 10\nseed = 4\nparams.l = { uniform = [0.1, 0.6] }\n"
+        "params.mp = { normal = [0.2, 0.4] }\n"
+    )
+    cfg = study.load_study(path)
+    df = study.run(cfg, progress=False)
+    recs = RecordSet("smp", {"smp": df}, cfg, {})
+    text = report.render(recs)["smp.md"]
+    s = report.sample_summary(df).set_index("planner")
+    gaps = report.best_gap_frame(df)
+    beta = gaps[(gaps["planner"] == "beta")].dropna(subset=["gap"])
+    assert s.loc["beta", "max"] == beta["gap"].max()
+    assert s.loc["beta", "q90"] == beta["gap"].quantile(0.9)
+    invalid = int((df[df["planner"] == "beta"]["status"] == "invalid").sum())
+    assert s.loc["beta", "invalid"] == invalid > 0  # some drawn masses are not positive
+    assert pct(s.loc["beta", "q99"], ".3g") in text
+    worst = int(s.loc["beta", "worst"])
+    at = df[df["sample"] == worst].iloc[0]
+    sentence = next(line for line in text.splitlines() if line.startswith("The largest gap"))
+    assert f"at sample {worst}: " in sentence
+    for p in ("l", "mp"):
+        assert f"{p} = {num(at[f'params.{p}'], '.3g')}" in sentence
+    names = [p.name for p in report.space_figures(recs, tmp_path)]
+    assert "smp_sample.png" in names

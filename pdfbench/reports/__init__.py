@@ -56,6 +56,7 @@ REPORTS: Mapping[str, Report] = MappingProxyType(
         "reproduction": Report(reproduction.NEEDS, reproduction.render),
         "space_gap": Report(("space_gap",), space.render),
         "space_tracking": Report(("space_tracking",), space.render),
+        "space_random": Report(("space_random",), space.render),
     }
 )
 
@@ -68,5 +69,6 @@ FIGURES: Mapping[str, Callable] = MappingProxyType(
         "pareto": figures.pareto_figures,
         "space_gap": space.space_figures,
         "space_tracking": space.space_figures,
+        "space_random": space.space_figures,
     }
 )

@@ -26,6 +26,7 @@ __all__ = [
     "gap_frame",
     "best_gap_frame",
     "planner_summary",
+    "sample_summary",
     "error_summary",
 ]
 
@@ -177,9 +178,89 @@ def _planning(records: RecordSet) -> str:
     ]
     if not _only_beta_and_optimum(df):
         lines += _planners_lines(df)
+    if "sample" in df.columns:
+        lines += _sample_lines(df)
     if {_BETA, _OPTIMUM} <= set(df["planner"]):
         lines += _beta_lines(df)
     return "\n".join(lines)
+
+
+#: Quantiles of the gap over a sample that the report tabulates.
+_QUANTILES = (0.5, 0.9, 0.99)
+
+
+def sample_summary(df: pd.DataFrame) -> pd.DataFrame:
+    """Per planner, over a sampled study: parameter sets, invalid draws, gap quantiles.
+
+    Parameters
+    ----------
+    df : pandas.DataFrame
+        A planning study's records with a ``sample`` column (its ``[sample]`` points).
+
+    Returns
+    -------
+    pandas.DataFrame
+        One row per planner: ``sets`` (parameter sets drawn), ``invalid`` (cases whose
+        drawn parameters were out of range), ``rate`` (solved / valid cases), ``q50``,
+        ``q90``, ``q99`` and ``max`` of the gap to the best successful planner's J, and
+        ``worst``: the sample index of the largest gap.
+    """
+    gaps = best_gap_frame(df)
+    status = df["status"].reindex(gaps.index)
+    rows = []
+    for name, g in gaps.groupby("planner", sort=False):
+        valid = status[g.index] != "invalid"
+        d = g.dropna(subset=["gap"])
+        row = {"planner": name, "sets": g["sample"].nunique(), "invalid": int((~valid).sum())}
+        row["rate"] = float(g.loc[valid, "success"].mean()) if valid.any() else np.nan
+        for q in _QUANTILES:
+            row[f"q{round(100 * q)}"] = d["gap"].quantile(q) if len(d) else np.nan
+        row["max"] = d["gap"].max() if len(d) else np.nan
+        row["worst"] = d.loc[d["gap"].idxmax(), "sample"] if len(d) else np.nan
+        rows.append(row)
+    return pd.DataFrame(rows)
+
+
+def _sample_lines(df: pd.DataFrame) -> list[str]:
+    """The distribution of the gap and the success rate over the drawn parameter sets."""
+    s = sample_summary(df)
+    worst = s.loc[s["max"].idxmax()] if s["max"].notna().any() else None
+    lines = [
+        f"Over the sample ({num(s['sets'].max(), 'd')} parameter sets drawn for "
+        f"{', '.join(c.split('.', 1)[1] for c in _varied(df))}): the success rate over the "
+        "cases whose drawn parameters are valid, and quantiles of the gap to the best "
+        "planner [%]:",
+        "",
+        table(
+            s,
+            {
+                "planner": "planner",
+                "sets": "sets",
+                "invalid": "invalid draws",
+                "rate": "success [%]",
+                "q50": "median gap [%]",
+                "q90": "90 % [%]",
+                "q99": "99 % [%]",
+                "max": "max gap [%]",
+            },
+            {
+                "sets": "d",
+                "invalid": "d",
+                "rate": lambda v: pct(v, _G),
+                **{k: (lambda v: pct(v, _G)) for k in ("q50", "q90", "q99", "max")},
+            },
+        ),  # fmt: skip
+        "",
+    ]
+    if worst is not None:
+        at = df[df["sample"] == worst["worst"]].iloc[0]
+        vals = ", ".join(f"{c.split('.', 1)[1]} = {num(at[c], _G)}" for c in _varied(df))
+        lines += [
+            f"The largest gap, {pct(worst['max'], _G)} % ({worst['planner']}), is at sample "
+            f"{num(worst['worst'], 'd')}: {vals}.",
+            "",
+        ]
+    return lines
 
 
 def _planners_lines(df: pd.DataFrame) -> list[str]:
@@ -208,7 +289,7 @@ def _planners_lines(df: pd.DataFrame) -> list[str]:
             {
                 "cases": "d",
                 "solved": "d",
-                "rate": lambda v: pct(v, ".0f"),
+                "rate": lambda v: pct(v, _G),
                 "best": "d",
                 "median": lambda v: pct(v, _G),
                 "max": lambda v: pct(v, _G),
@@ -220,8 +301,8 @@ def _planners_lines(df: pd.DataFrame) -> list[str]:
         f"cases; {top['planner']} has the best cost on {num(top['best'], 'd')} of them.",
         verdict(
             s["rate"].nunique() == 1,
-            f"Every planner solved {pct(steady['rate'], '.0f')} % of its cases.",
-            f"Highest success rate: {steady['planner']}, {pct(steady['rate'], '.0f')} %.",
+            f"Every planner solved {pct(steady['rate'], _G)} % of its cases.",
+            f"Highest success rate: {steady['planner']}, {pct(steady['rate'], _G)} %.",
         ),
         "",
     ]
@@ -360,6 +441,23 @@ def _planners_figure(df: pd.DataFrame, path: Path) -> Path:
     return _fig.save(fig, path, b)
 
 
+def _sample_figure(df: pd.DataFrame, path: Path) -> Path:
+    """Each planner's gap to the best against every drawn parameter (log scale)."""
+    plt = _fig._plt()
+    params, gaps = _varied(df), best_gap_frame(df)
+    fig, axes = plt.subplots(1, len(params), sharey=True, squeeze=False)
+    for ax, col in zip(axes[0], params, strict=True):
+        for name, g in gaps.groupby("planner", sort=False):
+            d = g.dropna(subset=["gap"])
+            d = d[d["gap"] > 0]  # the best planner's own zeros have no logarithm
+            ax.scatter(d[col], d["gap"].map(percent), s=4, alpha=0.4, label=name)
+        ax.set_xscale("linear")
+        ax.set_yscale("log")
+        ax.set_xlabel(col.split(".", 1)[1])
+    axes[0][0].set_ylabel("J / J_best - 1 [%]")
+    return _fig.save(fig, path, *axes[0])
+
+
 def _errors(df: pd.DataFrame, path: Path) -> Path:
     plt = _fig._plt()
     fig, (a, b) = plt.subplots(1, len((_ON, _OFF)))
@@ -404,6 +502,8 @@ def space_figures(records: RecordSet, out: str | os.PathLike) -> list[Path]:
         paths = []
         if not _only_beta_and_optimum(df):
             paths.append(_planners_figure(df, folder / f"{name}_planners.png"))
+        if "sample" in df.columns and _varied(df):
+            paths.append(_sample_figure(df, folder / f"{name}_sample.png"))
         if {_BETA, _OPTIMUM} <= set(df["planner"]):
             param = (_varied(df) or ["T"])[0]
             paths.append(_heatmap(gap_frame(df), param, folder / f"{name}_gap.png"))

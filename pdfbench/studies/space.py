@@ -97,6 +97,7 @@ STUDY_DIR = Path(__file__).resolve().parent / "files"
 FILES = {
     "space_gap": STUDY_DIR / "gap_over_l_and_shift.toml",
     "space_tracking": STUDY_DIR / "tracking_under_mismatch.toml",
+    "space_random": STUDY_DIR / "random_ballbot_parameters.toml",
 }
 
 #: Pseudo-planner of a planning study: the OCP's extrapolated (converged) optimum.
@@ -402,6 +403,12 @@ def _model_of(system: str, params: tuple):
     return make(system, **dict(params))
 
 
+@functools.lru_cache(maxsize=64)
+def _options(planner: str, qb_bound) -> dict:
+    # the options of a planner's signature, read once per expansion rather than per case
+    return planner_options(planner, qb_bound)
+
+
 def _case_config(cfg: Mapping, point: Mapping, drawn: frozenset = frozenset()) -> dict:
     overrides = {k.split(".", 1)[1]: v for k, v in point.items() if k.startswith("params.")}
     try:
@@ -417,7 +424,7 @@ def _case_config(cfg: Mapping, point: Mapping, drawn: frozenset = frozenset()) -
     params = {k: float(v) for k, v in model.params.items()}
     if cfg["kind"] == "planning":
         planner = point["planners"]
-        opts = {} if planner == OPTIMUM else planner_options(planner, cfg["qb_bound"])
+        opts = {} if planner == OPTIMUM else dict(_options(planner, cfg["qb_bound"]))
         return {
             "space": "planning",
             "system": cfg["system"],
@@ -474,6 +481,7 @@ def expand(cfg: Mapping) -> list[_Case]:
     """
     cases, seen = [], set()
     drawn = frozenset(cfg["sample"]) - {"n", "seed"}
+    _options.cache_clear()  # a planner registered since the last expansion is read again
     for point, tags in _points(cfg):
         config = _case_config(cfg, point, drawn if "sample" in tags else frozenset())
         key = case_key(config)
