@@ -316,7 +316,7 @@ class PDFModel:
     @functools.cached_property
     def qb_singular(self) -> float | None:
         """Smallest singular ``|q_b|`` [rad] on ``[0, pi]``, or None (computed on first use)."""
-        return _first_zero(self.fiber_coeff)
+        return _first_zero(self.system, self.pvec)
 
     @property
     def state_labels(self) -> tuple[str, str, str, str]:
@@ -699,37 +699,57 @@ def _nonsmooth_ops(expr: ca.SX, fib: ca.SX) -> list[str]:
 
 
 #: Points per refinement round of :func:`_first_zero` (one vectorised call each).
-_REFINE = 63
+_REFINE = 1023
 
 
-def _first_zero(c: Bound, span: float = math.pi, n: int = 4001) -> float | None:
-    """Smallest |q_b| <= span where c(q_b) changes sign or vanishes, located to rounding.
+def _first_zero(system: System, p: ca.DM, span: float = math.pi, n: int = 4001) -> float | None:
+    """Smallest |q_b| <= span where c_f(q_b; p) changes sign or vanishes, to rounding.
 
-    A grid of ``n`` points brackets the first sign change; each round then evaluates
-    ``_REFINE`` points inside the bracket in one call, so the bracket shrinks 64-fold per
-    call instead of 2-fold (a new parameter set pays ten calls, not sixty).
+    A grid of ``n`` points per side brackets the first sign change on each side; each
+    round then evaluates about ``_REFINE / 2`` points inside each side's bracket in one
+    call, so the brackets shrink 500-fold per call. Both are SX functions of the system
+    built once (``_coeff_functions``), the grid's trigonometry folded into constants, so
+    a new parameter set costs a few calls here, not a mapped call per point.
     """
+    scan, at = _coeff_functions(system, span, n)
+    both = np.asarray(scan(p)).ravel()
     grid = np.linspace(0.0, span, n)
-    cf, fine = c.map(n), c.map(_REFINE)
-    best = None
-    for sgn in (1.0, -1.0):
-        vals = cf(sgn * grid).full().ravel()
+    brackets = []  # (side, sign at 0, lo, hi) of |q_b|
+    for side, vals in ((1.0, both[:n]), (-1.0, both[n:])):
         if vals[0] == 0.0:
             raise InputError("the coefficient of q_f'' vanishes at the equilibrium q_b = 0")
         hits = np.nonzero(np.sign(vals[1:]) != np.sign(vals[0]))[0]
-        if hits.size == 0:
-            continue
-        lo, hi = grid[hits[0]], grid[hits[0] + 1]
-        while True:
-            pts = np.linspace(lo, hi, _REFINE + 2)[1:-1]
-            pts = pts[(pts > lo) & (pts < hi)]  # distinct doubles strictly inside
-            if pts.size == 0:
-                break
-            v = np.sign(fine(sgn * np.resize(pts, _REFINE)).full().ravel()[: pts.size])
-            k = np.nonzero(v != np.sign(vals[0]))[0]
-            lo, hi = (pts[-1], hi) if k.size == 0 else (pts[k[0] - 1] if k[0] else lo, pts[k[0]])
-        best = hi if best is None else min(best, hi)
-    return best
+        if hits.size:
+            brackets.append((side, np.sign(vals[0]), grid[hits[0]], grid[hits[0] + 1]))
+    per = _REFINE // 2
+    while True:
+        pts = [np.linspace(lo, hi, per + 2)[1:-1] for _, _, lo, hi in brackets]
+        pts = [x[(x > b[2]) & (x < b[3])] for x, b in zip(pts, brackets, strict=True)]
+        if not any(x.size for x in pts):  # every bracket is down to adjacent doubles
+            break
+        row = np.zeros(_REFINE)
+        for i, (x, b) in enumerate(zip(pts, brackets, strict=True)):
+            row[i * per : i * per + x.size] = b[0] * x
+        v = np.sign(np.asarray(at(row.reshape(1, -1), p)).ravel())
+        for i, (x, (side, s0, lo, hi)) in enumerate(zip(pts, brackets, strict=True)):
+            k = np.nonzero(v[i * per : i * per + x.size] != s0)[0]
+            if x.size:
+                lo, hi = (x[-1], hi) if k.size == 0 else (x[k[0] - 1] if k[0] else lo, x[k[0]])
+            brackets[i] = (side, s0, lo, hi)
+    return min((b[3] for b in brackets), default=None)
+
+
+def _coeff_functions(system: System, span: float, n: int) -> tuple[ca.Function, ca.Function]:
+    """``p -> c_f`` on the grid ``(0..span, 0..-span)`` and ``(q_b row, p) -> c_f``, cached."""
+    key = ("coeff", span, n)
+    hit = system._maps.get(key)
+    if hit is None:
+        grid = np.linspace(0.0, span, n)
+        p, q = system.p, ca.SX.sym("q_b", 1, _REFINE)
+        scan = ca.Function("coeff_scan", [p], [system.fiber_coeff(ca.DM(np.r_[grid, -grid]).T, p)])
+        at = ca.Function("coeff_at", [q, p], [system.fiber_coeff(q, p)])
+        hit = system._maps[key] = (scan, at)
+    return hit
 
 
 #: Physical parameters pdfbench accepts: far beyond any real system, and small enough that
