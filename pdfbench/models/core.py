@@ -712,7 +712,7 @@ def _first_zero(system: System, p: ca.DM, span: float = math.pi, n: int = 4001) 
     a new parameter set costs a few calls here, not a mapped call per point.
     """
     scan, at = _coeff_functions(system, span, n)
-    both = np.asarray(scan(p)).ravel()
+    both = scan(p).full().ravel()
     grid = np.linspace(0.0, span, n)
     brackets = []  # (side, sign at 0, lo, hi) of |q_b|
     for side, vals in ((1.0, both[:n]), (-1.0, both[n:])):
@@ -730,7 +730,7 @@ def _first_zero(system: System, p: ca.DM, span: float = math.pi, n: int = 4001) 
         row = np.zeros(_REFINE)
         for i, (x, b) in enumerate(zip(pts, brackets, strict=True)):
             row[i * per : i * per + x.size] = b[0] * x
-        v = np.sign(np.asarray(at(row.reshape(1, -1), p)).ravel())
+        v = np.sign(at(row.reshape(1, -1), p).full().ravel())
         for i, (x, (side, s0, lo, hi)) in enumerate(zip(pts, brackets, strict=True)):
             k = np.nonzero(v[i * per : i * per + x.size] != s0)[0]
             if x.size:

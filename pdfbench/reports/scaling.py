@@ -1,4 +1,8 @@
-"""Render results/scaling.md from the ``scaling`` records (throughput per executor)."""
+"""Render results/scaling.md from the ``scaling`` records: throughput per executor, the
+cost of a new parameter set against a model derived afresh, and the large random study.
+
+Every verdict compares a number of the records with a target of the records'
+configuration (``config["parametric"]["targets"]``, issue 20's), at render time."""
 
 from __future__ import annotations
 
@@ -7,7 +11,7 @@ import pandas as pd
 from ..harness.records import RecordSet
 from .markdown import ms, num, table, verdict, yes_no
 
-__all__ = ["render", "overhead"]
+__all__ = ["render", "overhead", "new_set_costs", "worker_memory"]
 
 
 def overhead(s: pd.DataFrame) -> pd.DataFrame:
@@ -87,6 +91,219 @@ def _study_section(d: pd.DataFrame, study) -> list[str]:
     return lines
 
 
+def new_set_costs(t: pd.DataFrame) -> pd.DataFrame:
+    """Per system and planner: warm, new-set and freshly derived medians, and their ratios.
+
+    Parameters
+    ----------
+    t : pandas.DataFrame
+        The ``params_time`` records (``system``, ``planner``, ``way``, ``median_s``).
+
+    Returns
+    -------
+    pandas.DataFrame
+        ``system``, ``planner``, ``warm_s``, ``new_s``, ``baked_s``, ``new_over_warm``
+        and ``baked_over_new``.
+    """
+    w = t.pivot_table(index=["system", "planner"], columns="way", values="median_s")
+    out = pd.DataFrame(
+        {"warm_s": w["warm"], "new_s": w["new set"], "baked_s": w["baked"]}
+    ).reset_index()
+    out["new_over_warm"] = out["new_s"] / out["warm_s"]
+    out["baked_over_new"] = out["baked_s"] / out["new_s"]
+    return out
+
+
+def worker_memory(m: pd.DataFrame, workers: int) -> pd.DataFrame:
+    """The ``workers`` largest processes of a run: peak memory and its growth.
+
+    Parameters
+    ----------
+    m : pandas.DataFrame
+        The ``large_memory`` samples (``t_s``, ``done``, ``pid``, ``rss_mb``).
+    workers : int
+        How many worker processes the run had.
+
+    Returns
+    -------
+    pandas.DataFrame
+        ``pid``, ``samples``, ``peak_mb``, ``first_mb`` and ``last_mb`` (the medians of
+        its first and last quarter of samples) and ``growth`` (their ratio).
+    """
+    rows = []
+    for pid, g in m.sort_values("t_s").groupby("pid"):
+        q = max(1, len(g) // 4)
+        first, last = g["rss_mb"].iloc[:q].median(), g["rss_mb"].iloc[-q:].median()
+        rows.append(
+            {"pid": pid, "samples": len(g), "peak_mb": g["rss_mb"].max(), "first_mb": first,
+             "last_mb": last, "growth": last / first}
+        )  # fmt: skip
+    out = pd.DataFrame(rows, columns=["pid", "samples", "peak_mb", "first_mb", "last_mb", "growth"])
+    return out.nlargest(workers, "peak_mb").reset_index(drop=True)
+
+
+def _params_section(records: RecordSet) -> list[str]:
+    t, mem = records["params_time"], records["params_memory"]
+    cfg = records.config["parametric"]
+    goal = cfg["targets"]
+    c = new_set_costs(t)
+    beta = c[c["planner"] == "beta"]
+    worst_mem = mem[mem["way"] == "shared"]["mb_per_set"].max()
+    return [
+        "## A new parameter set",
+        "",
+        "In one process, after the system's first plan: a plan on a warm model (median of "
+        f"{num(cfg['warm_repeat'], 'd')} Beta plans), the first plan on each of "
+        f"{num(cfg['new_sets'], 'd')} new parameter sets (``with_params``: the system's "
+        f"functions and library are shared), and the first plan on {num(cfg['baked_sets'], 'd')}"
+        " models derived afresh with their values baked into the expressions, as every "
+        "parameter set was before parameters became inputs (own functions, own C library, "
+        f"own NLP). Shift {num(cfg['shift'], '.4g')} rad, T = {num(cfg['T'], 'g')} s; medians.",
+        "",
+        table(
+            c,
+            {
+                "system": "system",
+                "planner": "planner",
+                "warm_s": "warm [ms]",
+                "new_s": "new set [ms]",
+                "baked_s": "derived afresh (before) [ms]",
+                "new_over_warm": "new / warm",
+                "baked_over_new": "before / new",
+            },
+            {
+                "warm_s": lambda v: ms(v, ".3g"),
+                "new_s": lambda v: ms(v, ".3g"),
+                "baked_s": lambda v: ms(v, ".4g"),
+                "new_over_warm": ".3g",
+                "baked_over_new": ".3g",
+            },
+        ),  # fmt: skip
+        "",
+        verdict(
+            bool((c["new_over_warm"] <= goal["new_over_warm"]).all()),
+            "Every first plan on a new parameter set costs at most "
+            f"{num(goal['new_over_warm'], 'g')} times a warm plan.",
+            f"Not every first plan on a new set is within {num(goal['new_over_warm'], 'g')} times "
+            f"a warm plan: the largest ratio is {num(c['new_over_warm'].max(), '.3g')} "
+            f"({c.loc[c['new_over_warm'].idxmax(), 'planner']}, "
+            f"{c.loc[c['new_over_warm'].idxmax(), 'system']}).",
+        ),
+        verdict(
+            bool((beta["new_s"] <= goal["beta_new_s"]).all()),
+            "The first verified Beta plan on a new set takes at most "
+            f"{ms(goal['beta_new_s'], 'g')} ms.",
+            f"The first verified Beta plan on a new set takes {ms(beta['new_s'].max(), '.3g')} ms"
+            f" at most (median per system), more than the {ms(goal['beta_new_s'], 'g')} ms "
+            "target.",
+        ),
+        "",
+        "Memory each extra parameter set adds to a process that keeps its models, after a "
+        "Beta and an OCP plan on each, and the compiled libraries each way left in a fresh "
+        "cache folder:",
+        "",
+        table(
+            _with_libraries(mem, t),
+            {
+                "system": "system",
+                "way": "parameters",
+                "sets": "sets",
+                "mb_per_set": "MB per set",
+                "libraries": "compiled libraries",
+            },
+            {"sets": "d", "mb_per_set": ".3g", "libraries": "g"},
+        ),  # fmt: skip
+        "",
+        verdict(
+            bool(worst_mem <= goal["mb_per_set"]),
+            f"A shared parameter set costs at most {num(worst_mem, '.3g')} MB "
+            f"(target {num(goal['mb_per_set'], 'g')} MB).",
+            f"A shared parameter set costs up to {num(worst_mem, '.3g')} MB, more than the "
+            f"{num(goal['mb_per_set'], 'g')} MB target.",
+        ),
+        "",
+    ]
+
+
+def _with_libraries(mem: pd.DataFrame, t: pd.DataFrame) -> pd.DataFrame:
+    """The memory rows with the libraries their way left (new sets: shared; baked)."""
+    way = {"new set": "shared", "baked": "baked"}
+    libs = t[t["way"].isin(list(way))].assign(way=lambda d: d["way"].map(way))
+    libs = libs.groupby(["system", "way"], as_index=False)["libraries"].max()
+    return mem.merge(libs, on=["system", "way"], how="left")
+
+
+def _large_section(records: RecordSet) -> list[str]:
+    s, m = records["large_study"].iloc[0], records["large_memory"]
+    goal = records.config["parametric"]["targets"]
+    w = worker_memory(m, int(s["workers"]))
+    peak, growth = w["peak_mb"].max(), w["growth"].max()
+    return [
+        f"## A large random-parameter study: `{s['study']}`",
+        "",
+        f"{num(s['cases'], 'd')} cases ({num(s['solved'], 'd')} solved) on "
+        f"{num(s['workers'], 'd')} local worker processes (`pdfbench study --workers "
+        f"{num(s['workers'], 'd')}`): {num(s['wall_s'], '.4g')} s wall, "
+        f"{num(s['cases'] / s['wall_s'], '.4g')} cases/s. Each worker's resident memory, "
+        f"sampled every {num(records.config['parametric']['sample_s'], 'g')} s:",
+        "",
+        table(
+            w,
+            {
+                "samples": "samples",
+                "peak_mb": "peak [MB]",
+                "first_mb": "first quarter [MB]",
+                "last_mb": "last quarter [MB]",
+                "growth": "last / first",
+            },
+            {
+                "samples": "d",
+                "peak_mb": ".4g",
+                "first_mb": ".4g",
+                "last_mb": ".4g",
+                "growth": ".3g",
+            },
+        ),  # fmt: skip
+        "",
+        verdict(
+            bool(s["wall_s"] <= goal["study_wall_s"]),
+            f"Within the {num(goal['study_wall_s'], 'g')} s target.",
+            f"Slower than the {num(goal['study_wall_s'], 'g')} s target.",
+        ),
+        verdict(
+            bool(peak <= goal["worker_mb"] and growth <= goal["flat"]),
+            f"Peak worker memory {num(peak, '.4g')} MB (target {num(goal['worker_mb'], 'g')} MB),"
+            f" flat over the run (last over first quarter at most {num(growth, '.3g')}).",
+            f"Worker memory misses its target: peak {num(peak, '.4g')} MB against "
+            f"{num(goal['worker_mb'], 'g')} MB, growth {num(growth, '.3g')} against "
+            f"{num(goal['flat'], 'g')}.",
+        ),
+        "",
+    ]
+
+
+def _efficiency_lines(s: pd.DataFrame, records: RecordSet) -> list[str]:
+    """The target on the light study: parallel efficiency with 2 workers, both executors."""
+    if "parametric" not in records.config:
+        return []
+    goal = records.config["parametric"]["targets"]["efficiency"]
+    light = records.config["studies"][0]["name"]
+    d = s[(s["study"] == light) & (s["workers"] == 2) & s["kind"].isin(["processes", "dask"])]
+    if not len(d):
+        return []
+    worst = d.loc[d["efficiency"].idxmin()]
+    return [
+        verdict(
+            bool((d["efficiency"] >= goal).all()),
+            f"On `{light}` with 2 workers both executors reach a parallel efficiency of at "
+            f"least {num(goal, 'g')} (lowest: {worst['kind']}, {num(worst['efficiency'], '.2f')}).",
+            f"On `{light}` with 2 workers the parallel efficiency of {worst['kind']} is "
+            f"{num(worst['efficiency'], '.2f')}, below the {num(goal, 'g')} target.",
+        ),
+        "",
+    ]
+
+
 def render(records: RecordSet) -> dict[str, str]:
     """results/scaling.md.
 
@@ -123,4 +340,7 @@ def render(records: RecordSet) -> dict[str, str]:
         d = s[s["study"] == study["name"]]
         if len(d):
             lines += _study_section(d, study)
+    lines += _efficiency_lines(s, records)
+    if "params_time" in records.frames:
+        lines += _params_section(records) + _large_section(records)
     return {"scaling.md": "\n".join(lines)}

@@ -42,7 +42,7 @@ CONFIG: Mapping = MappingProxyType(
                     "kind": "planning",
                     "system": "cartpole",
                     "grid": MappingProxyType(
-                        {"T": 10.0, "shift": "pi:20pi:60", "planners": ("ocp",)}
+                        {"T": 10.0, "shift": "pi:20pi:600", "planners": ("ocp",)}
                     ),
                 }
             ),
