@@ -688,6 +688,20 @@ def _build_parser() -> argparse.ArgumentParser:
     sp.add_argument("--frames", type=_int_arg, default=None, help="frame count (default T*fps)")
     sp.add_argument("--dpi", type=_int_arg, default=80, help="resolution")
     sp.add_argument("--json", action="store_true", help="print one JSON object")
+
+    sp = command(
+        "cache",
+        "show or empty the folder of compiled fast-path libraries ($PDFBENCH_CACHE_DIR, "
+        "default ~/.cache/pdfbench), bounded by $PDFBENCH_CACHE_MAX_MB megabytes of 2**20 "
+        "bytes (default 256; the least recently used go first)",
+    )
+    sp.add_argument(
+        "action",
+        choices=("info", "clear"),
+        help="info: the folder, its libraries (name, size, last use), their total and the "
+        "limit; clear: remove every library",
+    )
+    sp.add_argument("--json", action="store_true", help="print one JSON object")
     return p
 
 
@@ -1568,6 +1582,48 @@ def _cmd_animate(args) -> int:
     return 0 if success else 1
 
 
+def _size(n: int) -> str:
+    """Bytes as KB or MB (of 1024 and 2**20 bytes, as ``$PDFBENCH_CACHE_MAX_MB``)."""
+    return f"{n / 1024:.1f} KB" if n < 2**20 else f"{n / 2**20:.1f} MB"
+
+
+def _cmd_cache(args) -> int:
+    # On demand, like every command: the cache's code lives beside the compiled fast path.
+    from .cache import UntrustedCacheError
+    from .planning import native
+
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        try:
+            out = native.cache_info() if args.action == "info" else native.clear_cache()
+        except UntrustedCacheError as e:
+            raise UsageError(f"refused the compiled-code cache: {_one_line(e)}") from None
+        except OSError as e:
+            raise UsageError(f"the compiled-code cache: {_one_line(e)}") from None
+    for w in caught:  # e.g. a bad $PDFBENCH_CACHE_MAX_MB: one line each, on stderr
+        text = _one_line(w.message).removeprefix("pdfbench: ")
+        print(f"pdfbench: warning: {text}", file=sys.stderr)
+    if args.json:
+        _print_json(out)
+    elif args.action == "clear":
+        n = out["removed"]
+        done = f"removed {n} librar{'y' if n == 1 else 'ies'} ({_size(out['bytes'])})"
+        print(
+            f"{done} from {out['folder']}"
+            if out["removed"]
+            else f"nothing to remove in {out['folder']}"
+        )
+    else:
+        print(f"cache folder: {out['folder']}")
+        print(
+            f"libraries: {out['libraries']}, {_size(out['bytes'])} "
+            f"of a {_size(out['limit_bytes'])} limit"
+        )
+        for e in out["entries"]:
+            print(f"  {e['name']}  {_size(e['bytes'])}  last used {e['last_used']}")
+    return 0
+
+
 _COMMANDS = {
     "plan": _cmd_plan,
     "sweep": _cmd_sweep,
@@ -1578,6 +1634,7 @@ _COMMANDS = {
     "study": _cmd_study,
     "control": _cmd_control,
     "animate": _cmd_animate,
+    "cache": _cmd_cache,
 }
 
 

@@ -34,6 +34,18 @@ means a fresh build that replaces it, never a load. Not covered: code running as
 same user (it can change anything this user can), and a library damaged in place while
 a process has it loaded.
 
+The cache is bounded: after a process installs a library, the libraries beyond
+``$PDFBENCH_CACHE_MAX_MB`` megabytes (of 2**20 bytes; default 256) are removed least
+recently used first, never the one just installed. "Used" is the sidecar's mtime, set when
+a process installs or loads the library. Eviction holds an exclusive ``flock`` on the
+folder's ``.lock`` and removes a sidecar before its library, so a half-removed entry is a
+missing sidecar: a rebuild, never a load. A process that has a library loaded keeps its
+mapping when the file is removed; one that finds it gone between the check and the load
+builds it afresh. Two processes that need the same missing library build it once: the
+second waits on the first's lock ``.lock-KEY`` (removed by its holder on release) and
+then loads what the first installed. ``pdfbench cache info`` and ``pdfbench cache clear``
+show and empty the folder (:func:`cache_info`, :func:`clear_cache`).
+
 Whatever the driver does not finish itself (an unreachable shift, a failed check, a
 Newton iteration that needs Brent's method, options other than the defaults) it hands back,
 and the planner runs its reference CasADi path, so every message and retry is the reference
@@ -49,8 +61,10 @@ import ctypes
 import errno
 import hashlib
 import json
+import math
 import os
 import platform
+import re
 import shutil
 import stat
 import subprocess
@@ -63,7 +77,13 @@ import weakref
 from collections import OrderedDict
 from collections.abc import Iterator
 from dataclasses import dataclass, field
+from datetime import UTC, datetime
 from pathlib import Path
+
+try:
+    import fcntl
+except ImportError:  # pragma: no cover - no flock (Windows): builds and eviction unlocked
+    fcntl = None
 
 import casadi as ca
 import numpy as np
@@ -76,7 +96,12 @@ from .shape import BetaInput
 __all__ = [
     "FastBeta",
     "build",
+    "cache_info",
     "cache_key",
+    "cache_limit",
+    "clear_cache",
+    "evict",
+    "CACHE_MAX_MB",
     "compiler",
     "FAST_NODES",
     "Library",
@@ -101,6 +126,13 @@ LIBS = ("-lm",)
 #: Layout of the cache (library plus sidecar), part of the key: libraries of an older
 #: layout, which have no sidecar, are never looked at.
 CACHE_FORMAT = "pdfbench-beta-2"
+#: Default bound on the libraries in the cache [MB of 2**20 bytes]; ``$PDFBENCH_CACHE_MAX_MB``
+#: sets another.
+CACHE_MAX_MB = 256.0
+#: Seconds a process waits for another's build of the same library (the compiler itself may
+#: take 600 s) and for the cache lock, before it goes ahead without them.
+BUILD_WAIT_S = 900.0
+LOCK_WAIT_S = 60.0
 
 _DRIVER = r"""
 /* ---- pdfbench driver: bracket, Newton on q_max and the independent RK4 check ---- */
@@ -938,12 +970,16 @@ def _library(system: System, residual: ca.Function, cc: str) -> Library | str:
         src = source(system.symbolic(), residual)
         key = cache_key(src, cc)
         lib, meta = folder / f"beta-{key}.so", folder / f"beta-{key}.json"
-        if _verified(lib, meta, key):
-            return Library(lib, False, time.perf_counter() - t0)
-        # missing, damaged or not what the sidecar recorded: compile afresh, never load it
-        with _fresh_build(src, cc, folder, lib.name) as (so, digest, size):
-            fast = Library(lib, True, 0.0, loaded_from=so)  # the file just hashed
-            _install(so, digest, size, key, lib, meta)
+        fast = _cached(lib, meta, key)
+        if fast is None:
+            # missing, damaged or not what the sidecar recorded: compile afresh, never load
+            # it; one process at a time per key, the others wait and load what it installed
+            with _flock(folder / f".lock-{key}", BUILD_WAIT_S):
+                fast = _cached(lib, meta, key)
+                if fast is None:
+                    fast = _build_and_install(src, cc, folder, key, lib, meta)
+            if fast.compiled_now:
+                _evict_after_install(folder, key)
         fast.build_time_s = time.perf_counter() - t0
         return fast
     except UntrustedCacheError as e:  # another user could have written it: never executed
@@ -954,3 +990,348 @@ def _library(system: System, residual: ca.Function, cc: str) -> Library | str:
         msg = f"compilation of the fast path failed: {type(e).__name__}: {e}"
         warnings.warn(f"pdfbench: {msg}; plan_beta uses CasADi", RuntimeWarning, stacklevel=4)
         return msg
+
+
+def _cached(lib: Path, meta: Path, key: str) -> Library | None:
+    """The cached library, loaded and marked used; None if it must be built.
+
+    Parameters
+    ----------
+    lib, meta : pathlib.Path
+        ``beta-KEY.so`` and ``beta-KEY.json``.
+    key : str
+        Its :func:`cache_key`.
+
+    Returns
+    -------
+    Library or None
+        None when :func:`_verified` says no, or when the library was removed (evicted)
+        between the check and the load.
+    """
+    if not _verified(lib, meta, key):
+        return None
+    try:
+        fast = Library(lib, False, 0.0)
+    except OSError:
+        if os.path.lexists(lib):
+            raise
+        return None  # evicted between the check and the load: built afresh
+    _touch(meta)
+    return fast
+
+
+def _build_and_install(src: str, cc: str, folder: Path, key: str, lib: Path, meta: Path) -> Library:
+    """Compile ``src``, load the result from its build folder and install it as ``lib``."""
+    with _fresh_build(src, cc, folder, lib.name) as (so, digest, size):
+        fast = Library(lib, True, 0.0, loaded_from=so)  # the file just hashed
+        _install(so, digest, size, key, lib, meta)
+    return fast
+
+
+def _touch(meta: Path) -> None:
+    """Mark a library used now: its sidecar's mtime (the cache's LRU order)."""
+    with contextlib.suppress(OSError, NotImplementedError):  # only the order would suffer
+        os.utime(meta, follow_symlinks=False)
+
+
+def cache_limit() -> int:
+    """The bound on the cache's libraries: ``$PDFBENCH_CACHE_MAX_MB`` megabytes.
+
+    A megabyte is 2**20 bytes. Unset or empty means :data:`CACHE_MAX_MB`; a value that is
+    not a positive finite number warns (one line) and means :data:`CACHE_MAX_MB` too.
+
+    Returns
+    -------
+    int
+        The bound [bytes], at least 1.
+    """
+    default = int(CACHE_MAX_MB * 2**20)
+    text = os.environ.get("PDFBENCH_CACHE_MAX_MB", "").strip()
+    if not text:
+        return default
+    try:
+        mb = float(text)
+    except ValueError:
+        mb = math.nan
+    if not (math.isfinite(mb) and mb > 0):
+        warnings.warn(
+            f"pdfbench: PDFBENCH_CACHE_MAX_MB must be a positive number of megabytes, got "
+            f"{text[:40]!r}; using {CACHE_MAX_MB:g}",
+            RuntimeWarning,
+            stacklevel=2,
+        )
+        return default
+    return max(1, int(mb * 2**20))
+
+
+@dataclass(frozen=True)
+class _Entry:
+    """One library of the cache folder: its key, bytes (with its sidecar) and last use."""
+
+    key: str
+    size: int
+    used_ns: int
+    has_library: bool
+
+    @property
+    def name(self) -> str:
+        return f"beta-{self.key}.so" if self.has_library else f"beta-{self.key}.json"
+
+
+_ENTRY_NAME = re.compile(r"beta-([0-9a-f]+)\.(so|json)")
+
+
+def _entries(folder: Path) -> list[_Entry]:
+    """The folder's libraries, least recently used first (a library without its sidecar,
+    or a sidecar without its library, is one too: it goes first when it is older)."""
+    found: dict[str, dict[str, os.stat_result]] = {}
+    try:
+        listing = os.scandir(folder)
+    except FileNotFoundError:
+        return []
+    with listing:
+        for item in listing:
+            m = _ENTRY_NAME.fullmatch(item.name)
+            if m is None:
+                continue
+            try:
+                found.setdefault(m[1], {})[m[2]] = item.stat(follow_symlinks=False)
+            except OSError:  # removed meanwhile
+                continue
+    out = []
+    for key, sts in found.items():
+        used = sts.get("json", sts.get("so")).st_mtime_ns
+        size = sum(st.st_size for st in sts.values())
+        out.append(_Entry(key, size, used, "so" in sts))
+    return sorted(out, key=lambda e: (e.used_ns, e.key))
+
+
+def _remove(folder: Path, key: str) -> None:
+    """Remove a library: its sidecar first, so that a half-removed one is never loaded."""
+    for suffix in (".json", ".so"):
+        with contextlib.suppress(FileNotFoundError):
+            os.unlink(folder / f"beta-{key}{suffix}")
+
+
+_LOCK_FLAGS = (
+    os.O_RDWR
+    | os.O_CREAT
+    | getattr(os, "O_NOFOLLOW", 0)
+    | getattr(os, "O_NONBLOCK", 0)
+    | getattr(os, "O_CLOEXEC", 0)
+)
+
+
+def _try_lock(path: Path) -> int | None:
+    """Open (create 0600) ``path`` and take its exclusive flock without waiting.
+
+    Returns
+    -------
+    int or None
+        The locked descriptor, or None if another process holds the lock or removed the
+        file meanwhile (try again).
+
+    Raises
+    ------
+    UntrustedCacheError
+        The name is a symbolic link or not a regular file.
+    """
+    try:
+        fd = os.open(path, _LOCK_FLAGS, 0o600)  # 0600 & ~umask: never more than 0600
+    except OSError as e:
+        if e.errno in (errno.ELOOP, errno.EMLINK):
+            raise UntrustedCacheError(f"{path} is a symbolic link") from None
+        raise
+    try:
+        st = os.fstat(fd)
+        if not stat.S_ISREG(st.st_mode):
+            raise UntrustedCacheError(f"{path} is not a regular file")
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+            locked = True
+        except BlockingIOError:
+            locked = False
+        # The holder removes the file on release, so the lock counts only on the file the
+        # name still gives; and a removed file is never waited on (a child forked while
+        # its parent held the lock can hold it on for as long as it lives).
+        try:
+            now = os.stat(path, follow_symlinks=False)
+            same = (now.st_dev, now.st_ino) == (st.st_dev, st.st_ino)
+        except FileNotFoundError:
+            same = False
+    except BaseException:
+        os.close(fd)
+        raise
+    if not (locked and same):
+        os.close(fd)
+        return None
+    return fd
+
+
+@contextlib.contextmanager
+def _flock(path: Path, wait_s: float) -> Iterator[bool]:
+    """Hold the exclusive flock of the lock file ``path``, waiting up to ``wait_s`` seconds.
+
+    The holder removes the file before it releases the lock, so no lock file outlives its
+    use; a waiter that then holds the removed file's lock sees that and takes the new one.
+
+    Parameters
+    ----------
+    path : pathlib.Path
+        The lock file (in the checked cache folder).
+    wait_s : float
+        How long to wait for another holder.
+
+    Yields
+    ------
+    bool
+        Whether the lock is held. After ``wait_s`` (a hung process), or where there is no
+        ``flock``, the body runs unlocked: every step it guards is safe without the lock,
+        only no longer exclusive.
+    """
+    if fcntl is None:  # pragma: no cover - no flock here
+        yield False
+        return
+    deadline, delay = time.monotonic() + wait_s, 0.005
+    fd = None
+    while True:
+        try:
+            fd = _try_lock(path)
+        except OSError:  # no locks on this filesystem (some NFS), a read-only folder: unlocked
+            break
+        if fd is not None or time.monotonic() >= deadline:
+            break
+        time.sleep(delay)
+        delay = min(2 * delay, 0.1)
+    try:
+        yield fd is not None
+    finally:
+        if fd is not None:
+            with contextlib.suppress(OSError):
+                os.unlink(path)  # still ours: nobody else creates it while it exists
+            os.close(fd)
+
+
+def evict(folder: Path, keep: str | None = None, limit: int | None = None) -> list[str]:
+    """Remove the least recently used libraries until the folder is within the limit.
+
+    Runs after a process installs a library (never on a load). Nothing is locked or
+    removed while the folder is within the limit; otherwise under the exclusive lock of
+    ``folder/.lock``, the folder is listed again and libraries go oldest first, each
+    sidecar before its library.
+
+    Parameters
+    ----------
+    folder : pathlib.Path
+        The checked cache folder (:func:`pdfbench.cache.private_cache_dir`).
+    keep : str, optional
+        The key of a library never removed (the one just installed).
+    limit : int, optional
+        The bound [bytes]; default :func:`cache_limit`.
+
+    Returns
+    -------
+    list of str
+        The names of the libraries removed, oldest first.
+    """
+    limit = cache_limit() if limit is None else limit
+    if sum(e.size for e in _entries(folder)) <= limit:
+        return []
+    removed = []
+    with _flock(folder / ".lock", LOCK_WAIT_S):
+        entries = _entries(folder)
+        total = sum(e.size for e in entries)
+        for e in entries:
+            if total <= limit:
+                break
+            if e.key == keep:
+                continue
+            _remove(folder, e.key)
+            total -= e.size
+            removed.append(e.name)
+    return removed
+
+
+def _evict_after_install(folder: Path, key: str) -> None:
+    """:func:`evict`, keeping ``key``; a failure warns and leaves the cache as it is."""
+    try:
+        evict(folder, keep=key)
+    except (OSError, UntrustedCacheError) as e:
+        warnings.warn(f"pdfbench: cache eviction failed: {e}", RuntimeWarning, stacklevel=5)
+
+
+def _existing_cache() -> tuple[Path, bool]:
+    """The cache folder and whether it exists, checked as :func:`private_cache_dir` does
+    when it does (never created here)."""
+    folder = cache_dir().absolute()
+    if not folder.exists():
+        return folder, False
+    return private_cache_dir(), True
+
+
+def _utc(ns: int) -> str:
+    return datetime.fromtimestamp(ns / 1e9, tz=UTC).isoformat(timespec="seconds")
+
+
+def cache_info() -> dict:
+    """What the compiled-code cache holds, most recently used first.
+
+    A folder that does not exist yet holds nothing (it is not created).
+
+    Returns
+    -------
+    dict
+        ``folder`` (str), ``libraries`` (how many), ``bytes`` (their total size, sidecars
+        included), ``limit_bytes`` (:func:`cache_limit`) and ``entries``: one dict per
+        library with ``name``, ``bytes`` and ``last_used`` (ISO 8601, UTC).
+
+    Raises
+    ------
+    UntrustedCacheError
+        The folder, or one above it, fails the checks of
+        :func:`~pdfbench.cache.private_cache_dir`.
+    """
+    folder, exists = _existing_cache()
+    entries = _entries(folder) if exists else []
+    return {
+        "folder": str(folder),
+        "libraries": len(entries),
+        "bytes": sum(e.size for e in entries),
+        "limit_bytes": cache_limit(),
+        "entries": [
+            {"name": e.name, "bytes": e.size, "last_used": _utc(e.used_ns)}
+            for e in reversed(entries)
+        ],
+    }
+
+
+def clear_cache() -> dict:
+    """Remove every library and sidecar of the cache, under its lock.
+
+    Lock files left by a process that died are removed too (those held are not); build
+    folders of running compilations are left alone. A folder that does not exist yet
+    holds nothing to remove (it is not created).
+
+    Returns
+    -------
+    dict
+        ``folder`` (str), ``removed`` (how many libraries) and ``bytes`` (their size,
+        sidecars included).
+
+    Raises
+    ------
+    UntrustedCacheError
+        The folder, or one above it, fails the checks of
+        :func:`~pdfbench.cache.private_cache_dir`.
+    """
+    folder, exists = _existing_cache()
+    entries = []
+    if exists:
+        with _flock(folder / ".lock", LOCK_WAIT_S):
+            entries = _entries(folder)
+            for e in entries:
+                _remove(folder, e.key)
+            for stale in folder.glob(".lock-*"):
+                with _flock(stale, 0.0):  # removed if nobody holds it
+                    pass
+    return {"folder": str(folder), "removed": len(entries), "bytes": sum(e.size for e in entries)}
