@@ -466,8 +466,9 @@ def _build_parser() -> argparse.ArgumentParser:
     sp.add_argument(
         "--out",
         default=None,
-        help="directory of the store (pdfbench-store.sqlite) and of sweep_<system>.csv "
-        "(default none: nothing written)",
+        help="directory of the store (pdfbench-store.sqlite) and of the sweep's CSV, "
+        "sweep_<system>_<hash of its configuration>.csv, so another sweep never overwrites "
+        "it (default none: nothing written)",
     )
     sp.add_argument(
         "--resume", action="store_true", help="compute only the cases missing from the store"
@@ -1096,7 +1097,6 @@ def _cmd_sweep(args) -> int:
     if args.out is not None:
         output_folder(args.out)
         check_store(Path(args.out) / STORE_NAME)
-    out = Path(args.out) / f"sweep_{model.name}.csv" if args.out else None
     repeat = None if args.repeat is None else dict.fromkeys(planners, args.repeat)
     df = sweep(
         model,
@@ -1105,7 +1105,7 @@ def _cmd_sweep(args) -> int:
         planners=planners,
         repeat=repeat,
         qb_bound=args.qb_bound,
-        out=out,
+        folder=Path(args.out) if args.out else None,
         resume=args.resume,
         workers=args.workers,
         scheduler=args.scheduler,
@@ -1114,6 +1114,7 @@ def _cmd_sweep(args) -> int:
         retry_failed=args.retry_failed,
     )
     ok = bool(df["success"].astype(bool).all())
+    out = df.attrs.get("csv")  # one file per sweep configuration: others are never touched
     if args.json:
         _print_json({"success": ok, "rows": df.to_dict("records"), "csv": out and str(out)})
         return 0 if ok else 1

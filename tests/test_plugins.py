@@ -95,7 +95,8 @@ def test_installed_planner_sweeps_beside_the_builtins(site, tmp_path):
         *("--out", str(tmp_path)),
     )
     assert out.returncode == 0, out.stderr + out.stdout
-    df = pd.read_csv(tmp_path / "sweep_cartpole.csv")
+    (only,) = tmp_path.glob("sweep_cartpole_*.csv")  # named by the sweep's configuration
+    df = pd.read_csv(only)
     assert set(df["planner"]) == {"beta", "ocp", "poly3"}
     assert df["success"].astype(bool).all()
     J = df.pivot(index="shift", columns="planner", values="J")

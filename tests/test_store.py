@@ -217,4 +217,4 @@ def test_bad_store_is_one_line_error_naming_the_file(tmp_path, damage, words):
     assert r.returncode == 2, r.stderr
     assert r.stderr.startswith("pdfbench: error: ") and str(path) in r.stderr
     assert len(r.stderr.strip().splitlines()) == 1 and "Traceback" not in r.stderr
-    assert not (tmp_path / "sweep_cartpole.csv").exists()
+    assert not list(tmp_path.glob("sweep_cartpole*.csv"))

@@ -34,6 +34,11 @@ def stored(folder) -> pd.DataFrame:
         return s.frame()
 
 
+def sweep_csvs(folder, system: str) -> list:
+    """The sweep CSVs of ``system`` in ``folder``: one per sweep configuration."""
+    return sorted(folder.glob(f"sweep_{system}_*.csv"))
+
+
 def count_rows(path) -> int:
     """Rows in a store another process is writing (0 while it does not exist yet)."""
     try:
@@ -203,10 +208,14 @@ def test_cli_issue_resume_with_other_T_and_params(tmp_path):
     base += ["--out", str(tmp_path), "--no-progress", "--repeat", "3"]
     r = run(*base)
     assert r.returncode == 0, r.stderr
-    first = pd.read_csv(tmp_path / "sweep_cartpole.csv")
+    (first_file,) = sweep_csvs(tmp_path, "cartpole")
+    first = pd.read_csv(first_file)
     r = run(*base, "--resume", "--T", "5", "--param", "l=0.2")
     assert r.returncode == 0, r.stderr
-    second = pd.read_csv(tmp_path / "sweep_cartpole.csv")
+    files = sweep_csvs(tmp_path, "cartpole")
+    assert len(files) == 2 and first_file in files  # the other configuration's own file
+    pd.testing.assert_frame_equal(pd.read_csv(first_file), first)  # left as it was
+    second = pd.read_csv(next(f for f in files if f != first_file))
     assert len(second) == 41 and (second["T"] == 5).all()
     assert (second["params"].map(json.loads).map(lambda p: p["l"]) == 0.2).all()
     assert (second["J"].iloc[1:].to_numpy() != first["J"].iloc[1:].to_numpy()).all()
@@ -223,7 +232,7 @@ def test_cli_sigkill_mid_run_then_resume(tmp_path):
     proc.send_signal(signal.SIGKILL)
     proc.communicate(timeout=60)
     assert proc.returncode == -signal.SIGKILL
-    assert not (tmp_path / "sweep_cartpole.csv").exists()
+    assert not sweep_csvs(tmp_path, "cartpole")
     before = stored(tmp_path)  # opens: the store is whole (quick_check) and in our format
     assert 1 <= len(before) < 24 and before["success"].all() and before["J"].notna().all()
     with Store(path) as s:  # at most the case in progress is left claimed, by the dead pid
@@ -238,7 +247,8 @@ def test_cli_sigkill_mid_run_then_resume(tmp_path):
     kept = before.merge(after, on="key", suffixes=("_b", "_a"))
     assert len(kept) == len(before)
     assert np.array_equal(kept["solve_time_s_b"], kept["solve_time_s_a"])  # not redone
-    csv = pd.read_csv(tmp_path / "sweep_cartpole.csv")
+    (only,) = sweep_csvs(tmp_path, "cartpole")
+    csv = pd.read_csv(only)
     assert len(csv) == 24 and not csv.duplicated(["planner", "shift"]).any()
     fresh = sweep(
         models.cartpole(), parse_shifts("0:20pi:24"), planners=("ocp",), repeat={"ocp": 1}
@@ -263,10 +273,12 @@ def test_cli_two_sweeps_at_once_share_the_work(tmp_path):
     assert (s["n_computed"] == 1).all()  # no case computed twice
     assert set(s["pid"]) == {p.pid for p in procs}  # both really worked, side by side
     assert outs[0][0] == outs[1][0]  # both print the same table: views of one store
-    csv = pd.read_csv(tmp_path / "sweep_ballbot.csv")
+    (only,) = sweep_csvs(tmp_path, "ballbot")
+    csv = pd.read_csv(only)
     assert len(csv) == 400 and csv["success"].all()
     assert sorted(p.name for p in tmp_path.iterdir() if not p.name.startswith(STORE_NAME)) == [
-        "sweep_ballbot.csv"
+        only.name,
+        only.with_suffix(".json").name,
     ]  # no temporary file left over
 
 
@@ -274,7 +286,6 @@ def test_cli_sweep_interrupted_then_resumed(tmp_path):
     args = ["sweep", "--system", "cartpole", "--shifts", "0:20pi:16", "--out", str(tmp_path)]
     args += ["--repeat", "1", "--no-progress"]
     path = tmp_path / STORE_NAME
-    final = tmp_path / "sweep_cartpole.csv"
     proc = subprocess.Popen([*EXE, *args], stdout=subprocess.PIPE, stderr=subprocess.PIPE)
     wait_for_rows(path, 6, proc)
     t0 = time.perf_counter()
@@ -283,13 +294,14 @@ def test_cli_sweep_interrupted_then_resumed(tmp_path):
     latency = time.perf_counter() - t0
     assert proc.returncode == 130
     assert latency < 10.0, latency
-    assert not final.exists()  # the final file is only ever written whole
+    assert not sweep_csvs(tmp_path, "cartpole")  # the final file is only ever written whole
     before = stored(tmp_path)
     assert 6 <= len(before) < 32 and before["success"].all()  # no "failed" interrupted row
     with Store(path) as s:
         assert s.claims() == []
     r = run(*args, "--resume")
     assert r.returncode == 0, r.stderr
+    (final,) = sweep_csvs(tmp_path, "cartpole")
     after = pd.read_csv(final)
     assert len(after) == 32 and after["success"].all()
     s = stored(tmp_path)
@@ -344,7 +356,8 @@ def test_cli_sweep_parallel_workers(tmp_path):
     proc = subprocess.Popen([*EXE, *args], stdout=subprocess.PIPE, stderr=subprocess.PIPE)
     _, err = proc.communicate(timeout=300)
     assert proc.returncode == 0, err
-    df = pd.read_csv(tmp_path / "sweep_ballbot.csv")
+    (only,) = sweep_csvs(tmp_path, "ballbot")
+    df = pd.read_csv(only)
     assert len(df) == 6 and df["success"].all()
     s = stored(tmp_path)
     assert len(s) == 6 and (s["pid"] == proc.pid).all()  # the parent wrote every row

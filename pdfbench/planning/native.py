@@ -59,6 +59,7 @@ from __future__ import annotations
 import contextlib
 import ctypes
 import errno
+import functools
 import hashlib
 import json
 import math
@@ -528,11 +529,20 @@ def compiler() -> tuple[str | None, str]:
     reason : str
         Why there is none (empty when there is one).
     """
-    if os.environ.get("PDFBENCH_NO_COMPILE", "").strip() not in ("", "0"):
+    env = os.environ
+    names = ("PDFBENCH_NO_COMPILE", "PDFBENCH_CC", "CC", "PATH")
+    return _compiler(*(env.get(k) for k in names))
+
+
+@functools.lru_cache(maxsize=8)
+def _compiler(no_compile, pdfbench_cc, cc, path_env) -> tuple[str | None, str]:
+    # Looked up once per environment: each new parameter set asks, and PATH lookups cost
+    # a fifth of a millisecond.
+    if (no_compile or "").strip() not in ("", "0"):
         return None, "PDFBENCH_NO_COMPILE is set"
-    for cand in (os.environ.get("PDFBENCH_CC"), os.environ.get("CC"), "cc", "gcc", "clang"):
+    for cand in (pdfbench_cc, cc, "cc", "gcc", "clang"):
         if cand:
-            path = shutil.which(cand)
+            path = shutil.which(cand, path=path_env)
             if path:
                 return path, ""
     return None, "no C compiler found (set PDFBENCH_CC or CC)"
