@@ -100,7 +100,7 @@ class System:
 
     Built once per system definition and shared by every parameter set of it, so that a
     new parameter set costs a validation and a binding, not a symbolic derivation. Every
-    function takes the parameter vector ``p`` (in :attr:`param_names` order) as its last
+    function takes the parameter vector ``p`` (in ``param_names`` order) as its last
     input, the way acados and CasADi users pass ``p``; a system with its values baked into
     the expressions has ``p`` of size 0.
 
@@ -166,11 +166,11 @@ class System:
         return hit[1]
 
     def symbolic(self) -> PDFModel:
-        """The model of this system at the symbolic parameters :attr:`p`.
+        """The model of this system at the symbolic parameters ``p``.
 
         Its functions give expressions of ``p``: a builder that makes a function of them
         passes ``model.pvec`` (that is, ``p``) as the function's last input, so the function
-        serves every parameter set (see :func:`pdfbench.cache.shared`).
+        serves every parameter set (see ``pdfbench.cache.shared``).
 
         Returns
         -------
@@ -187,7 +187,7 @@ class System:
         Parameters
         ----------
         params : Mapping[str, float]
-            A value for every name of :attr:`param_names` (more names are recorded only:
+            A value for every name of ``param_names`` (more names are recorded only:
             a system with baked values keeps them for reports).
         factory : callable, optional
             Rebuilds the model from its parameters (for pickling).
@@ -209,7 +209,7 @@ class PDFModel:
     Build it with a factory (:func:`cartpole`, :func:`ballbot`, :func:`make`)
     rather than directly. State ``x = (q_f, q_f', q_b, q_b')`` (shape (4,)),
     auxiliary input ``u = q_b''`` (scalar). Models of one system with different parameters
-    share the system's CasADi functions (:attr:`system`) and differ only in ``params``.
+    share the system's CasADi functions (``system``) and differ only in ``params``.
 
     Attributes
     ----------

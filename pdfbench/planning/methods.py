@@ -542,7 +542,7 @@ class _ShapeTrajectory:
 
 
 class _Options(tuple):
-    """IPOPT options already checked by :func:`~pdfbench.planning.ocp.ipopt_options`:
+    """IPOPT options already checked by ``pdfbench.planning.ocp.ipopt_options``:
     sorted ``(name, value)`` pairs, hashable, as the methods store them."""
 
     __slots__ = ()
@@ -726,7 +726,7 @@ class HermiteSimpson:
     name : str, default "transfer"
         Planner name of its plans.
     solver_options : Mapping[str, str | int | float | bool], optional
-        Further IPOPT options (see :func:`~pdfbench.planning.transfer.plan_transfer`),
+        Further IPOPT options (see :func:`~pdfbench.planning.plan_transfer`),
         checked by IPOPT when the method is made and stored as sorted pairs.
     """
 

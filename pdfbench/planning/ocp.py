@@ -239,7 +239,7 @@ def options_note(options: SolverOptions) -> str:
     Parameters
     ----------
     options : tuple of (str, value) pairs
-        As :func:`ipopt_options` returns.
+        As ``ipopt_options`` returns.
 
     Returns
     -------
@@ -609,7 +609,7 @@ def plan_ocp(
     solver_options : Mapping[str, str | int | float | bool], optional
         Further IPOPT options (``{"max_iter": 3}``, ``{"mu_strategy": "monotone"}``),
         set over pdfbench's own (a value here wins, also over ``tol`` and ``max_iter``);
-        checked by IPOPT before any solve (see :func:`ipopt_options`), part of the
+        checked by IPOPT before any solve (see ``ipopt_options``), part of the
         solver's cache key, and named at the end of the plan's message.
 
     Returns

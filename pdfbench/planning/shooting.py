@@ -456,7 +456,7 @@ def plan_shooting(
     solver_options : Mapping[str, str | int | float | bool], optional
         Further IPOPT options, set over pdfbench's own (a value here wins, also over
         ``tol`` and ``max_iter``); checked by IPOPT before any solve (see
-        :func:`~pdfbench.planning.ocp.ipopt_options`), part of the solver's cache key, and
+        ``pdfbench.planning.ocp.ipopt_options``), part of the solver's cache key, and
         named at the end of the plan's message.
 
     Returns
