@@ -60,6 +60,9 @@ def test_own_system_example_plans_and_stabilises(outputs):
     env = envs[2]
     assert env["plan"].success and env["opt"].success
     assert env["res"].final_norm < 1e-2
+    # symbols= keeps the parameters inputs: the heavier robot shares the system
+    assert env["heavier"].system is env["robot"].system
+    assert env["heavier"].params["mb"] == 2.0 and env["robot"].params["mb"] == 1.5
     assert out[2].startswith("0.") or "e-" in out[2]
 
 
