@@ -65,7 +65,7 @@ def test_new_set_costs_are_ratios_of_the_records():
 
 
 def test_worker_memory_keeps_the_largest_processes_and_their_growth():
-    w = worker_memory(_records(grow=1.5)["large_memory"], 2)
+    w = worker_memory(_records(grow=1.5)["large_memory"], 2, 0.25)
     assert sorted(w["pid"]) == [11, 12]
     assert w["peak_mb"].max() == pytest.approx(225.0)
     assert (w["growth"] > 1.3).all()

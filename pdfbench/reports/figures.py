@@ -28,6 +28,9 @@ LABELS = {"beta": "Beta function", "ocp": "minimum-effort OCP"}
 _DPI = 110
 
 
+#: Marker size and opacity of a scatter of many cases (thousands of points stay legible).
+SCATTER = {"s": 4, "alpha": 0.4}
+
 #: Panels per row of a many-system figure: three stay readable at page width.
 _PANELS_PER_ROW = 3
 

@@ -18,6 +18,9 @@ __all__ = [
 #: How a missing or non-finite value is written.
 MISSING = "n/a"
 
+#: Quantiles a report gives of a distribution over a sample (median, 90 %, 99 %).
+QUANTILES = (0.5, 0.9, 0.99)
+
 _MS, _US, _PCT = 1e3, 1e6, 1e2
 
 

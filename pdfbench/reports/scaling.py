@@ -114,7 +114,7 @@ def new_set_costs(t: pd.DataFrame) -> pd.DataFrame:
     return out
 
 
-def worker_memory(m: pd.DataFrame, workers: int) -> pd.DataFrame:
+def worker_memory(m: pd.DataFrame, workers: int, window: float) -> pd.DataFrame:
     """The ``workers`` largest processes of a run: peak memory and its growth.
 
     Parameters
@@ -123,16 +123,19 @@ def worker_memory(m: pd.DataFrame, workers: int) -> pd.DataFrame:
         The ``large_memory`` samples (``t_s``, ``done``, ``pid``, ``rss_mb``).
     workers : int
         How many worker processes the run had.
+    window : float
+        The fraction of a process's samples at each end that ``first_mb`` and ``last_mb``
+        summarise (e.g. a quarter).
 
     Returns
     -------
     pandas.DataFrame
         ``pid``, ``samples``, ``peak_mb``, ``first_mb`` and ``last_mb`` (the medians of
-        its first and last quarter of samples) and ``growth`` (their ratio).
+        its first and last ``window`` of samples) and ``growth`` (their ratio).
     """
     rows = []
     for pid, g in m.sort_values("t_s").groupby("pid"):
-        q = max(1, len(g) // 4)
+        q = max(1, int(len(g) * window))
         first, last = g["rss_mb"].iloc[:q].median(), g["rss_mb"].iloc[-q:].median()
         rows.append(
             {"pid": pid, "samples": len(g), "peak_mb": g["rss_mb"].max(), "first_mb": first,
@@ -236,7 +239,7 @@ def _with_libraries(mem: pd.DataFrame, t: pd.DataFrame) -> pd.DataFrame:
 def _large_section(records: RecordSet) -> list[str]:
     s, m = records["large_study"].iloc[0], records["large_memory"]
     goal = records.config["parametric"]["targets"]
-    w = worker_memory(m, int(s["workers"]))
+    w = worker_memory(m, int(s["workers"]), goal["flat_window"])
     peak, growth = w["peak_mb"].max(), w["growth"].max()
     return [
         f"## A large random-parameter study: `{s['study']}`",
@@ -286,19 +289,22 @@ def _efficiency_lines(s: pd.DataFrame, records: RecordSet) -> list[str]:
     """The target on the light study: parallel efficiency with 2 workers, both executors."""
     if "parametric" not in records.config:
         return []
-    goal = records.config["parametric"]["targets"]["efficiency"]
+    targets = records.config["parametric"]["targets"]
+    goal, n = targets["efficiency"], targets["efficiency_workers"]
     light = records.config["studies"][0]["name"]
-    d = s[(s["study"] == light) & (s["workers"] == 2) & s["kind"].isin(["processes", "dask"])]
+    d = s[(s["study"] == light) & (s["workers"] == n) & s["kind"].isin(["processes", "dask"])]
     if not len(d):
         return []
     worst = d.loc[d["efficiency"].idxmin()]
     return [
         verdict(
             bool((d["efficiency"] >= goal).all()),
-            f"On `{light}` with 2 workers both executors reach a parallel efficiency of at "
+            f"On `{light}` with {num(n, 'd')} workers both executors reach a parallel "
+            "efficiency of at "
             f"least {num(goal, 'g')} (lowest: {worst['kind']}, {num(worst['efficiency'], '.2f')}).",
-            f"On `{light}` with 2 workers the parallel efficiency of {worst['kind']} is "
-            f"{num(worst['efficiency'], '.2f')}, below the {num(goal, 'g')} target.",
+            f"On `{light}` with {num(n, 'd')} workers the parallel efficiency of "
+            f"{worst['kind']} is {num(worst['efficiency'], '.2f')}, below the "
+            f"{num(goal, 'g')} target.",
         ),
         "",
     ]

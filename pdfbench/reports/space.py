@@ -18,7 +18,7 @@ import pandas as pd
 
 from ..harness.records import RecordSet
 from . import figures as _fig
-from .markdown import num, pct, percent, table, verdict
+from .markdown import QUANTILES, num, pct, percent, table, verdict
 
 __all__ = [
     "render",
@@ -185,8 +185,8 @@ def _planning(records: RecordSet) -> str:
     return "\n".join(lines)
 
 
-#: Quantiles of the gap over a sample that the report tabulates.
-_QUANTILES = (0.5, 0.9, 0.99)
+def _qname(q: float) -> str:
+    return f"q{percent(q):g}"
 
 
 def sample_summary(df: pd.DataFrame) -> pd.DataFrame:
@@ -213,8 +213,8 @@ def sample_summary(df: pd.DataFrame) -> pd.DataFrame:
         d = g.dropna(subset=["gap"])
         row = {"planner": name, "sets": g["sample"].nunique(), "invalid": int((~valid).sum())}
         row["rate"] = float(g.loc[valid, "success"].mean()) if valid.any() else np.nan
-        for q in _QUANTILES:
-            row[f"q{round(100 * q)}"] = d["gap"].quantile(q) if len(d) else np.nan
+        for q in QUANTILES:
+            row[_qname(q)] = d["gap"].quantile(q) if len(d) else np.nan
         row["max"] = d["gap"].max() if len(d) else np.nan
         row["worst"] = d.loc[d["gap"].idxmax(), "sample"] if len(d) else np.nan
         rows.append(row)
@@ -238,16 +238,14 @@ def _sample_lines(df: pd.DataFrame) -> list[str]:
                 "sets": "sets",
                 "invalid": "invalid draws",
                 "rate": "success [%]",
-                "q50": "median gap [%]",
-                "q90": "90 % [%]",
-                "q99": "99 % [%]",
+                **{_qname(q): f"gap, {percent(q):g} % quantile [%]" for q in QUANTILES},
                 "max": "max gap [%]",
             },
             {
                 "sets": "d",
                 "invalid": "d",
                 "rate": lambda v: pct(v, _G),
-                **{k: (lambda v: pct(v, _G)) for k in ("q50", "q90", "q99", "max")},
+                **{k: (lambda v: pct(v, _G)) for k in [*map(_qname, QUANTILES), "max"]},
             },
         ),  # fmt: skip
         "",
@@ -450,7 +448,7 @@ def _sample_figure(df: pd.DataFrame, path: Path) -> Path:
         for name, g in gaps.groupby("planner", sort=False):
             d = g.dropna(subset=["gap"])
             d = d[d["gap"] > 0]  # the best planner's own zeros have no logarithm
-            ax.scatter(d[col], d["gap"].map(percent), s=4, alpha=0.4, label=name)
+            ax.scatter(d[col], d["gap"].map(percent), label=name, **_fig.SCATTER)
         ax.set_xscale("linear")
         ax.set_yscale("log")
         ax.set_xlabel(col.split(".", 1)[1])

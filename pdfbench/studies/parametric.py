@@ -69,7 +69,9 @@ CONFIG: Mapping = MappingProxyType(
                 "study_wall_s": 300.0,  # the 20,000-case study on 2 workers
                 "worker_mb": 600.0,  # peak memory per worker
                 "flat": 1.1,  # last-quarter over first-quarter worker memory
-                "efficiency": 0.9,  # 2 workers on the light study, either executor
+                "efficiency": 0.9,  # on the light study, either executor, with:
+                "efficiency_workers": 2,
+                "flat_window": 0.25,  # the fraction of samples "first" and "last" mean
             }
         ),
     }
