@@ -14,6 +14,13 @@ def tests(session):
 
 
 @nox.session
+def slow(session):
+    """The long end-to-end tests kept out of the default run (tests/conftest.py SLOW_TESTS)."""
+    session.install(".[test]")
+    session.run("pytest", "-m", "slow", *session.posargs)
+
+
+@nox.session
 def lint(session):
     """ruff lint and format check."""
     session.install("ruff")

@@ -20,10 +20,47 @@ FAST_MODULES = {
 }
 
 
+#: The longest tests (5 to 60 s each on two cores): kept out of the default run so that
+#: it stays under ten minutes, and run by ``nox -s slow`` (``pytest -m slow``). Each is an
+#: end-to-end or many-system repeat of a property a faster test also checks.
+SLOW_TESTS = {
+    "test_transfer.py::test_effort_cost_matches_the_rest_to_rest_ocp",
+    "test_transfer.py::test_sweep_tabulates_beta_peak_against_the_bounded_optimum",
+    "test_transfer.py::test_switch_aligned_mesh_restores_the_order",
+    "test_pipeline.py::test_reproduce_stale_recomputes_nothing_when_current",
+    "test_pipeline.py::test_report_verify_recomputes_a_sample_and_names_a_forgery",
+    "test_pipeline.py::test_a_docstring_comment_or_format_edit_stales_nothing",
+    "test_ocp_collocation.py::test_default_plan_reaches_the_continuous_optimum[2-upright_ballbot]",
+    "test_ocp_collocation.py::test_default_plan_reaches_the_continuous_optimum[2-inverted_cartpole]",
+    "test_ocp_collocation.py::test_active_input_bound[upright_ballbot]",
+    "test_plugins.py::test_installed_system_and_planner_appear_in_the_tables",
+    "test_plugins.py::test_installed_planner_sweeps_beside_the_builtins",
+    "test_figures.py::test_report_draws_every_committed_figure",
+    "test_figures.py::test_planning_figures_one_per_surface_and_named_as_the_paper",
+    "test_ocp.py::test_optimum_never_costs_more_than_beta[ballbot-kw1-table1]",
+    "test_ocp.py::test_optimum_never_costs_more_than_beta[ballbot-kw2-table2]",
+    "test_ocp.py::test_quiet_by_default",
+    "test_ocp.py::test_coarse_grid_is_refined_until_the_check_passes",
+    "test_tutorials.py::test_tutorial_runs_as_written[plan.rst]",
+    "test_tutorials.py::test_tutorial_runs_as_written[own_system.rst]",
+    "test_tutorials.py::test_tutorial_runs_as_written[transfer.rst]",
+    "test_docs.py::test_docs_build_without_warnings",
+    "test_physics.py::test_simulate_friction_and_disturbance_are_lagrangian_forces",
+    "test_space.py::test_ctrl_c_on_local_processes_then_resume",
+    "test_isolation.py::test_study_keeps_every_row_past_a_crash_and_a_hang",
+    "test_contract.py::test_numpy_scalars_accepted_everywhere",
+    "test_pareto.py::test_the_study_times_registered_planners_against_the_reference",
+    "test_sweep.py::test_cli_sweep_on_local_processes_interrupted_then_resumed",
+    "test_lagrangian.py::test_compare_remedies_with_ocp",
+}
+
+
 def pytest_collection_modifyitems(config, items):
     for item in items:
         if item.path.name in FAST_MODULES:
             item.add_marker(pytest.mark.fast)
+        if f"{item.path.name}::{item.name}" in SLOW_TESTS:
+            item.add_marker(pytest.mark.slow)
 
 
 @pytest.fixture(autouse=True)

@@ -271,5 +271,7 @@ def test_planner_option_default_without_reproducible_key_is_refused(tmp_path, ca
         "    return plan_beta(model, shift, T, qb_bound=qb_bound, verbose=verbose)\n"
     )
     args = [a if a != "beta" else f"{tmp_path / 'objplan.py'}:objplan" for a in SWEEP]
-    _refused(_cli(capsys, *args, "--out", tmp_path / "out"), "options.objplan.hint", "memory address")
+    _refused(
+        _cli(capsys, *args, "--out", tmp_path / "out"), "options.objplan.hint", "memory address"
+    )
     assert not (tmp_path / "out" / STORE_NAME).exists()
