@@ -106,3 +106,26 @@ def test_core_example_plans_a_new_shape_and_a_transfer(outputs):
     assert first.split()[0] == "True" and float(first.split()[1]) > 0
     assert second == "True"
     assert env["mine"].planner == "sine3" and env["best"].success
+
+
+def test_readme_beta_speed_claim_holds_in_the_bench_records():
+    """README: 'tens of microseconds per verified plan' -- the benchmark's medians of a
+    verified plan_beta call on every system and shift are 10 to 100 us."""
+    assert "tens of microseconds per verified plan" in re.sub(r"\s+", " ", TEXT)
+    bench = load(ROOT / "results", "bench")["bench"]
+    beta = bench[bench["name"].str.startswith("test_beta[")]
+    assert len(beta) >= 6
+    assert beta["median_s"].between(10e-6, 100e-6).all(), beta[["name", "median_s"]]
+
+
+def test_readme_gap_comment_is_the_recorded_gap_at_20pi():
+    """README's first example: '# Beta costs 0.038 % more at 20pi' -- the tables' record."""
+    said = re.search(r"Beta costs ([0-9.]+) % more at 20pi", TEXT)
+    assert said is not None
+    t1 = load(ROOT / "results", "tables")["table1"]
+    row = t1[
+        (t1["system"] == "cartpole") & (t1["variant"] == "as-printed") & (t1["shift_pi"] == 20)
+    ]
+    assert len(row) == 1
+    gap = float(row["J_beta"].iloc[0] / row["J_ocp"].iloc[0] - 1) * 100
+    assert f"{gap:.3f}" == said.group(1)
