@@ -22,13 +22,13 @@ FAST_MODULES = {
 
 #: The longest tests (5 to 60 s each on two cores): kept out of the default run so that
 #: it stays under ten minutes, and run by ``nox -s slow`` (``pytest -m slow``). Each is an
-#: end-to-end or many-system repeat of a property a faster test also checks.
+#: end-to-end or many-system repeat of a property a faster test also checks. (The
+#: `report --verify` recomputation stays in the default run: CI must run it.)
 SLOW_TESTS = {
     "test_transfer.py::test_effort_cost_matches_the_rest_to_rest_ocp",
     "test_transfer.py::test_sweep_tabulates_beta_peak_against_the_bounded_optimum",
     "test_transfer.py::test_switch_aligned_mesh_restores_the_order",
     "test_pipeline.py::test_reproduce_stale_recomputes_nothing_when_current",
-    "test_pipeline.py::test_report_verify_recomputes_a_sample_and_names_a_forgery",
     "test_pipeline.py::test_a_docstring_comment_or_format_edit_stales_nothing",
     "test_ocp_collocation.py::test_default_plan_reaches_the_continuous_optimum[2-upright_ballbot]",
     "test_ocp_collocation.py::test_default_plan_reaches_the_continuous_optimum[2-inverted_cartpole]",
