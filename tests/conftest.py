@@ -21,9 +21,10 @@ FAST_MODULES = {
 
 
 #: The longest tests (5 to 60 s each on two cores): kept out of the default run so that
-#: it stays under ten minutes, and run by ``nox -s slow`` (``pytest -m slow``). Each is an
-#: end-to-end or many-system repeat of a property a faster test also checks. (The
-#: `report --verify` recomputation stays in the default run: CI must run it.)
+#: it stays under ten minutes, and run by ``nox -s slow`` (``pytest -m slow``): end-to-end
+#: runs (docs build, tutorials, CLI interruptions, plugin installs, figure regeneration) and
+#: the heaviest systems and shifts of properties the default run checks on lighter ones.
+#: The ``report --verify`` recomputation stays in the default run: CI must run it.
 SLOW_TESTS = {
     "test_transfer.py::test_effort_cost_matches_the_rest_to_rest_ocp",
     "test_transfer.py::test_sweep_tabulates_beta_peak_against_the_bounded_optimum",
