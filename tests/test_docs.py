@@ -80,3 +80,18 @@ def test_license_and_citation_match_the_package_metadata():
     cff = (root / "CITATION.cff").read_text()
     assert "cff-version: 1.2.0" in cff and f'version: "{meta["version"]}"' in cff
     assert "license: MIT" in cff
+
+
+def test_every_results_report_is_a_page_of_the_site(tmp_path):
+    docs = tmp_path / "docs"
+    docs.mkdir()
+    pages = _gallery().write_reports(ROOT, docs)
+    reports = {p.name for p in (ROOT / "results").glob("*.md")} - {"REPRODUCTION.md"}
+    assert {p.name for p in pages if p.suffix == ".md"} == reports
+    assert len(reports) >= 10
+    index = (docs / "results" / "index.rst").read_text()
+    assert all(f"   {Path(r).stem}" in index for r in reports)
+    scaling = (docs / "results" / "scaling.md").read_text()
+    assert scaling == (ROOT / "results" / "scaling.md").read_text().replace(
+        "](figures/", "](../_generated/figures/"
+    )
