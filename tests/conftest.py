@@ -22,9 +22,10 @@ FAST_MODULES = {
 
 #: The longest tests (5 to 60 s each on two cores): kept out of the default run so that
 #: it stays under ten minutes, and run by ``nox -s slow`` (``pytest -m slow``): end-to-end
-#: runs (docs build, tutorials, CLI interruptions, plugin installs, figure regeneration) and
+#: runs (docs build, CLI interruptions, plugin installs, figure regeneration) and
 #: the heaviest systems and shifts of properties the default run checks on lighter ones.
-#: The ``report --verify`` recomputation stays in the default run: CI must run it.
+#: The ``report --verify`` recomputation and every tutorial stay in the default run: CI
+#: must run them.
 SLOW_TESTS = {
     "test_transfer.py::test_effort_cost_matches_the_rest_to_rest_ocp",
     "test_transfer.py::test_sweep_tabulates_beta_peak_against_the_bounded_optimum",
@@ -42,9 +43,6 @@ SLOW_TESTS = {
     "test_ocp.py::test_optimum_never_costs_more_than_beta[ballbot-kw2-table2]",
     "test_ocp.py::test_quiet_by_default",
     "test_ocp.py::test_coarse_grid_is_refined_until_the_check_passes",
-    "test_tutorials.py::test_tutorial_runs_as_written[plan.rst]",
-    "test_tutorials.py::test_tutorial_runs_as_written[own_system.rst]",
-    "test_tutorials.py::test_tutorial_runs_as_written[transfer.rst]",
     "test_docs.py::test_docs_build_without_warnings",
     "test_physics.py::test_simulate_friction_and_disturbance_are_lagrangian_forces",
     "test_space.py::test_ctrl_c_on_local_processes_then_resume",
