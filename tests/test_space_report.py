@@ -2,15 +2,20 @@
 planner, its gap to the best successful planner's J per case (median, max), a figure."""
 
 import math
+import sys
+from pathlib import Path
 
 import numpy as np
 import pandas as pd
 import pytest
 
 from pdfbench.harness.records import RecordSet
+from pdfbench.planning import register_planner
 from pdfbench.reports import space as report
 from pdfbench.reports.markdown import num, pct
 from pdfbench.studies import space as study
+
+POLY_SRC = Path(__file__).resolve().parents[1] / "examples" / "pdfbench-polyplanner" / "src"
 
 STUDY = {
     "study": {"name": "two", "kind": "planning", "system": "cartpole"},
@@ -48,6 +53,14 @@ def _synthetic(planners=("a", "b")) -> pd.DataFrame:
 
 @pytest.fixture(scope="module")
 def two():
+    # poly2 from the example plugin's source, registered here: the test needs no install
+    # (the registry is restored after the first test; the study runs in this process).
+    sys.path.insert(0, str(POLY_SRC))
+    try:
+        from pdfbench_polyplanner import poly2
+    finally:
+        sys.path.remove(str(POLY_SRC))
+    register_planner("poly2", poly2, replace=True)
     cfg = study.config_of(STUDY, "two")
     df = study.run(cfg, progress=False)
     return _records(df, "two")
