@@ -16,6 +16,7 @@ import pytest
 import pdfbench
 from pdfbench import cache, models
 from pdfbench.planning import beta, native
+from pdfbench.studies.parametric import baked
 
 pytestmark = pytest.mark.fast
 
@@ -28,25 +29,6 @@ CHANGES = {
     "inverted_cartpole": {"l": 0.23},
     "upright_ballbot": {"l": 0.41},
 }
-
-
-def _baked(model: models.PDFModel) -> models.PDFModel:
-    """The same system at the same values, derived afresh with the values as constants."""
-    return models.build_model(
-        model.name,
-        dict(model.params),
-        dict(model.param_units),
-        model.coords,
-        model.coord_units,
-        model.input_name,
-        model.input_unit,
-        model.q,
-        model.dq,
-        model.M,
-        model.h,
-        model.B_orig,
-        E=model.E,
-    )
 
 
 def _lagrangian_system():
@@ -70,7 +52,7 @@ def _same_plan(a, b):
 def test_with_params_plans_like_a_freshly_derived_model(name):
     m = models.make(name).with_params(**CHANGES[name])
     assert m.system is models.make(name).system  # shared, not rebuilt
-    fresh = _baked(m)
+    fresh = baked(m)
     assert fresh.system is not m.system and fresh.system.param_names == ()
     for shift in (0.7, -3 * math.pi):
         _same_plan(pdfbench.plan_beta(m, shift, 8.0), pdfbench.plan_beta(fresh, shift, 8.0))
@@ -83,12 +65,12 @@ def test_from_lagrangian_symbols_make_with_params_cheap_and_exact():
     m = _lagrangian_system()
     m2 = m.with_params(l=0.3)  # no factory needed: the parameters are inputs
     assert m2.system is m.system and dict(m2.params) == {"J": 0.1, "m": 0.5, "l": 0.3}
-    _same_plan(pdfbench.plan_beta(m2, 2.0, 6.0), pdfbench.plan_beta(_baked(m2), 2.0, 6.0))
+    _same_plan(pdfbench.plan_beta(m2, 2.0, 6.0), pdfbench.plan_beta(baked(m2), 2.0, 6.0))
 
 
 def test_ocp_on_with_params_matches_a_freshly_derived_model():
     m = models.cartpole(l=0.17)
-    a, b = pdfbench.plan_ocp(m, 4 * math.pi), pdfbench.plan_ocp(_baked(m), 4 * math.pi)
+    a, b = pdfbench.plan_ocp(m, 4 * math.pi), pdfbench.plan_ocp(baked(m), 4 * math.pi)
     assert a.success and b.success
     assert a.J == pytest.approx(b.J, rel=1e-9, abs=0)
 
