@@ -167,3 +167,29 @@ def test_sampled_study_reports_the_gap_distribution_and_its_worst_draw(tmp_path)
         assert f"{p} = {num(at[f'params.{p}'], '.3g')}" in sentence
     names = [p.name for p in report.space_figures(recs, tmp_path)]
     assert "smp_sample.png" in names
+
+
+def test_control_study_convergence_is_recomputed_from_the_final_errors():
+    """The verdict comes from the per-state final errors and the stated tolerance, never
+    from the stored ``converged`` column (issue 21): forging it changes nothing."""
+    data = {
+        "study": {"name": "ctl", "kind": "control", "system": "cartpole", "t_end": 8.0},
+        "grid": {"adaptation": [True, False]},
+        "sample": {"n": 2, "seed": 7, "mass_factor": {"uniform": [0.9, 1.1]}},
+    }
+    cfg = study.config_of(data, "ctl")
+    df = study.run(cfg, progress=False)
+    recs = RecordSet("ctl", {"ctl": df}, cfg, {})
+    text = report.render(recs)["ctl.md"]
+    assert "|q_b| <= 0.01 rad" in text  # the tolerance is stated, in units
+    forged = df.assign(converged=~df["converged"].astype(bool))
+    assert report.render(RecordSet("ctl", {"ctl": forged}, cfg, {}))["ctl.md"] == text
+    errors = [f"error_{j}" for j in range(4)]
+    exact = df.assign(converged=False, t_final=df["t_end"], **dict.fromkeys(errors, 0.0))
+    exact_text = report.render(RecordSet("ctl", {"ctl": exact}, cfg, {}))["ctl.md"]
+    rows = [line for line in exact_text.splitlines() if line.startswith("| FAT")]
+    assert rows and "| 100 " in rows[0]
+    short = exact.assign(t_final=exact["t_end"] / 2)  # stopped early: never converged
+    short_text = report.render(RecordSet("ctl", {"ctl": short}, cfg, {}))["ctl.md"]
+    rows = [line for line in short_text.splitlines() if line.startswith("| FAT")]
+    assert rows and "| 0 " in rows[0]

@@ -18,6 +18,7 @@ import pandas as pd
 
 from ..harness.records import RecordSet
 from . import figures as _fig
+from .control import _tol, converged
 from .markdown import QUANTILES, num, pct, percent, table, verdict
 
 __all__ = [
@@ -348,12 +349,13 @@ def _beta_lines(df: pd.DataFrame) -> list[str]:
 
 
 def _control(records: RecordSet) -> str:
-    cfg, df = records.config, _frame(records)
+    cfg = records.config
+    df = converged(_frame(records), cfg)
     s = error_summary(df)
     lines = [
         f"# {cfg['name']}: closed loop under plant mismatch ({cfg['system']})",
         "",
-        f"{num(len(df), 'd')} closed-loop runs; final error ||x(t_end) - target||:",
+        f"{num(len(df), 'd')} closed-loop runs; final error ||x(t_end) - target||; {_tol(cfg)}:",
         "",
         table(
             s,

@@ -113,7 +113,7 @@ CONFIG = MappingProxyType(
 )
 
 
-def _ends(res: SimResult, t_end: float) -> dict:
+def end_facts(res: SimResult, t_end: float) -> dict:
     """The primary facts a convergence verdict is computed from at render time."""
     return {
         "t_final": float(res.t[-1]),
@@ -127,7 +127,7 @@ def _row(case: str, res: SimResult, ctrl, t_end: float) -> dict:
         "case": case,
         "success": res.success,
         "converged": res.converged,
-        **_ends(res, t_end),
+        **end_facts(res, t_end),
         "final_norm": res.final_norm,
         "peak_state_max": float(np.max(res.peak_state)),
         "peak_input": res.peak_input,
@@ -251,7 +251,7 @@ def _tracking(config):
                     "method": name,
                     "success": res.success,
                     "converged": res.converged,
-                    **_ends(res, t_end),
+                    **end_facts(res, t_end),
                     "final_error_at_T": float(np.linalg.norm(err_T)),
                     "fiber_error_at_T": float(err_T[0]),
                     "final_error_after_settling": res.final_norm,

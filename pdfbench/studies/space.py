@@ -76,7 +76,7 @@ from ..planning import PLANNERS, converged_cost, plan_beta, run_planner
 from ..planning.limits import MAX_SHIFT, T_RANGE
 from ..planning.registry import planner_code, system_code
 from ..validation import InputError, lookup
-from .control import CONTROL_DEFAULTS
+from .control import CONTROL_DEFAULTS, end_facts
 
 __all__ = [
     "STUDY_DIR",
@@ -307,6 +307,7 @@ def config_of(data: Mapping, name: str) -> dict:
         cfg["t_end"] = _option(study, "t_end", t_end)
         cfg["mass_param"] = str(study.get("mass_param", "mp"))
         cfg["default_x0"] = list(x0)
+        cfg["converged_tol"] = list(TOL)
     grid, sample = data.get("grid", {}), data.get("sample", {})
     if not isinstance(grid, dict) or not isinstance(sample, dict):
         raise InputError("[grid] and [sample] must be tables")
@@ -541,6 +542,7 @@ def _control_case(c: Mapping) -> dict:
         "message": res.message,
         "status": "converged" if res.converged else "not converged",
         "converged": bool(res.converged),
+        **end_facts(res, c["t_end"]),
         "final_norm": float(res.final_norm),
         "residual_norm": float(res.final_norm),
         "input_peak": float(res.peak_input),
@@ -620,8 +622,9 @@ def _record(case: _Case, measured: Mapping) -> dict:
             friction_b=c["friction"][1],
             disturbance=c["disturbance"],
         )
-        cols = ("success", "converged", "final_norm", "input_peak", "dhat_peak")
-        cols += ("solve_time_s", "message")
+        # The final time and per-state errors: the report recomputes convergence from them.
+        cols = ("success", "converged", "t_final", *(f"error_{j}" for j in range(len(TOL))))
+        cols += ("final_norm", "input_peak", "dhat_peak", "solve_time_s", "message")
     for k in cols:
         row[k] = measured.get(k, math.nan)
     return row
