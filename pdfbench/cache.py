@@ -5,6 +5,13 @@ keyed by the model object (weakly: a model that is no longer used frees its func
 the builder function itself and its hashable arguments, so two builders can never share
 an entry by choosing the same string.
 
+A system's NLPs are built per discretisation and solver setting, and each holds 10 to
+50 MB, so a long-lived process that meets many of them (``pdfbench reproduce``, a study
+worker) would grow without end. The cache therefore keeps at most
+``$PDFBENCH_FUNCTIONS_MAX`` entries (default :data:`FUNCTIONS_MAX`) over all models and
+evicts the least recently used; an evicted entry is rebuilt when it is next needed, and
+callers that still hold it keep it alive.
+
 The on-disk folder holds code this process will execute, so :func:`private_cache_dir`
 creates it owner-only and refuses one another user could write to (see
 :mod:`pdfbench.planning.native` for the whole trust model).
@@ -15,6 +22,7 @@ from __future__ import annotations
 import os
 import stat
 import weakref
+from collections import OrderedDict
 from collections.abc import Callable, Hashable
 from pathlib import Path
 from typing import TypeVar
@@ -30,11 +38,34 @@ __all__ = [
     "owner_only",
     "UntrustedCacheError",
     "shortcut",
+    "FUNCTIONS_MAX",
 ]
 
 R = TypeVar("R")
 
 _CACHE: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
+
+#: Entries kept over all models when ``$PDFBENCH_FUNCTIONS_MAX`` is not set.
+FUNCTIONS_MAX = 64
+
+#: Recency of every entry: ``(id(owner), key) -> weakref(owner)``, oldest first.
+_RECENT: OrderedDict = OrderedDict()
+
+
+def _limit() -> int:
+    """The entry budget: ``$PDFBENCH_FUNCTIONS_MAX`` if it is a positive integer."""
+    text = os.environ.get("PDFBENCH_FUNCTIONS_MAX", "")
+    return int(text) if text.isdigit() and int(text) > 0 else FUNCTIONS_MAX
+
+
+def _evict(limit: int) -> None:
+    """Drop the least recently used entries until at most ``limit`` remain."""
+    while len(_RECENT) > limit:
+        (_, key), ref = _RECENT.popitem(last=False)
+        owner = ref()
+        per_model = None if owner is None else _CACHE.get(owner)
+        if per_model is not None:
+            per_model.pop(key, None)
 
 
 def compiled(model: object, builder: Callable[..., R], *args: Hashable) -> R:
@@ -57,12 +88,23 @@ def compiled(model: object, builder: Callable[..., R], *args: Hashable) -> R:
     per_model = _CACHE.get(model)
     if per_model is None:
         per_model = _CACHE[model] = {}
+        # a model that dies takes its entries with it; forget their recency too
+        weakref.finalize(model, _forget, id(model))
     key = (builder, args)
     try:
-        return per_model[key]
+        out = per_model[key]
     except KeyError:
         out = per_model[key] = builder(model, *args)
+        _RECENT[(id(model), key)] = weakref.ref(model)
+        _evict(_limit())
         return out
+    _RECENT.move_to_end((id(model), key))
+    return out
+
+
+def _forget(owner_id: int) -> None:
+    for entry in [e for e in _RECENT if e[0] == owner_id]:
+        del _RECENT[entry]
 
 
 def shared(model: object, builder: Callable[..., object], *args: Hashable):
@@ -127,6 +169,7 @@ def clear() -> None:
     None
     """
     _CACHE.clear()
+    _RECENT.clear()
     for table in _SHORTCUTS:
         table.clear()
 
