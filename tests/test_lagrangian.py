@@ -112,3 +112,11 @@ def test_compare_remedies_with_ocp(cartpole):
     assert (ok["J_ocp"] <= ok["J"] * (1 + 1e-6)).all()
     # the OCP reaches 20pi within |theta| <= 0.3 in T = 10 s, which the Beta shape cannot
     assert np.isfinite(df.loc["single Beta shape", "J_ocp"])
+
+
+def test_min_duration_unreachable_is_a_result_not_an_exception(cartpole):
+    """Not reachable within T_max is a numerical result: NaN and the failed plan (issue 22)."""
+    Tmin, plan = min_duration(cartpole, 20 * PI, qb_bound=0.3, T_max=4.0)
+    assert math.isnan(Tmin)
+    assert not plan.success and plan.status == "no root" and plan.T == 4.0
+    assert plan.message.startswith("shift 62.8319 is not reachable within the bound even in T = 4")

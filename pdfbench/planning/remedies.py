@@ -55,16 +55,16 @@ def min_duration(
     Returns
     -------
     T_min : float
-        The smallest feasible duration [s].
+        The smallest feasible duration [s]; NaN when even ``T_max`` is too short.
     plan : Plan
-        The Beta plan at ``T_min``.
+        The Beta plan at ``T_min``; when the shift is not reachable within ``T_max``, the
+        failed plan at ``T_max`` (``success=False``, status ``"no root"``), whose message
+        says so.
 
     Raises
     ------
     InputError
         Bad arguments (a ValueError; InputTypeError for a wrong type).
-    ValueError
-        Not reachable even with ``T_max`` (a result, not bad input).
     """
     pdf_model(model)
     shift, _ = validate_problem(shift, 1.0)
@@ -79,9 +79,10 @@ def min_duration(
     while not ok(hi):
         lo, hi = hi, 2.0 * hi
         if hi > T_max:
-            raise ValueError(
-                f"shift {shift:g} is not reachable within the bound even in T = {T_max:g} s"
-            )
+            # not reachable is a numerical result, not bad input: the plan says why
+            plan = plan_beta(model, shift, T_max, qb_bound=qb_bound)
+            text = f"shift {shift:g} is not reachable within the bound even in T = {T_max:g} s"
+            return math.nan, dataclasses.replace(plan, message=f"{text}: {plan.message}")
     if ok(lo):
         return lo, plan_beta(model, shift, lo, qb_bound=qb_bound)
     while hi - lo > rtol * hi:
@@ -235,13 +236,12 @@ def compare_remedies(
         )
 
     add("single", plan_beta(model, shift, T, qb_bound=qb_bound))
-    try:
-        Tmin, p = min_duration(model, shift, qb_bound)
+    Tmin, p = min_duration(model, shift, qb_bound)
+    if p.success:
         add("longer_T", p, f"T_min = {Tmin:.6g} s")
-    except ValueError as e:
-        rows.append(
-            {"kind": "longer_T", "remedy": REMEDIES["longer_T"], "success": False, "note": str(e)}
-        )
+    else:  # no duration to compare the OCP at
+        row = {"kind": "longer_T", "remedy": REMEDIES["longer_T"], "success": False}
+        rows.append({**row, "note": p.message})
     for kind, seg_T in (("segments", lambda k: T), ("oscillations", lambda k: T / k)):
         best = None
         for k in range(2, k_max + 1):
