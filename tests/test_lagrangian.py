@@ -120,3 +120,56 @@ def test_min_duration_unreachable_is_a_result_not_an_exception(cartpole):
     assert math.isnan(Tmin)
     assert not plan.success and plan.status == "no root" and plan.T == 4.0
     assert plan.message.startswith("shift 62.8319 is not reachable within the bound even in T = 4")
+
+
+def _energies():
+    q, dq = ca.SX.sym("q", 2), ca.SX.sym("dq", 2)
+    T = 0.5 * (2 * dq[0] ** 2 + dq[1] ** 2 + 2 * ca.cos(q[1]) * dq[0] * dq[1])
+    return T, -9.81 * ca.cos(q[1]), q, dq
+
+
+_BAD_LAGRANGIAN_ARGS = {
+    "list q": (lambda T, V, q, dq: (("x", T, V, [q[0], q[1]], dq, (1.0, 0.0)), {}), TypeError),
+    "swapped q, dq": (lambda T, V, q, dq: (("x", T, V, dq, q, (1.0, 0.0)), {}), ValueError),
+    "q = 2 q": (lambda T, V, q, dq: (("x", T, V, 2 * q, dq, (1.0, 0.0)), {}), ValueError),
+    "q is dq": (lambda T, V, q, dq: (("x", T, V, q, q, (1.0, 0.0)), {}), ValueError),
+    "B a string": (lambda T, V, q, dq: (("x", T, V, q, dq, "ab"), {}), TypeError),
+    "B complex": (lambda T, V, q, dq: (("x", T, V, q, dq, (1, 1j)), {}), TypeError),
+    "name a path": (lambda T, V, q, dq: (("../x", T, V, q, dq, (1.0, 0.0)), {}), ValueError),
+    "name None": (lambda T, V, q, dq: ((None, T, V, q, dq, (1.0, 0.0)), {}), TypeError),
+    "one coord": (
+        lambda T, V, q, dq: (("x", T, V, q, dq, (1.0, 0.0)), {"coords": ("a",)}),
+        ValueError,
+    ),
+    "duplicate coords": (
+        lambda T, V, q, dq: (("x", T, V, q, dq, (1.0, 0.0)), {"coords": ("a", "a")}),
+        ValueError,
+    ),
+    "param a word": (
+        lambda T, V, q, dq: (("x", T, V, q, dq, (1.0, 0.0)), {"params": {"m": "heavy"}}),
+        TypeError,
+    ),
+    "param past float": (
+        lambda T, V, q, dq: (("x", T, V, q, dq, (1.0, 0.0)), {"params": {"m": 10**400}}),
+        ValueError,
+    ),
+    "factory 5": (
+        lambda T, V, q, dq: (("x", T, V, q, dq, (1.0, 0.0)), {"factory": 5}),
+        TypeError,
+    ),
+}
+
+
+@pytest.mark.parametrize("case", sorted(_BAD_LAGRANGIAN_ARGS))
+def test_from_lagrangian_refuses_bad_arguments_in_one_line(case):
+    """Each case of issue 22: InputError (InputTypeError for a wrong type), one line,
+    before any CasADi error or a model that fails later."""
+    from pdfbench.validation import InputError, InputTypeError
+
+    make_args, kind = _BAD_LAGRANGIAN_ARGS[case]
+    args, kwargs = make_args(*_energies())
+    with pytest.raises(InputError) as info:
+        models.from_lagrangian(*args, **kwargs)
+    assert isinstance(info.value, kind)
+    assert isinstance(info.value, InputTypeError) == (kind is TypeError)
+    assert "\n" not in str(info.value)

@@ -2,13 +2,19 @@
 
 from __future__ import annotations
 
+import math
+import re
 from collections.abc import Callable, Mapping
+from numbers import Real
 
 import casadi as ca
 import numpy as np
 
-from ..validation import InputError
+from ..validation import InputError, InputTypeError
 from .core import PDFModel, build_model
+
+#: A system name: it names files and registry entries, so no path separators.
+_SYSTEM_NAME = re.compile(r"[A-Za-z0-9_-]{1,64}")
 
 __all__ = ["lagrangian_dynamics", "from_lagrangian"]
 
@@ -93,6 +99,7 @@ def from_lagrangian(
         The energies are not functions of q, dq only; the mass matrix is singular at the
         origin; the fiber acceleration depends on q_f or q_f' (not PDF, eq. 2).
     """
+    _check_arguments(name, q, dq, B, params, coords, factory, symbols)
     for nm, e in (("T_kin", T_kin), ("V", V)):
         if not isinstance(e, ca.SX) or e.numel() != 1:
             raise InputError(f"{nm} must be a scalar casadi.SX expression")
@@ -102,6 +109,11 @@ def from_lagrangian(
         if extra:
             raise InputError(f"{nm} depends on symbols other than q, dq: {', '.join(extra)}")
     M, h = lagrangian_dynamics(T_kin, V, q, dq)
+    if ca.depends_on(M, dq):
+        raise InputError(
+            f"{name}: the mass matrix d2T/d(dq)2 depends on dq: T_kin must be quadratic in "
+            "dq (are q and dq swapped?)"
+        )
     params = dict(params or {})
     if symbols is not None and set(symbols) != set(params):
         raise InputError(f"{name}: symbols must name exactly the parameters {sorted(params)}")
@@ -126,3 +138,58 @@ def from_lagrangian(
         factory=factory,
         symbols=symbols,
     )
+
+
+def _check_arguments(name, q, dq, B, params, coords, factory, symbols) -> None:
+    """Refuse, in one line, what would fail later or inside CasADi (the error contract)."""
+    if not isinstance(name, str):
+        raise InputTypeError(f"name must be a str, got {type(name).__name__}")
+    if not _SYSTEM_NAME.fullmatch(name):
+        raise InputError(f"name must be 1 to 64 letters, digits, '_' or '-', got {name!r}")
+    _symbols_pair(q, "q")
+    _symbols_pair(dq, "dq")
+    if len({str(v) for v in ca.symvar(ca.vertcat(q, dq))}) != 4:
+        raise InputError(f"{name}: q and dq must be four distinct symbols")
+    if isinstance(B, (str, bytes)) or not isinstance(B, (tuple, list, np.ndarray)) or len(B) != 2:
+        raise InputTypeError(f"{name}: B must be a pair of real numbers, got {B!r}")
+    if not all(isinstance(b, Real) and not isinstance(b, bool) for b in B):
+        raise InputTypeError(f"{name}: B must be a pair of real numbers, got {B!r}")
+    if not (isinstance(coords, (tuple, list)) and len(coords) == 2):
+        raise InputError(f"{name}: coords must name the two coordinates, got {coords!r}")
+    if not all(isinstance(c, str) and c for c in coords) or coords[0] == coords[1]:
+        raise InputError(f"{name}: coords must be two different non-empty names, got {coords!r}")
+    if params is not None and not isinstance(params, Mapping):
+        raise InputTypeError(f"{name}: params must be a mapping, got {type(params).__name__}")
+    for key, value in dict(params or {}).items():
+        _check_param(name, key, value)
+    if factory is not None and not callable(factory):
+        raise InputTypeError(f"{name}: factory must be callable, got {type(factory).__name__}")
+    for key, sym in dict(symbols or {}).items():
+        if not (isinstance(sym, ca.SX) and sym.numel() == 1 and sym.is_symbolic()):
+            raise InputError(f"{name}: symbols[{key!r}] must be a scalar casadi.SX symbol")
+
+
+def _symbols_pair(value: object, what: str) -> None:
+    """``value`` is a casadi.SX column of two pure symbols (not expressions of them)."""
+    if not isinstance(value, ca.SX):
+        raise InputTypeError(
+            f"{what} must be a casadi.SX of shape (2, 1), got {type(value).__name__}"
+        )
+    if value.shape != (2, 1) or not all(value[i].is_symbolic() for i in range(2)):
+        raise InputError(
+            f"{what} must be a casadi.SX column of two symbols, e.g. SX.sym('{what}', 2)"
+        )
+
+
+def _check_param(name: str, key: object, value: object) -> None:
+    """A parameter is an identifier with a finite real value."""
+    if not isinstance(key, str) or not key.isidentifier():
+        raise InputError(f"{name}: parameter names must be identifiers, got {key!r}")
+    if isinstance(value, bool) or not isinstance(value, Real):
+        raise InputTypeError(f"{name}: parameter {key!r} must be a number, got {value!r}")
+    try:
+        finite = math.isfinite(value)
+    except OverflowError:  # an int past the float range
+        finite = False
+    if not finite:
+        raise InputError(f"{name}: parameter {key!r} must be finite, got {str(value)[:40]}")
