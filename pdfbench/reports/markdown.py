@@ -12,7 +12,8 @@ from collections.abc import Callable, Mapping, Sequence
 import pandas as pd
 
 __all__ = [
-    "num", "ms", "us", "pct", "percent", "yes_no", "table", "verdict", "headed", "MISSING",
+    "num", "ms", "us", "in_ms", "in_us", "pct", "percent", "yes_no", "table", "verdict",
+    "headed", "MISSING",
 ]  # fmt: skip
 
 #: How a missing or non-finite value is written.
@@ -22,6 +23,9 @@ MISSING = "n/a"
 QUANTILES = (0.5, 0.9, 0.99)
 
 _MS, _US, _PCT = 1e3, 1e6, 1e2
+
+#: A table cell's formatter: value -> text.
+Formatter = Callable[[object], str]
 
 
 def num(value: object, spec: str = ".6g") -> str:
@@ -85,6 +89,39 @@ def us(seconds: float, spec: str = ".1f") -> str:
         The text.
     """
     return num(_US * seconds, spec)
+
+
+def in_ms(spec: str) -> Formatter:
+    """A cell formatter for :func:`table` writing a time in seconds in milliseconds.
+
+    Parameters
+    ----------
+    spec : str
+        Format of the millisecond value.
+
+    Returns
+    -------
+    callable
+        ``value -> ms(value, spec)``.
+    """
+    # One factory instead of a ``lambda v: ms(v, spec)`` in every table of every report.
+    return lambda seconds: ms(seconds, spec)
+
+
+def in_us(spec: str) -> Formatter:
+    """A cell formatter for :func:`table` writing a time in seconds in microseconds.
+
+    Parameters
+    ----------
+    spec : str
+        Format of the microsecond value.
+
+    Returns
+    -------
+    callable
+        ``value -> us(value, spec)``.
+    """
+    return lambda seconds: us(seconds, spec)
 
 
 def percent(fraction: float) -> float:
@@ -155,9 +192,6 @@ def verdict(condition: bool, if_true: str, if_false: str) -> str:
         One of them.
     """
     return if_true if bool(condition) else if_false
-
-
-Formatter = Callable[[object], str]
 
 
 def headed(columns: Sequence[str], **headers: str) -> dict[str, str]:

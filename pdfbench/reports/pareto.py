@@ -5,7 +5,7 @@ from __future__ import annotations
 import pandas as pd
 
 from ..harness.records import RecordSet
-from .markdown import ms, num, table, verdict, yes_no
+from .markdown import in_ms, num, table, verdict, yes_no
 
 __all__ = ["render", "front", "qualifying"]
 
@@ -136,7 +136,7 @@ def render(records: RecordSet) -> dict[str, str]:
                 "success": yes_no,
                 "J": ".10g",
                 "gap": ".2e",
-                "median_s": lambda v: ms(v, ".3g"),
+                "median_s": in_ms(".3g"),
                 "speedup": ".3g",
                 "iterations": "g",
                 "front": yes_no,

@@ -9,7 +9,7 @@ from __future__ import annotations
 import pandas as pd
 
 from ..harness.records import RecordSet
-from .markdown import ms, num, table, verdict, yes_no
+from .markdown import in_ms, ms, num, table, verdict, yes_no
 
 __all__ = ["render", "overhead", "new_set_costs", "worker_memory"]
 
@@ -175,9 +175,9 @@ def _params_section(records: RecordSet) -> list[str]:
                 "baked_over_new": "before / new",
             },
             {
-                "warm_s": lambda v: ms(v, ".3g"),
-                "new_s": lambda v: ms(v, ".3g"),
-                "baked_s": lambda v: ms(v, ".4g"),
+                "warm_s": in_ms(".3g"),
+                "new_s": in_ms(".3g"),
+                "baked_s": in_ms(".4g"),
                 "new_over_warm": ".3g",
                 "baked_over_new": ".3g",
             },

@@ -7,7 +7,7 @@ import pandas as pd
 from ..harness.records import RecordSet
 from ..paper import CLAIMS
 from ..validation import InputError
-from .markdown import ms, num, pct, percent, table, us, verdict, yes_no
+from .markdown import in_ms, in_us, num, pct, percent, table, verdict, yes_no
 
 __all__ = ["render", "render_table", "derived"]
 
@@ -45,8 +45,8 @@ _FORMATS = {
     "dev_beta": "+.1e",
     "gap": lambda v: pct(v + 0.0, ".5f").replace("-0.00000", "0.00000"),
     "gap_paper": lambda v: pct(v + 0.0, ".5f").replace("-0.00000", "0.00000"),
-    "time_ocp_s": lambda v: ms(v, ".3g"),
-    "time_beta_s": lambda v: us(v, ".3g"),
+    "time_ocp_s": in_ms(".3g"),
+    "time_beta_s": in_us(".3g"),
     "speedup": ".0f",
     "qb_diff_rad": ".2e",
     "success": yes_no,
