@@ -2,10 +2,12 @@
 
 from __future__ import annotations
 
+from collections.abc import Mapping
+
 import pandas as pd
 
 from ..harness.records import RecordSet
-from .markdown import ms, num, table, us, verdict, yes_no
+from .markdown import in_ms, in_us, ms, num, table, us, verdict, yes_no
 
 __all__ = ["render", "target_table", "limit_table"]
 
@@ -184,9 +186,9 @@ def _ocp_section(b: pd.DataFrame, cases) -> list[str]:
             },
             {
                 "shift_pi": ".0f",
-                "median_s": lambda v: ms(v, ".3g"),
-                "solver_s": lambda v: ms(v, ".3g"),
-                "check_s": lambda v: ms(v, ".3g"),
+                "median_s": in_ms(".3g"),
+                "solver_s": in_ms(".3g"),
+                "check_s": in_ms(".3g"),
                 "iterations": "g",
                 "dev": "+.1e",
             },
@@ -208,8 +210,8 @@ def _ocp_section(b: pd.DataFrame, cases) -> list[str]:
                 },
                 {
                     "warm_start": yes_no,
-                    "median_s": lambda v: ms(v, ".4g"),
-                    "per_plan_s": lambda v: ms(v, ".3g"),
+                    "median_s": in_ms(".4g"),
+                    "per_plan_s": in_ms(".3g"),
                     "iterations": "g",
                     "solver_builds": "g",
                 },
@@ -276,39 +278,105 @@ def _why(b: pd.DataFrame, wide: pd.DataFrame) -> list[str]:
     return out
 
 
-def render(records: RecordSet) -> dict[str, str]:
-    """The performance report.
+#: The cases every (system, shift) row of the comparison table shows, measured or not.
+_COMPARED_CASES = (
+    "beta",
+    "beta_unverified",
+    "beta_casadi",
+    "residual_eval",
+    "ocp",
+    "solve_bvp",
+    _PC_COLL,
+    _PC_SHOOT,
+)
+
+#: The comparison table: column -> header (the unit each case is written in).
+_COMPARISON_COLUMNS = {
+    "system": "system",
+    "shift_pi": "shift [pi]",
+    "beta": "beta [us]",
+    "beta_unverified": "beta unverified [us]",
+    "beta_casadi": "beta, CasADi path [us]",
+    "residual_eval": "floor [us]",
+    "ocp": "ocp [ms]",
+    "solve_bvp": "solve_bvp [ms]",
+    _PC_COLL: "pc collocation [s]",
+    _PC_SHOOT: "pc shooting [s]",
+    "ocp/beta": "ocp/beta",
+    "ocp/beta unverified": "ocp/beta unverified",
+    "beta/floor": "beta/floor",
+    "casadi/beta": "CasADi path/beta",
+    "bvp/beta": "bvp/beta",
+    "pc-coll/beta": "pc-coll/beta",
+    "J gap bvp": "J gap bvp",
+    "J gap pc-coll": "J gap pc-coll",
+}
+_COMPARISON_FORMATS = {
+    "shift_pi": ".0f",
+    "beta": in_us(".0f"),
+    "beta_unverified": in_us(".0f"),
+    "beta_casadi": in_us(".0f"),
+    "residual_eval": in_us(".1f"),
+    "ocp": in_ms(".1f"),
+    "solve_bvp": in_ms(".0f"),
+    _PC_COLL: ".2f",
+    _PC_SHOOT: ".1f",
+    "ocp/beta": ".0f",
+    "ocp/beta unverified": ".0f",
+    "beta/floor": ".1f",
+    "casadi/beta": ".1f",
+    "bvp/beta": ".0f",
+    "pc-coll/beta": ".0f",
+    "J gap bvp": "+.1e",
+    "J gap pc-coll": "+.1e",
+}
+
+_NOT_MEASURED = "not measured"
+
+
+def _met(ok: bool, measured: bool = True) -> str:
+    """A target's verdict cell: a miss is bold, and an unmeasured target is no verdict.
 
     Parameters
     ----------
-    records : RecordSet
-        The ``bench`` records.
+    ok : bool
+        The target is met.
+    measured : bool, default True
+        Any case of the target was measured.
 
     Returns
     -------
-    dict[str, str]
-        ``{"performance.md": text}``.
+    str
+        ``"yes"``, ``"**no**"`` or ``"not measured"``.
     """
-    b, cfg, prov = records["bench"], records.config, records.provenance
+    return verdict(ok, "yes", "**no**") if measured else _NOT_MEASURED
+
+
+def _compared(b: pd.DataFrame) -> pd.DataFrame:
+    """One row per (system, shift): every case's median time, their ratios and J gaps.
+
+    Parameters
+    ----------
+    b : pandas.DataFrame
+        The ``bench`` record.
+
+    Returns
+    -------
+    pandas.DataFrame
+        The columns of :data:`_COMPARISON_COLUMNS`; a case not measured is NaN.
+    """
     wide = _wide(b).reset_index()
     Jb = b[b["case"] == "beta"].set_index(["system", "shift_pi"])["J"]
 
-    def gap(case):
+    def gap(case: str):
+        # J relative to the Beta plan's at the same (system, shift), in the rows' order
         J = b[b["case"] == case].set_index(["system", "shift_pi"])["J"]
         return (
             (J / Jb - 1).reindex(pd.MultiIndex.from_frame(wide[["system", "shift_pi"]])).to_numpy()
         )
 
-    for c in (
-        "beta",
-        "beta_unverified",
-        "beta_casadi",
-        "residual_eval",
-        "ocp",
-        "solve_bvp",
-        _PC_COLL,
-        _PC_SHOOT,
-    ):
+    for c in _COMPARED_CASES:
+        # a tool missing from this machine leaves its column empty instead of dropping it
         if c not in wide:
             wide[c] = float("nan")
     wide["ocp/beta"] = wide["ocp"] / wide["beta"]
@@ -319,11 +387,25 @@ def render(records: RecordSet) -> dict[str, str]:
     wide["pc-coll/beta"] = wide[_PC_COLL] / wide["beta"]
     wide["J gap bvp"] = gap("solve_bvp")
     wide["J gap pc-coll"] = gap(_PC_COLL)
-    shoot = b[b["case"] == _PC_SHOOT]
-    tgt = target_table(records)
-    batch = _batch(b).reset_index()
-    n_batch = b[b["case"] == "batch"]["n"].dropna()
-    md = [
+    return wide
+
+
+def _intro(cfg: Mapping, prov: Mapping) -> list[str]:
+    """Title, the machine and software the run measured, and what each case is.
+
+    Parameters
+    ----------
+    cfg : Mapping
+        The study configuration (the ``benchmark_*`` machine fields).
+    prov : Mapping
+        The records' provenance (versions, commit, source state).
+
+    Returns
+    -------
+    list of str
+        Markdown lines.
+    """
+    return [
         "# Performance: Beta planner versus optimal control and the usual tools",
         "",
         "Measured with pytest-benchmark in one run on one machine (`nox -s bench`), rendered "
@@ -346,58 +428,55 @@ def render(records: RecordSet) -> dict[str, str]:
         "formulation (17) + (22) with scipy.integrate.solve_bvp; `pc` = python-control's "
         "`solve_ocp`. J gaps are relative to the Beta plan's J at the same shift.",
         "",
-        table(
-            wide,
-            {
-                "system": "system",
-                "shift_pi": "shift [pi]",
-                "beta": "beta [us]",
-                "beta_unverified": "beta unverified [us]",
-                "beta_casadi": "beta, CasADi path [us]",
-                "residual_eval": "floor [us]",
-                "ocp": "ocp [ms]",
-                "solve_bvp": "solve_bvp [ms]",
-                _PC_COLL: "pc collocation [s]",
-                _PC_SHOOT: "pc shooting [s]",
-                "ocp/beta": "ocp/beta",
-                "ocp/beta unverified": "ocp/beta unverified",
-                "beta/floor": "beta/floor",
-                "casadi/beta": "CasADi path/beta",
-                "bvp/beta": "bvp/beta",
-                "pc-coll/beta": "pc-coll/beta",
-                "J gap bvp": "J gap bvp",
-                "J gap pc-coll": "J gap pc-coll",
-            },
-            {
-                "shift_pi": ".0f",
-                "beta": lambda v: us(v, ".0f"),
-                "beta_unverified": lambda v: us(v, ".0f"),
-                "beta_casadi": lambda v: us(v, ".0f"),
-                "residual_eval": lambda v: us(v, ".1f"),
-                "ocp": lambda v: ms(v, ".1f"),
-                "solve_bvp": lambda v: ms(v, ".0f"),
-                _PC_COLL: ".2f",
-                _PC_SHOOT: ".1f",
-                "ocp/beta": ".0f",
-                "ocp/beta unverified": ".0f",
-                "beta/floor": ".1f",
-                "casadi/beta": ".1f",
-                "bvp/beta": ".0f",
-                "pc-coll/beta": ".0f",
-                "J gap bvp": "+.1e",
-                "J gap pc-coll": "+.1e",
-            },
-        ),
+    ]
+
+
+def _comparison_section(b: pd.DataFrame) -> list[str]:
+    """The table of every tool at every (system, shift), and python-control's successes.
+
+    Parameters
+    ----------
+    b : pandas.DataFrame
+        The ``bench`` record.
+
+    Returns
+    -------
+    list of str
+        Markdown lines.
+    """
+    shoot = b[b["case"] == _PC_SHOOT]
+    return [
+        table(_compared(b), _COMPARISON_COLUMNS, _COMPARISON_FORMATS),
         "",
         f"python-control's shooting method reported success in "
         f"{int(shoot['success'].fillna(False).astype(bool).sum())} of {len(shoot)} cases.",
         "",
-        f"## Batch planning ({num(n_batch.max() if len(n_batch) else None, ',.0f')} shifts, "
-        "verify=False)",
+    ]
+
+
+def _batch_section(b: pd.DataFrame) -> list[str]:
+    """Batch planning against a loop of single plans.
+
+    Parameters
+    ----------
+    b : pandas.DataFrame
+        The ``bench`` record.
+
+    Returns
+    -------
+    list of str
+        Markdown lines.
+    """
+    batch = _batch(b).reset_index()
+    n_batch = b[b["case"] == "batch"]["n"].dropna()
+    # the number of shifts comes from the record; without one the per-plan time is unknown
+    n = n_batch.max() if len(n_batch) else None
+    return [
+        f"## Batch planning ({num(n, ',.0f')} shifts, verify=False)",
         "",
         table(
             batch.assign(
-                per_plan=batch["batch"] / (n_batch.max() if len(n_batch) else float("nan")),
+                per_plan=batch["batch"] / (float("nan") if n is None else n),
                 ratio=batch["loop"] / batch["batch"],
             ),
             {
@@ -407,120 +486,214 @@ def render(records: RecordSet) -> dict[str, str]:
                 "per_plan": "per plan, batch [us]",
                 "ratio": "throughput ratio",
             },
-            {"batch": ".3f", "loop": ".2f", "per_plan": lambda v: us(v, ".1f"), "ratio": ".1f"},
+            {"batch": ".3f", "loop": ".2f", "per_plan": in_us(".1f"), "ratio": ".1f"},
         ),
         "",
+    ]
+
+
+def _targets_section(tgt: pd.DataFrame) -> list[str]:
+    """The ratio targets with their worst measured case.
+
+    Parameters
+    ----------
+    tgt : pandas.DataFrame
+        :func:`target_table`.
+
+    Returns
+    -------
+    list of str
+        Markdown lines.
+    """
+    rule = [
+        ("at least " if k == "min" else "at most ") + num(t, "g") + "x"
+        for k, t in zip(tgt["kind"], tgt["threshold"], strict=True)
+    ]
+    return [
         "## Targets (computed from the records)",
         "",
         table(
-            tgt.assign(
-                rule=[
-                    ("at least " if k == "min" else "at most ") + num(t, "g") + "x"
-                    for k, t in zip(tgt["kind"], tgt["threshold"], strict=True)
-                ],
-                met=tgt["met"].map(lambda m: "yes" if m else "**no**"),
-            ),
+            tgt.assign(rule=rule, met=tgt["met"].map(_met)),
             {"target": "target", "rule": "required", "worst": "worst case measured", "met": "met"},
             {"worst": ".3g", "met": str, "rule": str},
         ),
         "",
     ]
-    lim = limit_table(records)
-    if len(lim):
-        md += [
-            "## Time targets (computed from the records)",
-            "",
-            "The worst median over every system and shift measured (`beta`: every system "
-            "at every shift; the batch per plan). The compiled fast path runs where a C "
-            "compiler exists (`pdfbench.planning.beta.fast_backend`).",
-            "",
-            table(
-                lim.assign(
-                    rule=[
-                        "at most " + _time(t, u)
-                        for t, u in zip(lim["threshold_s"], lim["unit"], strict=True)
-                    ],
-                    worst=[
-                        _time(w, u) if m else "not measured"
-                        for w, u, m in zip(
-                            lim["worst_s"], lim["unit"], lim["measured"], strict=True
-                        )
-                    ],
-                    unit_=[f"[{u}]" for u in lim["unit"]],
-                    met=[
-                        ("yes" if ok else "**no**") if m else "not measured"
-                        for ok, m in zip(lim["met"], lim["measured"], strict=True)
-                    ],
-                ),
-                {
-                    "target": "target",
-                    "rule": "required",
-                    "worst": "worst measured",
-                    "unit_": "unit",
-                    "where": "worst case",
-                    "cases": "cases",
-                    "met": "met",
-                },
-                {"rule": str, "worst": str, "unit_": str, "where": str, "cases": "d", "met": str},
-            ),
-            "",
-        ]
-    bnd = bound_table(records)
-    if len(bnd):
-        md += [
-            "## Accuracy and reuse targets (computed from the records)",
-            "",
-            table(
-                bnd.assign(
-                    rule=["at most " + num(t, "g") for t in bnd["threshold"]],
-                    worst_=[
-                        num(w, ".2e") if m else "not measured"
-                        for w, m in zip(bnd["worst"], bnd["measured"], strict=True)
-                    ],
-                    met=[
-                        ("yes" if ok else "**no**") if m else "not measured"
-                        for ok, m in zip(bnd["met"], bnd["measured"], strict=True)
-                    ],
-                ),
-                {
-                    "target": "target",
-                    "rule": "required",
-                    "worst_": "worst measured",
-                    "cases": "cases",
-                    "met": "met",
-                },
-                {"rule": str, "worst_": str, "cases": "d", "met": str},
-            ),
-            "",
-        ]
-    md += _ocp_section(b, records.config.get("ocp_cases", ()))
+
+
+def _limits_section(lim: pd.DataFrame) -> list[str]:
+    """The absolute time targets with their worst measured case.
+
+    Parameters
+    ----------
+    lim : pandas.DataFrame
+        :func:`limit_table`.
+
+    Returns
+    -------
+    list of str
+        Markdown lines; none when the configuration sets no time target.
+    """
+    if not len(lim):
+        return []
+    # each target is written in its own unit (us for a plan, ms for a solve)
+    cells = lim.assign(
+        rule=[
+            "at most " + _time(t, u) for t, u in zip(lim["threshold_s"], lim["unit"], strict=True)
+        ],
+        worst=[
+            _time(w, u) if m else _NOT_MEASURED
+            for w, u, m in zip(lim["worst_s"], lim["unit"], lim["measured"], strict=True)
+        ],
+        unit_=[f"[{u}]" for u in lim["unit"]],
+        met=[_met(ok, m) for ok, m in zip(lim["met"], lim["measured"], strict=True)],
+    )
+    return [
+        "## Time targets (computed from the records)",
+        "",
+        "The worst median over every system and shift measured (`beta`: every system "
+        "at every shift; the batch per plan). The compiled fast path runs where a C "
+        "compiler exists (`pdfbench.planning.beta.fast_backend`).",
+        "",
+        table(
+            cells,
+            {
+                "target": "target",
+                "rule": "required",
+                "worst": "worst measured",
+                "unit_": "unit",
+                "where": "worst case",
+                "cases": "cases",
+                "met": "met",
+            },
+            {"rule": str, "worst": str, "unit_": str, "where": str, "cases": "d", "met": str},
+        ),
+        "",
+    ]
+
+
+def _bounds_section(bnd: pd.DataFrame) -> list[str]:
+    """The accuracy and reuse bounds with their worst measured case.
+
+    Parameters
+    ----------
+    bnd : pandas.DataFrame
+        :func:`bound_table`.
+
+    Returns
+    -------
+    list of str
+        Markdown lines; none when the configuration sets no bound.
+    """
+    if not len(bnd):
+        return []
+    cells = bnd.assign(
+        rule=["at most " + num(t, "g") for t in bnd["threshold"]],
+        worst_=[
+            num(w, ".2e") if m else _NOT_MEASURED
+            for w, m in zip(bnd["worst"], bnd["measured"], strict=True)
+        ],
+        met=[_met(ok, m) for ok, m in zip(bnd["met"], bnd["measured"], strict=True)],
+    )
+    return [
+        "## Accuracy and reuse targets (computed from the records)",
+        "",
+        table(
+            cells,
+            {
+                "target": "target",
+                "rule": "required",
+                "worst_": "worst measured",
+                "cases": "cases",
+                "met": "met",
+            },
+            {"rule": str, "worst_": str, "cases": "d", "met": str},
+        ),
+        "",
+    ]
+
+
+def _where_time_goes(b: pd.DataFrame, lim: pd.DataFrame, tgt: pd.DataFrame) -> list[str]:
+    """The measured decompositions, shown only where a target is missed.
+
+    Parameters
+    ----------
+    b : pandas.DataFrame
+        The ``bench`` record.
+    lim : pandas.DataFrame
+        :func:`limit_table`.
+    tgt : pandas.DataFrame
+        :func:`target_table`.
+
+    Returns
+    -------
+    list of str
+        Markdown lines; none when every target is met.
+    """
+    out = []
     missed = lim[lim["measured"] & ~lim["met"].astype(bool)]
     if len(missed):
-        md += [
-            "### Where the Beta planner's time goes (same run)",
-            "",
-            *_limit_why(b),
-            "",
-        ]
+        out += ["### Where the Beta planner's time goes (same run)", "", *_limit_why(b), ""]
     if not tgt["met"].all():
-        md += [
-            "## Where the time goes (measured in the same run)",
-            "",
-            *_why(b, _wide(b)),
-            "",
-        ]
+        out += ["## Where the time goes (measured in the same run)", "", *_why(b, _wide(b)), ""]
+    return out
+
+
+def _grid_section(b: pd.DataFrame) -> list[str]:
+    """The OCP's runtime against its grid size.
+
+    Parameters
+    ----------
+    b : pandas.DataFrame
+        The ``bench`` record.
+
+    Returns
+    -------
+    list of str
+        Markdown lines; none when the run measured no grid sizes.
+    """
     scal = b[b["case"] == "ocp_N"].sort_values("N")
-    if len(scal):
-        md += [
-            "## OCP runtime versus grid size",
-            "",
-            table(
-                scal,
-                {"N": "N", "median_s": "time [ms]", "J": "J"},
-                {"N": "d", "median_s": lambda v: ms(v, ".1f"), "J": ".10f"},
-            ),
-            "",
-            "Plot: `results/figures/ocp_scaling.png`.",
-            "",
-        ]
+    if not len(scal):
+        return []
+    return [
+        "## OCP runtime versus grid size",
+        "",
+        table(
+            scal,
+            {"N": "N", "median_s": "time [ms]", "J": "J"},
+            {"N": "d", "median_s": in_ms(".1f"), "J": ".10f"},
+        ),
+        "",
+        "Plot: `results/figures/ocp_scaling.png`.",
+        "",
+    ]
+
+
+def render(records: RecordSet) -> dict[str, str]:
+    """The performance report.
+
+    Parameters
+    ----------
+    records : RecordSet
+        The ``bench`` records.
+
+    Returns
+    -------
+    dict[str, str]
+        ``{"performance.md": text}``.
+    """
+    b, cfg = records["bench"], records.config
+    # every verdict is recomputed from the medians here, none is read from the record
+    tgt, lim = target_table(records), limit_table(records)
+    md = [
+        *_intro(cfg, records.provenance),
+        *_comparison_section(b),
+        *_batch_section(b),
+        *_targets_section(tgt),
+        *_limits_section(lim),
+        *_bounds_section(bound_table(records)),
+        *_ocp_section(b, cfg.get("ocp_cases", ())),
+        *_where_time_goes(b, lim, tgt),
+        *_grid_section(b),
+    ]
     return {"performance.md": "\n".join(md)}
