@@ -2,6 +2,7 @@
 files survived, option values without a reproducible key refused."""
 
 import contextlib
+import json
 import os
 import shutil
 import signal
@@ -275,3 +276,39 @@ def test_planner_option_default_without_reproducible_key_is_refused(tmp_path, ca
         _cli(capsys, *args, "--out", tmp_path / "out"), "options.objplan.hint", "memory address"
     )
     assert not (tmp_path / "out" / STORE_NAME).exists()
+
+
+# -- (d) an option value whose repr depends on the process keys the same everywhere ------
+
+_SET_PLANNER = """
+import json, sys
+from pdfbench import plan_beta
+from pdfbench.harness.sweep import planner_options
+from pdfbench.harness.store import case_key
+from pdfbench.planning import register_planner
+
+def setplan(model, shift, T, *, qb_bound=None, tags=frozenset({"alpha", "beta", "gamma",
+            "delta", "epsilon", "zeta"}), pair=(1.0, float("inf")), verbose=False):
+    return plan_beta(model, shift, T, qb_bound=qb_bound, verbose=verbose)
+
+register_planner("setplan", setplan)
+opts = planner_options("setplan")
+print(json.dumps([opts["tags"], opts["pair"], case_key({"options": opts})]))
+"""
+
+
+def test_set_valued_option_keys_the_same_in_every_process(tmp_path):
+    """A set's repr follows the process's string hash seed; the key must not (issue 22)."""
+    script = tmp_path / "setplan.py"
+    script.write_text(_SET_PLANNER)
+    outs = set()
+    for seed in ("1", "2", "3", "4"):
+        env = {**os.environ, "PYTHONHASHSEED": seed}
+        run = subprocess.run(
+            [sys.executable, str(script)], capture_output=True, text=True, env=env, check=True
+        )
+        outs.add(run.stdout)
+    assert len(outs) == 1, outs
+    tags, pair, _ = json.loads(outs.pop())
+    assert tags == sorted(tags) and len(tags) == 6
+    assert pair == [1.0, "inf"]

@@ -46,6 +46,7 @@ __all__ = [
     "STORE_NAME",
     "Store",
     "canonical_json",
+    "canonical_value",
     "case_key",
     "case_version",
     "check_writable",
@@ -153,6 +154,39 @@ def canonical_json(obj) -> str:
         return json.dumps(obj, sort_keys=True, separators=(",", ":"), allow_nan=False)
     except (TypeError, ValueError) as e:
         raise InputError(f"configuration is not canonical JSON: {e}") from None
+
+
+def canonical_value(value: object) -> object:
+    """A JSON value that is the same in every process for equal option values.
+
+    A ``repr`` is not: a set's iteration order, and so its repr, changes with the string
+    hash seed of each process, so a set-valued option would key every run anew and
+    ``--resume`` would never find its own work. Sets become sorted lists, tuples lists,
+    mappings dicts (sorted by :func:`canonical_json`), non-finite floats their repr; any
+    other object its repr, which :func:`case_key` refuses if it holds a memory address.
+
+    Parameters
+    ----------
+    value : object
+        An option value (a planner default, say).
+
+    Returns
+    -------
+    object
+        bool, int, float, str, None, or lists and dicts of them.
+    """
+    if value is None or isinstance(value, (bool, int, str)):
+        return value
+    if isinstance(value, float):
+        return value if math.isfinite(value) else repr(value)
+    if isinstance(value, (list, tuple)):
+        return [canonical_value(v) for v in value]
+    if isinstance(value, Mapping):
+        return {str(k): canonical_value(v) for k, v in value.items()}
+    if isinstance(value, (set, frozenset)):
+        items = [canonical_value(v) for v in value]
+        return sorted(items, key=lambda v: json.dumps(v, sort_keys=True))
+    return repr(value)
 
 
 def case_key(config: Mapping) -> str:

@@ -51,6 +51,7 @@ from .store import (
     STORE_NAME,
     Store,
     canonical_json,
+    canonical_value,
     case_key,
     case_version,
     is_retried,
@@ -254,8 +255,7 @@ def planner_options(name: str, qb_bound: float | None = None) -> dict:
         if p.name in _UNKEYED_DEFAULTS and p.default is _UNKEYED_DEFAULTS[p.name]:
             continue
         if p.kind is p.KEYWORD_ONLY and p.name != "verbose":
-            d = p.default
-            opts[p.name] = d if isinstance(d, (bool, int, float, str, type(None))) else repr(d)
+            opts[p.name] = canonical_value(p.default)
     opts["qb_bound"] = None if qb_bound is None else float(qb_bound)
     return opts
 
