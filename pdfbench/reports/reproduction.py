@@ -62,11 +62,7 @@ def _summary(r: pd.DataFrame, col: str) -> str:
     c = r[r["column"] == col].sort_values("shift_pi")
     u = c["units"]
     rel = (c["J"] / c["printed"] - 1).abs()
-    sign = verdict(
-        bool((u > 0).all()),
-        "all above",
-        verdict(bool((u < 0).all()), "all below", "of both signs"),
-    )
+    sign = _side(u)
     return (
         f"{int(c['matches'].sum())} of {len(c)} rows match to the printed digits; "
         f"|residual| {num(u.abs().min(), '.3g')} to {num(u.abs().max(), '.3g')} rounding "
@@ -88,44 +84,84 @@ def _units_at(c: pd.DataFrame) -> str:
     )
 
 
-def _digits(tab: RecordSet, rep: RecordSet) -> list[str]:
-    """Rows matching to the printed digits, residuals in rounding units, hypotheses."""
+def _side(units: pd.Series, of: str = "") -> str:
+    """Where residuals lie against the printed value: all above, all below or both.
+
+    Parameters
+    ----------
+    units : pandas.Series
+        Residuals in rounding units (ours - printed).
+    of : str, default ""
+        Appended to "all above" / "all below", e.g. ``" the printed value"``.
+
+    Returns
+    -------
+    str
+        The phrase.
+    """
+    return verdict(
+        bool((units > 0).all()),
+        "all above" + of,
+        verdict(bool((units < 0).all()), "all below" + of, "of both signs"),
+    )
+
+
+def _last_variant_residuals(
+    tab: RecordSet, rep: RecordSet
+) -> tuple[list[str], dict[str, pd.DataFrame]]:
+    """Each hypothesised table's tabulated (last) variant against the printed digits.
+
+    Parameters
+    ----------
+    tab : RecordSet
+        The ``tables`` records.
+    rep : RecordSet
+        The ``reproduction`` records.
+
+    Returns
+    -------
+    lines : list of str
+        One finding per table and column.
+    units : dict[str, pandas.DataFrame]
+        Table -> residuals in rounding units, one row per shift, one column per planner.
+    """
     printed = rep["reproduction_printed"]
-    hyp = rep["reproduction_hypotheses"]
-    out = [
-        "## To the printed digits",
-        "",
-        "A printed value with k significant digits stands for an interval of half a unit in "
-        "its last digit either side (the digits are read from the literals in "
-        "`pdfbench/paper.py`, trailing zeros included). A row *matches* if our value rounds "
-        "to the printed digits; a residual is `(ours - printed) / (half a unit in the last "
-        "printed digit)`, so |residual| <= 1 is a match and 10 is ten times the rounding.",
-        "",
-    ]
-    shared = {}
+    out, units = [], {}
     for system in rep.config["hypotheses"]:
-        name = tab.config["records"][system]
-        d = tab[name]
+        d = tab[tab.config["records"][system]]
         variant = list(dict.fromkeys(d["variant"]))[-1]
         r = residual_units(_long(d[d["variant"] == variant]), printed, system)
         out.append(f"- {system} ({variant}), OCP column: {_summary(r, 'ocp')}.")
         out.append(f"- {system} ({variant}), Beta column: {_summary(r, 'beta')}.")
-        w = r.pivot(index="shift_pi", columns="column", values="units")
-        rel = r.assign(rel=r["J"] / r["printed"] - 1).pivot(
-            index="shift_pi", columns="column", values="rel"
-        )
-        shared[system] = (w, rel)
-    out += [
-        "",
+        units[system] = r.pivot(index="shift_pi", columns="column", values="units")
+    return out, units
+
+
+def _shared_pipeline(units: Mapping[str, pd.DataFrame], rtol: float) -> list[str]:
+    """Whether the two columns err alike, row by row, and what that says.
+
+    Parameters
+    ----------
+    units : Mapping[str, pandas.DataFrame]
+        Table -> residuals in rounding units per shift and planner
+        (:func:`_last_variant_residuals`).
+    rtol : float
+        How close (relative to the largest residual) counts as alike.
+
+    Returns
+    -------
+    list of str
+        Markdown lines.
+    """
+    out = [
         "**A shared pipeline?** If the paper's two columns came out of one integration (the "
         "same simulator evaluating both planned motions), that pipeline's error would appear "
         "identically in both columns. Row by row, OCP-column residual minus Beta-column "
         "residual:",
         "",
     ]
-    rtol = rep.config["same_deviation_rtol"]
     alike: list[bool] = []
-    for system, (w, _rel) in shared.items():
+    for system, w in units.items():
         diff = (w["ocp"] - w["beta"]).abs()
         top = w.abs().max().max()
         same = bool(diff.max() <= rtol * top)
@@ -141,7 +177,9 @@ def _digits(tab: RecordSet, rep: RecordSet) -> list[str]:
             + f"; {int((diff <= 1).sum())} of {len(diff)} rows agree within one rounding "
             "unit."
         )
-    out += [
+    # A planner-specific error would show in one column only; equal residuals exclude it.
+    return [
+        *out,
         "",
         verdict(
             all(alike),
@@ -155,21 +193,39 @@ def _digits(tab: RecordSet, rep: RecordSet) -> list[str]:
             "or pipeline.",
         ),
         "",
-        "Hypotheses tried for the remaining discrepancy, each computed with both planners at "
-        "every printed shift (rows matching to the printed digits out of all entries of both "
-        "columns; the largest |residual| in rounding units; the signed residual of the Beta "
-        "column at the largest shift):",
-        "",
+    ]
+
+
+def _hypotheses_table(rep: RecordSet) -> tuple[list[str], dict, dict]:
+    """Every hypothesis tried, scored against the printed digits.
+
+    Parameters
+    ----------
+    rep : RecordSet
+        The ``reproduction`` records.
+
+    Returns
+    -------
+    lines : list of str
+        The Markdown table's rows (header included).
+    best : dict
+        Table -> [(max |residual|, hypothesis)] in the order tried.
+    changes : dict
+        (table, hypothesis) -> (largest change of any residual from the table's first
+        hypothesis, max |residual|).
+    """
+    printed, hyp = rep["reproduction_printed"], rep["reproduction_hypotheses"]
+    out = [
         "| table | hypothesis | rows matching | max abs residual [units] | Beta residual at "
         "the largest shift [units] | max change from the first row of its table [units] |",
         "|---|---|---|---|---|---|",
     ]
     best, changes = {}, {}
     for system in rep.config["hypotheses"]:
-        h = hyp[hyp["table"] == system]
         base = None
-        for name, d in h.groupby("hypothesis", sort=False):
+        for name, d in hyp[hyp["table"] == system].groupby("hypothesis", sort=False):
             r = residual_units(d, printed, system).sort_values(["shift_pi", "column"])
+            # the first hypothesis of a table is the baseline the others are measured from
             base = r["units"].to_numpy() if base is None else base
             change = np.nanmax(np.abs(r["units"].to_numpy() - base))
             top = r[(r["column"] == "beta") & (r["shift_pi"] == r["shift_pi"].max())]
@@ -181,10 +237,26 @@ def _digits(tab: RecordSet, rep: RecordSet) -> list[str]:
                 + (num(mx, ".3g") if r["units"].notna().all() else "planner failed")
                 + f" | {num(top['units'].iloc[0], '+.3g')} | {num(change, '.3g')} |"
             )
-    out.append("")
+    return out, best, changes
+
+
+def _closest_hypothesis(best: Mapping[str, list]) -> list[str]:
+    """The hypothesis with the smallest largest residual, per table.
+
+    Parameters
+    ----------
+    best : Mapping[str, list]
+        Table -> [(max |residual|, hypothesis)] (:func:`_hypotheses_table`).
+
+    Returns
+    -------
+    list of str
+        One sentence per table.
+    """
+    out = []
     for system, lst in best.items():
-        lst = [x for x in lst if x[0] == x[0]]
-        mx, name = min(lst)
+        # a failed planner leaves NaN (NaN != NaN), which must not win the minimum
+        mx, name = min(x for x in lst if x[0] == x[0])
         out.append(
             f"For {system} the closest hypothesis is **{name}** (max |residual| "
             f"{num(mx, '.3g')} rounding units): "
@@ -194,7 +266,46 @@ def _digits(tab: RecordSet, rep: RecordSet) -> list[str]:
                 "none reproduces the printed digits; the residual stays unexplained.",
             )
         )
-    out += [
+    return out
+
+
+def _digits(tab: RecordSet, rep: RecordSet) -> list[str]:
+    """Rows matching to the printed digits, residuals in rounding units, hypotheses.
+
+    Parameters
+    ----------
+    tab : RecordSet
+        The ``tables`` records.
+    rep : RecordSet
+        The ``reproduction`` records.
+
+    Returns
+    -------
+    list of str
+        Markdown lines.
+    """
+    rows, units = _last_variant_residuals(tab, rep)
+    hypotheses, best, changes = _hypotheses_table(rep)
+    return [
+        "## To the printed digits",
+        "",
+        "A printed value with k significant digits stands for an interval of half a unit in "
+        "its last digit either side (the digits are read from the literals in "
+        "`pdfbench/paper.py`, trailing zeros included). A row *matches* if our value rounds "
+        "to the printed digits; a residual is `(ours - printed) / (half a unit in the last "
+        "printed digit)`, so |residual| <= 1 is a match and 10 is ten times the rounding.",
+        "",
+        *rows,
+        "",
+        *_shared_pipeline(units, rep.config["same_deviation_rtol"]),
+        "Hypotheses tried for the remaining discrepancy, each computed with both planners at "
+        "every printed shift (rows matching to the printed digits out of all entries of both "
+        "columns; the largest |residual| in rounding units; the signed residual of the Beta "
+        "column at the largest shift):",
+        "",
+        *hypotheses,
+        "",
+        *_closest_hypothesis(best),
         *_integration(rep, changes),
         "",
         "An integration error in the paper's own pipeline would have to be of the "
@@ -203,7 +314,6 @@ def _digits(tab: RecordSet, rep: RecordSet) -> list[str]:
         "model difference common to both columns: the printed tables cannot separate the two.",
         "",
     ]
-    return out
 
 
 def _integration(rep: RecordSet, changes) -> list[str]:
@@ -396,11 +506,61 @@ def _dev_at(d: pd.DataFrame, col: str, ks) -> str:
     return ", ".join(f"{_e(abs(s[k]), '.1e')} at {k}pi" for k in ks if k in s.index)
 
 
+def _worst_dev(d: pd.DataFrame) -> pd.Series:
+    """Per row, the larger relative deviation from the printed value of the two columns.
+
+    Parameters
+    ----------
+    d : pandas.DataFrame
+        A tables record (``dev_ocp``, ``dev_beta``).
+
+    Returns
+    -------
+    pandas.Series
+        ``max(|dev_ocp|, |dev_beta|)``; NaN where either is (a failed solve is no match).
+    """
+    return np.maximum(d["dev_ocp"].abs(), d["dev_beta"].abs())
+
+
+def _entries_dev(d: pd.DataFrame) -> pd.Series:
+    """Every entry's signed relative deviation from the printed value, OCP column first.
+
+    Parameters
+    ----------
+    d : pandas.DataFrame
+        A tables record (``dev_ocp``, ``dev_beta``).
+
+    Returns
+    -------
+    pandas.Series
+        Both columns, one after the other.
+    """
+    return pd.concat([d["dev_ocp"], d["dev_beta"]])
+
+
+def _within(dev: pd.Series, tol: float) -> bool:
+    """Every deviation is within the tolerance (a NaN, a failed solve, is not).
+
+    Parameters
+    ----------
+    dev : pandas.Series
+        Relative deviations (signed or not).
+    tol : float
+        The fidelity tolerance.
+
+    Returns
+    -------
+    bool
+        ``all(|dev| <= tol)``.
+    """
+    return bool((dev.abs() <= tol).all())
+
+
 def _table1(tab: RecordSet, rep: RecordSet) -> list[str]:
     d = tab[tab.config["records"]["cartpole"]]
     tol = tab.config["fidelity_tol"]
-    dev = np.maximum(d["dev_ocp"].abs(), d["dev_beta"].abs())
-    ok = bool((dev <= tol).all())
+    dev = _worst_dev(d)
+    ok = _within(dev, tol)
     ks = [d["shift_pi"].min(), int(d["shift_pi"].median()), d["shift_pi"].max()]
     ks = sorted({int(k) for k in ks})
     fits = rep["reproduction_fits"]
@@ -457,48 +617,54 @@ def _table1(tab: RecordSet, rep: RecordSet) -> list[str]:
     ]
 
 
-def _table2(tab: RecordSet, rep: RecordSet) -> list[str]:
-    d = tab[tab.config["records"]["ballbot"]]
-    tol = tab.config["fidelity_tol"]
-    variants = list(dict.fromkeys(d["variant"]))
-    printed, fixed = (d[d["variant"] == v] for v in (variants[0], variants[-1]))
-    dev_p = pd.concat([printed["dev_ocp"], printed["dev_beta"]])
-    dev_f = np.maximum(fixed["dev_ocp"].abs(), fixed["dev_beta"].abs())
-    lin = rep["reproduction_linear"].iloc[0]
-    fits = rep["reproduction_fits"]
-    kc = fits[(fits["system"] == "ballbot") & (fits["param"] == "kc")]["value"]
-    kc_cfg = tab.config["variants"]["ballbot"][variants[-1]]["kc"]
-    ok_fixed = bool((dev_f <= tol).all())
-    ok_printed = bool((dev_p.abs() <= tol).all())
-    lo_k, hi_k = int(d["shift_pi"].min()), int(d["shift_pi"].max())
+def _table2_as_printed(printed: pd.DataFrame, dev: pd.Series, tol: float, variant: str) -> str:
+    """How far the as-printed model's Table II is from the printed one.
 
-    def ratio(col, dd):
-        s = dd.set_index("shift_pi")[col]
-        return num(s[hi_k] / s[lo_k], ".2f")
+    Parameters
+    ----------
+    printed : pandas.DataFrame
+        The rows of the as-printed variant.
+    dev : pandas.Series
+        Their signed relative deviations, both columns (:func:`_entries_dev`).
+    tol : float
+        The fidelity tolerance.
+    variant : str
+        That variant's name.
 
-    worst = fixed.assign(dev=dev_f).sort_values("dev", ascending=False)
-    worst = worst.head(rep.config["worst_rows_quoted"])
-    return [
-        "## Table II (planar ballbot): "
-        + verdict(ok_printed, "reproduced as printed", "not reproduced as printed")
-        + "; "
-        + verdict(ok_fixed, "one factor explains it", "no single factor found"),
-        "",
+    Returns
+    -------
+    str
+        One paragraph.
+    """
+    # a one-sided offset is stated as a range of percent, anything else as a count
+    missed = (
+        f"**every row of both columns is {pct(-dev.max(), '.1f')}-"
+        f"{pct(-dev.min(), '.1f')} % below the printed value**"
+        if (dev < 0).all()
+        else f"**{int((dev.abs() > tol).sum())} entries deviate by more than {num(tol, 'g')}**"
+    )
+    return (
         f"With eqs. (45)-(46) and the printed parameters (`{printed['params'].iloc[0]}`) "
-        + verdict(
-            ok_printed,
-            f"every row agrees within {num(tol, 'g')}.",
-            f"**every row of both columns is {pct(-dev_p.max(), '.1f')}-"
-            f"{pct(-dev_p.min(), '.1f')} % below the printed value**"
-            if (dev_p < 0).all()
-            else f"**{int((dev_p.abs() > tol).sum())} entries deviate by more than "
-            f"{num(tol, 'g')}**",
-        )
-        + f" (variant `{variants[0]}` in `results/table2.md`, kept there as the paper states "
-        "it).",
-        "",
-        "Evidence that the cause is the hoop inertia J_c, and what it must be:",
-        "",
+        + verdict(_within(dev, tol), f"every row agrees within {num(tol, 'g')}.", missed)
+        + f" (variant `{variant}` in `results/table2.md`, kept there as the paper states "
+        "it)."
+    )
+
+
+def _linear_evidence(lin: pd.Series) -> str:
+    """Evidence 1: the nearly linear row fixes the hoop inertia the printed table needs.
+
+    Parameters
+    ----------
+    lin : pandas.Series
+        The ``reproduction_linear`` row.
+
+    Returns
+    -------
+    str
+        The numbered item.
+    """
+    return (
         f"1. In the linear regime the Beta cost is `J ~ q_max^2`, and because a rest-to-rest "
         "base motion has `int_0^T (T - t) u dt = 0`, the fiber displacement is "
         "`phi(T) = -m_p g l / (J_c - m_p R l) * int_0^T (T - t) theta dt`: the printed "
@@ -507,24 +673,127 @@ def _table2(tab: RecordSet, rep: RecordSet) -> list[str]:
         f"`J_c - m_p R l` must be {num(lin['Jc_minus_mpRl_needed'], '.5f')} kg m^2 instead of "
         f"the printed model's {num(lin['Jc_minus_mpRl_printed_model'], '.5f')} kg m^2, i.e. "
         f"`kc * m = {num(lin['kc_m_needed'], '.4f')} kg` in `J_c = (kc m + m_p) R^2`, not "
-        f"{num(lin['kc_m_printed_model'], '.4f')} kg.",
+        f"{num(lin['kc_m_printed_model'], '.4f')} kg."
+    )
+
+
+def _kc_fit_evidence(
+    rep: RecordSet, d: pd.DataFrame, printed: pd.DataFrame, fixed: pd.DataFrame, kc: float
+) -> str:
+    """Evidence 2: kc fitted row by row is one number, and it explains the nonlinear growth.
+
+    Parameters
+    ----------
+    rep : RecordSet
+        The ``reproduction`` records (``reproduction_fits``).
+    d : pandas.DataFrame
+        The Table II record, every variant.
+    printed, fixed : pandas.DataFrame
+        Its as-printed and corrected variants.
+    kc : float
+        The corrected variant's kc.
+
+    Returns
+    -------
+    str
+        The numbered item.
+    """
+    fits = rep["reproduction_fits"]
+    fit = fits[(fits["system"] == "ballbot") & (fits["param"] == "kc")]["value"]
+    lo_k, hi_k = int(d["shift_pi"].min()), int(d["shift_pi"].max())
+
+    def ratio(col: str, dd: pd.DataFrame) -> str:
+        # the largest shift's cost over the smallest's: how the cost grows past linear
+        s = dd.set_index("shift_pi")[col]
+        return num(s[hi_k] / s[lo_k], ".2f")
+
+    return (
         f"2. Fitting `kc` to each printed Beta row separately gives "
-        f"{num(kc.min(), '.5f')} to {num(kc.max(), '.5f')} for all {kc.size} rows (spread "
-        f"{num(kc.max() - kc.min(), '.1e')}); the variant tabulated beside the printed one "
-        f"uses kc = {num(kc_cfg, '.5f')}, and it explains the nonlinear growth too: the "
+        f"{num(fit.min(), '.5f')} to {num(fit.max(), '.5f')} for all {fit.size} rows (spread "
+        f"{num(fit.max() - fit.min(), '.1e')}); the variant tabulated beside the printed one "
+        f"uses kc = {num(kc, '.5f')}, and it explains the nonlinear growth too: the "
         f"{hi_k}pi/{lo_k}pi cost ratio is {ratio('J_beta_paper', printed)} printed, "
         f"{ratio('J_beta', printed)} as printed, {ratio('J_beta', fixed)} with "
-        f"kc = {num(kc_cfg, '.5f')}.",
-        f"3. With kc = {num(kc_cfg, '.5f')} (variant `{variants[-1]}`) "
+        f"kc = {num(kc, '.5f')}."
+    )
+
+
+def _corrected_evidence(
+    fixed: pd.DataFrame, tol: float, kc: float, variant: str, quoted: int
+) -> str:
+    """Evidence 3: the corrected kc against every printed row, and its worst rows.
+
+    Parameters
+    ----------
+    fixed : pandas.DataFrame
+        The corrected variant's rows.
+    tol : float
+        The fidelity tolerance.
+    kc : float
+        The corrected kc.
+    variant : str
+        The corrected variant's name.
+    quoted : int
+        How many of the worst rows to name.
+
+    Returns
+    -------
+    str
+        The numbered item.
+    """
+    dev = _worst_dev(fixed)
+    worst = fixed.assign(dev=dev).sort_values("dev", ascending=False).head(quoted)
+    return (
+        f"3. With kc = {num(kc, '.5f')} (variant `{variant}`) "
         + verdict(
-            ok_fixed,
-            f"every row of both columns agrees within {num(dev_f.max(), '.1e')} with the "
+            _within(dev, tol),
+            f"every row of both columns agrees within {num(dev.max(), '.1e')} with the "
             "printed values",
-            f"**{int((dev_f > tol).sum())} rows still deviate by more than {num(tol, 'g')}**",
+            f"**{int((dev > tol).sum())} rows still deviate by more than {num(tol, 'g')}**",
         )
         + "; the largest deviations are at "
         + ", ".join(f"{int(r.shift_pi)}pi ({num(r.dev, '.1e')})" for r in worst.itertuples())
-        + ".",
+        + "."
+    )
+
+
+def _table2(tab: RecordSet, rep: RecordSet) -> list[str]:
+    """Table II: the as-printed model against the printed table, and the hoop-inertia fix.
+
+    Parameters
+    ----------
+    tab : RecordSet
+        The ``tables`` records.
+    rep : RecordSet
+        The ``reproduction`` records.
+
+    Returns
+    -------
+    list of str
+        Markdown lines.
+    """
+    d = tab[tab.config["records"]["ballbot"]]
+    tol = tab.config["fidelity_tol"]
+    # the first variant is the model as printed, the last the corrected one
+    variants = list(dict.fromkeys(d["variant"]))
+    printed, fixed = (d[d["variant"] == v] for v in (variants[0], variants[-1]))
+    lin = rep["reproduction_linear"].iloc[0]
+    kc = tab.config["variants"]["ballbot"][variants[-1]]["kc"]
+    dev_p = _entries_dev(printed)
+    ok_printed, ok_fixed = _within(dev_p, tol), _within(_worst_dev(fixed), tol)
+    return [
+        "## Table II (planar ballbot): "
+        + verdict(ok_printed, "reproduced as printed", "not reproduced as printed")
+        + "; "
+        + verdict(ok_fixed, "one factor explains it", "no single factor found"),
+        "",
+        _table2_as_printed(printed, dev_p, tol, variants[0]),
+        "",
+        "Evidence that the cause is the hoop inertia J_c, and what it must be:",
+        "",
+        _linear_evidence(lin),
+        _kc_fit_evidence(rep, d, printed, fixed, kc),
+        _corrected_evidence(fixed, tol, kc, variants[-1], rep.config["worst_rows_quoted"]),
         _digits_sentence(tab, rep, fixed),
         "4. Physical reading: `J_c` is the hoop's inertia about the contact point, "
         "`m R^2 + I_hoop + m_p R^2`. The printed `kc = 4/3` means `I_hoop = m R^2 / 3`, "
@@ -554,11 +823,7 @@ def _digits_sentence(tab: RecordSet, rep: RecordSet, fixed: pd.DataFrame) -> str
         f"   To the printed digits, though, {int(r2['matches'].sum())} of {len(r2)} entries "
         f"match; the others are {num(miss['units'].abs().min(), '.3g')} to "
         f"{num(miss['units'].abs().max(), '.3g')} times the rounding beyond it, "
-        + verdict(
-            bool((r2["units"] < 0).all()),
-            "all below the printed value",
-            verdict(bool((r2["units"] > 0).all()), "all above the printed value", "of both signs"),
-        )
+        + _side(r2["units"], " the printed value")
         + ", and "
         + verdict(
             opposite,
@@ -633,24 +898,25 @@ def _claims(tab: RecordSet, rep: RecordSet) -> list[str]:
     ]
 
 
-def _orientation(tab: RecordSet, rep: RecordSet) -> list[str]:
-    """Which orientation the printed tables were computed with."""
-    lin = rep["reproduction_linear"].iloc[0]
-    ori = rep["reproduction_orientation"]
-    out = [
-        "## Which orientation did the paper compute with?",
-        "",
-        "The printed eqs. (43)-(46) are consistent Lagrangian systems with the pendulum "
-        "(body) *below* its pivot: open-loop stable, while the paper's text means the "
-        "inverted pendulum on a cart and a balancing ballbot. pdfbench builds both "
-        "physical systems from their Lagrangians (`inverted_cartpole`, `upright_ballbot`) "
-        "with the same parameters, and tabulates them beside the printed tables "
-        "(`results/table_inverted_cartpole.md`, `results/table_upright_ballbot.md`). "
-        "What the orientation can change: in the linear regime a rest-to-rest base motion "
-        "has `int_0^T (T - t) q_b'' dt = 0`, so the fiber displacement depends on the "
-        "gravity term and the linear inertia coupling only.",
-        "",
-    ]
+def _orientation_rows(tab: RecordSet, rep: RecordSet) -> tuple[list[str], dict[str, float]]:
+    """Each printed table against its as-printed and its physical (inverted) system.
+
+    Parameters
+    ----------
+    tab : RecordSet
+        The ``tables`` records.
+    rep : RecordSet
+        The ``reproduction`` records (``orientations``: printed -> physical system).
+
+    Returns
+    -------
+    lines : list of str
+        One finding per printed table and variant.
+    ratios : dict[str, float]
+        Printed table -> the physical system's largest deviation over the printed one's
+        (first variant).
+    """
+    out: list[str] = []
     ratios: dict[str, float] = {}
     for printed, physical in rep.config["orientations"].items():
         if printed not in tab.config["systems"] or physical not in tab.config["systems"]:
@@ -661,8 +927,8 @@ def _orientation(tab: RecordSet, rep: RecordSet) -> list[str]:
             da, db = a[a["variant"] == variant], b[b["variant"] == variant]
             if db.empty:
                 continue
-            ea = np.maximum(da["dev_ocp"].abs(), da["dev_beta"].abs())
-            eb = np.maximum(db["dev_ocp"].abs(), db["dev_beta"].abs())
+            ea, eb = _worst_dev(da), _worst_dev(db)
+            # the smallest shift is the nearly linear row, where only the linear gain counts
             lo = int(da["shift_pi"].min())
             la = float(ea[da["shift_pi"] == lo].iloc[0])
             lb = float(eb[db["shift_pi"] == lo].iloc[0])
@@ -680,9 +946,27 @@ def _orientation(tab: RecordSet, rep: RecordSet) -> list[str]:
                 )
                 + "."
             )
+    return out, ratios
+
+
+def _orientation_gain(lin: pd.Series, ratios: Mapping[str, float]) -> str:
+    """What the linear gain says about each system's orientation.
+
+    Parameters
+    ----------
+    lin : pandas.Series
+        The ``reproduction_linear`` row (the kc each orientation needs).
+    ratios : Mapping[str, float]
+        From :func:`_orientation_rows`.
+
+    Returns
+    -------
+    str
+        One paragraph.
+    """
+    # a ball's inertia about its contact point is at least m R^2, i.e. kc >= 1
     ok = lin["kc_needed_upright"] >= 1.0
-    out += [
-        "",
+    return (
         "For the cart-pole the two orientations share the linear gain `g`, so mainly the "
         "nonlinear rows tell them apart: the inverted cart-pole's largest deviation is "
         f"{num(ratios.get('cartpole'), '.3g')} times the printed one's. For the ballbot the "
@@ -695,15 +979,31 @@ def _orientation(tab: RecordSet, rep: RecordSet) -> list[str]:
             "both are physically possible, so the linear regime alone does not decide.",
             "a ball's inertia about its contact point is at least `m R^2` (kc >= 1), so no "
             "upright ballbot with the printed m_p, R, l can produce the printed Table II.",
-        ),
-        "",
+        )
+    )
+
+
+def _reach(ori: pd.DataFrame) -> list[str]:
+    """Where each orientation's form (6) is singular and how far the Beta planner reaches.
+
+    Parameters
+    ----------
+    ori : pandas.DataFrame
+        The ``reproduction_orientation`` record.
+
+    Returns
+    -------
+    list of str
+        Markdown lines.
+    """
+    return [
         "Singularity and reach (largest shift the Beta planner reaches in T = "
         f"{num(ori['T'].iloc[0], 'g')} s within its working limit):",
         "",
         *[
             f"- {r.system} ({r.orientation}): "
             + verdict(
-                r.qb_singular == r.qb_singular,
+                r.qb_singular == r.qb_singular,  # NaN: no singular angle
                 f"singular at |q_b| = {num(r.qb_singular, '.4f')} rad",
                 "never singular",
             )
@@ -711,11 +1011,47 @@ def _orientation(tab: RecordSet, rep: RecordSet) -> list[str]:
             for r in ori.itertuples()
         ],
         "",
+    ]
+
+
+def _orientation(tab: RecordSet, rep: RecordSet) -> list[str]:
+    """Which orientation the printed tables were computed with.
+
+    Parameters
+    ----------
+    tab : RecordSet
+        The ``tables`` records.
+    rep : RecordSet
+        The ``reproduction`` records.
+
+    Returns
+    -------
+    list of str
+        Markdown lines.
+    """
+    rows, ratios = _orientation_rows(tab, rep)
+    return [
+        "## Which orientation did the paper compute with?",
+        "",
+        "The printed eqs. (43)-(46) are consistent Lagrangian systems with the pendulum "
+        "(body) *below* its pivot: open-loop stable, while the paper's text means the "
+        "inverted pendulum on a cart and a balancing ballbot. pdfbench builds both "
+        "physical systems from their Lagrangians (`inverted_cartpole`, `upright_ballbot`) "
+        "with the same parameters, and tabulates them beside the printed tables "
+        "(`results/table_inverted_cartpole.md`, `results/table_upright_ballbot.md`). "
+        "What the orientation can change: in the linear regime a rest-to-rest base motion "
+        "has `int_0^T (T - t) q_b'' dt = 0`, so the fiber displacement depends on the "
+        "gravity term and the linear inertia coupling only.",
+        "",
+        *rows,
+        "",
+        _orientation_gain(rep["reproduction_linear"].iloc[0], ratios),
+        "",
+        *_reach(rep["reproduction_orientation"]),
         "The as-printed systems stay the reproduction default; for benchmarking new "
         "planners and controllers the physical systems are the meaningful ones.",
         "",
     ]
-    return out
 
 
 def _control(ctl: RecordSet) -> list[str]:
