@@ -325,102 +325,101 @@ _PLANNER_HELP = (
 )
 
 
-def _build_parser() -> argparse.ArgumentParser:
+def _command(sub, name: str, help_text: str) -> argparse.ArgumentParser:
+    """A subcommand's parser, its help line also its description."""
+    return sub.add_parser(name, help=help_text, description=help_text, formatter_class=_Formatter)
 
-    p = _Parser(prog="pdfbench", description=__doc__.splitlines()[0], formatter_class=_Formatter)
-    p.add_argument("--version", action=_VersionAction)
-    sub = p.add_subparsers(dest="command", required=True, parser_class=_Parser)
 
-    def command(name: str, help_text: str):
-        return sub.add_parser(
-            name, help=help_text, description=help_text, formatter_class=_Formatter
-        )
+def _results_option(sp, help_text: str = "results folder") -> None:
+    """``--out``, the results folder of the commands that render the paper's results."""
+    sp.add_argument("--out", default="results", help=help_text)
 
-    def executor_options(sp, workers_help: str):
-        sp.add_argument("--workers", type=_int_arg, default=1, help=workers_help)
-        sp.add_argument(
-            "--timeout",
-            type=_positive,
-            default=None,
-            metavar="S",
-            help="seconds each case may run; a case past it is a failed row 'timed out after "
-            "S s' (cases then run in worker processes, even with --workers 1; default none)",
-        )
-        sp.add_argument(
-            "--retry-failed",
-            action="store_true",
-            help="with --resume, recompute stored cases whose status is error, timeout or "
-            "crashed (--resume keeps them otherwise)",
-        )
-        sp.add_argument(
-            "--scheduler",
-            default=None,
-            metavar="ADDRESS|FILE",
-            help="run on a Dask cluster: tcp://HOST:PORT or a scheduler file (pdfbench[dask]; "
-            "default local processes)",
-        )
 
-    def force_option(sp):
-        sp.add_argument(
-            "--force",
-            action="store_true",
-            help="recompute every case even if the store holds it, replacing its row (what "
-            "a run without --resume does; excludes --resume)",
-        )
+#: ``--param``'s help where it is not an override of a plan's model.
+_PARAM_HELP = "model parameter, repeatable (default the model's values)"
 
-    def progress_option(sp):
-        sp.add_argument(
-            "--no-progress",
-            action="store_true",
-            help="hide the progress display (a bar on a terminal, plain lines in a log)",
-        )
 
-    def common(sp, verbose: bool = True):
-        _system_option(sp, required=True)
-        sp.add_argument("--T", type=_positive, default=10.0, help="duration [s]")
-        sp.add_argument(
-            "--param",
-            action="append",
-            metavar="NAME=VALUE",
-            help="model parameter override, repeatable (default the model's values)",
-        )
-        sp.add_argument(
-            "--qb-bound",
-            type=_positive,
-            default=None,
-            help="bound on |q_b| [rad] for both planners (default unbounded)",
-        )
-        if verbose:  # a sweep's IPOPT logs would bury its table: plan only
-            sp.add_argument("--verbose", action="store_true", help="show IPOPT's log on stderr")
+def _param_option(sp, help_text: str = _PARAM_HELP) -> None:
+    """``--param NAME=VALUE``, repeatable."""
+    sp.add_argument("--param", action="append", metavar="NAME=VALUE", help=help_text)
 
-    sp = command("plan", "plan one rest-to-rest motion")
-    common(sp)
+
+def _model_options(sp, qb_bound_help: str, param_help: str = _PARAM_HELP) -> None:
+    """``--T``, ``--param`` and ``--qb-bound``: the model and limits of a Beta plan."""
+    sp.add_argument("--T", type=_positive, default=10.0, help="duration [s]")
+    _param_option(sp, param_help)
+    sp.add_argument("--qb-bound", type=_positive, default=None, help=qb_bound_help)
+
+
+def _planning_options(sp, verbose: bool = True) -> None:
+    """The options ``plan`` and ``sweep`` share: the system, its model and limits."""
+    _system_option(sp, required=True)
+    _model_options(
+        sp,
+        param_help="model parameter override, repeatable (default the model's values)",
+        qb_bound_help="bound on |q_b| [rad] for both planners (default unbounded)",
+    )
+    if verbose:  # a sweep's IPOPT logs would bury its table: plan only
+        sp.add_argument("--verbose", action="store_true", help="show IPOPT's log on stderr")
+
+
+def _planners_option(sp, help_text: str) -> None:
+    """``--planners``, a comma-separated list of planners."""
     sp.add_argument(
-        "--planner",
-        default="beta",
-        choices=_Registry(_planners),
-        metavar="PLANNER",
-        help=_PLANNER_HELP,
+        "--planners", default="beta,ocp", metavar="PLANNER[,PLANNER...]", help=help_text
+    )
+
+
+def _store_options(sp) -> None:
+    """``--resume`` and ``--force``: whether a run reuses the cases its store holds."""
+    sp.add_argument(
+        "--resume", action="store_true", help="compute only the cases missing from the store"
     )
     sp.add_argument(
-        "--shift",
-        type=_shift_arg,
+        "--force",
+        action="store_true",
+        help="recompute every case even if the store holds it, replacing its row (what "
+        "a run without --resume does; excludes --resume)",
+    )
+
+
+def _executor_options(sp, workers_help: str) -> None:
+    """``--workers``, ``--timeout``, ``--retry-failed`` and ``--scheduler``: where cases run."""
+    sp.add_argument("--workers", type=_int_arg, default=1, help=workers_help)
+    sp.add_argument(
+        "--timeout",
+        type=_positive,
         default=None,
-        help="fiber shift, a number or a multiple of pi (6pi, 2.5pi, -3pi); required "
-        "except for --planner transfer with --x0/--xf",
+        metavar="S",
+        help="seconds each case may run; a case past it is a failed row 'timed out after "
+        "S s' (cases then run in worker processes, even with --workers 1; default none)",
     )
     sp.add_argument(
-        "--points", type=_int_arg, default=201, help="samples in the JSON (201..100001)"
+        "--retry-failed",
+        action="store_true",
+        help="with --resume, recompute stored cases whose status is error, timeout or "
+        "crashed (--resume keeps them otherwise)",
     )
     sp.add_argument(
-        "--solver-option",
-        action="append",
+        "--scheduler",
         default=None,
-        metavar="NAME=VALUE",
-        help="an IPOPT option for --planner ocp or transfer, repeatable; VALUE is read as an "
-        "int, else a float, else text (max_iter=50, tol=1e-8, mu_strategy=adaptive; "
-        "default pdfbench's own settings)",
+        metavar="ADDRESS|FILE",
+        help="run on a Dask cluster: tcp://HOST:PORT or a scheduler file (pdfbench[dask]; "
+        "default local processes)",
     )
+
+
+def _progress_option(sp) -> None:
+    """``--no-progress``."""
+    sp.add_argument(
+        "--no-progress",
+        action="store_true",
+        help="hide the progress display (a bar on a terminal, plain lines in a log)",
+    )
+
+
+def _transfer_options(sp) -> None:
+    """``plan``'s options of ``--planner transfer``, in their own help section."""
     tr = sp.add_argument_group("--planner transfer (any states, full dynamics, limits)")
     tr.add_argument(
         "--x0", type=_vector, default=None, help="initial state q_f,dq_f,q_b,dq_b (default 0)"
@@ -452,17 +451,48 @@ def _build_parser() -> argparse.ArgumentParser:
         help="bounds on a coordinate by the model's name (s=-2:2), repeatable (default none)",
     )
     tr.add_argument("--N", type=_int_arg, default=None, help="collocation intervals (default 100)")
-    sp.add_argument("--json", action="store_true", help="print one JSON object")
 
-    sp = command("sweep", "solve a range of shifts with several planners")
-    common(sp, verbose=False)
-    sp.add_argument("--shifts", required=True, metavar="START:STOP:COUNT", help="e.g. 0:20pi:41")
+
+def _add_plan(sub) -> argparse.ArgumentParser:
+    """``plan``: one motion, by any planner."""
+    sp = _command(sub, "plan", "plan one rest-to-rest motion")
+    _planning_options(sp)
     sp.add_argument(
-        "--planners",
-        default="beta,ocp",
-        metavar="PLANNER[,PLANNER...]",
-        help="comma-separated, any order: " + _PLANNER_HELP,
+        "--planner",
+        default="beta",
+        choices=_Registry(_planners),
+        metavar="PLANNER",
+        help=_PLANNER_HELP,
     )
+    sp.add_argument(
+        "--shift",
+        type=_shift_arg,
+        default=None,
+        help="fiber shift, a number or a multiple of pi (6pi, 2.5pi, -3pi); required "
+        "except for --planner transfer with --x0/--xf",
+    )
+    sp.add_argument(
+        "--points", type=_int_arg, default=201, help="samples in the JSON (201..100001)"
+    )
+    sp.add_argument(
+        "--solver-option",
+        action="append",
+        default=None,
+        metavar="NAME=VALUE",
+        help="an IPOPT option for --planner ocp or transfer, repeatable; VALUE is read as an "
+        "int, else a float, else text (max_iter=50, tol=1e-8, mu_strategy=adaptive; "
+        "default pdfbench's own settings)",
+    )
+    _transfer_options(sp)
+    return sp
+
+
+def _add_sweep(sub) -> argparse.ArgumentParser:
+    """``sweep``: a range of shifts, several planners."""
+    sp = _command(sub, "sweep", "solve a range of shifts with several planners")
+    _planning_options(sp, verbose=False)
+    sp.add_argument("--shifts", required=True, metavar="START:STOP:COUNT", help="e.g. 0:20pi:41")
+    _planners_option(sp, "comma-separated, any order: " + _PLANNER_HELP)
     sp.add_argument(
         "--out",
         default=None,
@@ -470,22 +500,24 @@ def _build_parser() -> argparse.ArgumentParser:
         "sweep_<system>_<hash of its configuration>.csv, so another sweep never overwrites "
         "it (default none: nothing written)",
     )
-    sp.add_argument(
-        "--resume", action="store_true", help="compute only the cases missing from the store"
-    )
-    force_option(sp)
-    executor_options(sp, "local processes (timing: keep 1)")
+    _store_options(sp)
+    _executor_options(sp, "local processes (timing: keep 1)")
     sp.add_argument(
         "--repeat",
         type=int,
         default=None,
         help="timed repetitions per solve (default: beta 21, ocp 3)",
     )
-    progress_option(sp)
-    sp.add_argument("--json", action="store_true", help="print one JSON object")
+    _progress_option(sp)
+    return sp
 
-    sp = command("tables", "recompute the paper's Tables I and II (and the other systems' tables)")
-    sp.add_argument("--out", default="results", help="results folder")
+
+def _add_tables(sub) -> argparse.ArgumentParser:
+    """``tables``: the paper's Tables I and II."""
+    sp = _command(
+        sub, "tables", "recompute the paper's Tables I and II (and the other systems' tables)"
+    )
+    _results_option(sp)
     _system_option(
         sp,
         action="append",
@@ -493,11 +525,9 @@ def _build_parser() -> argparse.ArgumentParser:
         + ", ".join(SYSTEM_NAMES)
         + "); a registered plugin or FILE.py:FACTORY too",
     )
-    sp.add_argument(
-        "--planners",
-        default="beta,ocp",
-        metavar="PLANNER[,PLANNER...]",
-        help="comma-separated, any order; must include beta and ocp (the two the table "
+    _planners_option(
+        sp,
+        "comma-separated, any order; must include beta and ocp (the two the table "
         "compares), any other planner is tabulated beside them: " + _PLANNER_HELP,
     )
     sp.add_argument(
@@ -505,16 +535,26 @@ def _build_parser() -> argparse.ArgumentParser:
         action="store_true",
         help="print the full Markdown tables (default one summary line per table)",
     )
-    progress_option(sp)
-    sp.add_argument("--json", action="store_true", help="print one JSON object")
+    _progress_option(sp)
+    return sp
 
-    sp = command("figures", "recompute the planning sweeps and surfaces, then draw every figure")
-    sp.add_argument("--out", default="results", help="results folder (figures in OUT/figures)")
-    progress_option(sp)
-    sp.add_argument("--json", action="store_true", help="print one JSON object")
 
-    sp = command("reproduce", "run every study, record it and render everything under results/")
-    sp.add_argument("--out", default="results", help="results folder")
+def _add_figures(sub) -> argparse.ArgumentParser:
+    """``figures``: the planning sweeps and every figure."""
+    sp = _command(
+        sub, "figures", "recompute the planning sweeps and surfaces, then draw every figure"
+    )
+    _results_option(sp, "results folder (figures in OUT/figures)")
+    _progress_option(sp)
+    return sp
+
+
+def _add_reproduce(sub) -> argparse.ArgumentParser:
+    """``reproduce``: every study, recorded and rendered."""
+    sp = _command(
+        sub, "reproduce", "run every study, record it and render everything under results/"
+    )
+    _results_option(sp)
     sp.add_argument(
         "--only",
         default=None,
@@ -527,16 +567,22 @@ def _build_parser() -> argparse.ArgumentParser:
         help="only the studies whose code or configuration changed since their records "
         "were computed (docstrings, comments and formatting do not count)",
     )
+    # Not _store_options' --force: studies, not cases, and it excludes --stale.
     sp.add_argument(
         "--force",
         action="store_true",
         help="recompute every study given, current or not (what a run without --stale "
         "does: its studies never reuse stored results; excludes --stale)",
     )
-    progress_option(sp)
-    sp.add_argument("--json", action="store_true", help="print one JSON object")
+    _progress_option(sp)
+    return sp
 
-    sp = command("study", "run a study over the parameter space from a TOML file (grid or sample)")
+
+def _add_study(sub) -> argparse.ArgumentParser:
+    """``study``: a TOML study over the parameter space."""
+    sp = _command(
+        sub, "study", "run a study over the parameter space from a TOML file (grid or sample)"
+    )
     sp.add_argument(
         "file",
         nargs="?",
@@ -554,17 +600,19 @@ def _build_parser() -> argparse.ArgumentParser:
         help="folder of the store, records/, manifest.json, the report and figures/ "
         "(required to run)",
     )
-    executor_options(sp, "local processes")
-    sp.add_argument(
-        "--resume", action="store_true", help="compute only the cases missing from the store"
-    )
-    force_option(sp)
+    _executor_options(sp, "local processes")
+    _store_options(sp)
     sp.add_argument("--no-figures", action="store_true", help="Markdown report only")
-    progress_option(sp)
-    sp.add_argument("--json", action="store_true", help="print one JSON object")
+    _progress_option(sp)
+    return sp
 
-    sp = command("report", "re-render every report and figure from the records, solving nothing")
-    sp.add_argument("--out", default="results", help="results folder")
+
+def _add_report(sub) -> argparse.ArgumentParser:
+    """``report``: re-render (or check, or verify) from the records."""
+    sp = _command(
+        sub, "report", "re-render every report and figure from the records, solving nothing"
+    )
+    _results_option(sp)
     sp.add_argument(
         "--check",
         action="store_true",
@@ -584,16 +632,14 @@ def _build_parser() -> argparse.ArgumentParser:
     )
     sp.add_argument("--seed", type=_int_arg, default=0, help="with --verify: seed of the draw")
     sp.add_argument("--no-figures", action="store_true", help="Markdown reports only")
-    sp.add_argument("--json", action="store_true", help="print one JSON object")
+    return sp
 
-    sp = command("control", "simulate the FAT adaptive controller in closed loop")
+
+def _add_control(sub) -> argparse.ArgumentParser:
+    """``control``: the FAT controller in closed loop."""
+    sp = _command(sub, "control", "simulate the FAT adaptive controller in closed loop")
     _system_option(sp, required=True)
-    sp.add_argument(
-        "--param",
-        action="append",
-        metavar="NAME=VALUE",
-        help="model parameter, repeatable (default the model's values)",
-    )
+    _param_option(sp)
     sp.add_argument(
         "--plant-param",
         action="append",
@@ -652,9 +698,14 @@ def _build_parser() -> argparse.ArgumentParser:
         "units (default 0.01 m or rad, and per second); exit 1 otherwise",
     )
     sp.add_argument("--verbose", action="store_true", help="show solver messages on stderr")
-    sp.add_argument("--json", action="store_true", help="print one JSON object")
+    return sp
 
-    sp = command("animate", "draw the system to scale moving along its plan (GIF, MP4 or PNG)")
+
+def _add_animate(sub) -> argparse.ArgumentParser:
+    """``animate``: the system drawn moving along its plan."""
+    sp = _command(
+        sub, "animate", "draw the system to scale moving along its plan (GIF, MP4 or PNG)"
+    )
     _system_option(
         sp,
         required=True,
@@ -669,16 +720,7 @@ def _build_parser() -> argparse.ArgumentParser:
         metavar="PLANNER[,PLANNER]",
         help="comma-separated, side by side: " + _PLANNER_HELP,
     )
-    sp.add_argument("--T", type=_positive, default=10.0, help="duration [s]")
-    sp.add_argument(
-        "--param",
-        action="append",
-        metavar="NAME=VALUE",
-        help="model parameter, repeatable (default the model's values)",
-    )
-    sp.add_argument(
-        "--qb-bound", type=_positive, default=None, help="bound on |q_b| [rad] (default unbounded)"
-    )
+    _model_options(sp, qb_bound_help="bound on |q_b| [rad] (default unbounded)")
     sp.add_argument(
         "--out", default=None, help="FILE.gif or FILE.mp4 (PNG with --still; default SYSTEM.gif)"
     )
@@ -688,9 +730,13 @@ def _build_parser() -> argparse.ArgumentParser:
     sp.add_argument("--fps", type=_int_arg, default=12, help="frames per second")
     sp.add_argument("--frames", type=_int_arg, default=None, help="frame count (default T*fps)")
     sp.add_argument("--dpi", type=_int_arg, default=80, help="resolution")
-    sp.add_argument("--json", action="store_true", help="print one JSON object")
+    return sp
 
-    sp = command(
+
+def _add_cache(sub) -> argparse.ArgumentParser:
+    """``cache``: the compiled fast-path libraries."""
+    sp = _command(
+        sub,
         "cache",
         "show or empty the folder of compiled fast-path libraries ($PDFBENCH_CACHE_DIR, "
         "default ~/.cache/pdfbench), bounded by $PDFBENCH_CACHE_MAX_MB megabytes of 2**20 "
@@ -702,7 +748,29 @@ def _build_parser() -> argparse.ArgumentParser:
         help="info: the folder, its libraries (name, size, last use), their total and the "
         "limit; clear: remove every library",
     )
-    sp.add_argument("--json", action="store_true", help="print one JSON object")
+    return sp
+
+
+def _build_parser() -> argparse.ArgumentParser:
+    """The ``pdfbench`` parser; building it imports nothing outside the standard library."""
+    p = _Parser(prog="pdfbench", description=__doc__.splitlines()[0], formatter_class=_Formatter)
+    p.add_argument("--version", action=_VersionAction)
+    sub = p.add_subparsers(dest="command", required=True, parser_class=_Parser)
+    for add in (
+        _add_plan,
+        _add_sweep,
+        _add_tables,
+        _add_figures,
+        _add_reproduce,
+        _add_study,
+        _add_report,
+        _add_control,
+        _add_animate,
+        _add_cache,
+    ):
+        # Every command takes --json (the module's contract: one JSON object on stdout),
+        # declared here once, after the command's own options, as the help lists it.
+        add(sub).add_argument("--json", action="store_true", help="print one JSON object")
     return p
 
 
@@ -1411,10 +1479,69 @@ def _verify(pipeline, args) -> int:
     return 1 if found["mismatches"] else 0
 
 
-def _cmd_control(args) -> int:
-    # On demand, like the studies: scipy's control-design imports cost ~0.15 s of start-up.
+def _control_defaults(args, model, example) -> tuple:
+    """``(K, x0, t_end)``: the system's control example, else the options' values.
+
+    A system without an example (a plugin's) needs ``--K``, and ``--x0`` and ``--t-end``
+    unless ``--track-shift`` sets them; a missing one is bad input.
+    """
+    if example is not None:
+        return example
+    need = ["--K"] if args.K is None else []
+    if args.track_shift is None:
+        need += [o for o, v in (("--x0", args.x0), ("--t-end", args.t_end)) if v is None]
+    if need:
+        raise UsageError(f"system {model.name!r} has no control example: give {', '.join(need)}")
+    return (args.K, args.x0, args.t_end)
+
+
+def _control_untrackable(args, model, ref) -> int:
+    """Report a tracked plan that failed (a planning result, not bad input): exit 1."""
+    message = f"cannot track: {ref.message}"
+    if args.json:
+        _print_json(
+            {
+                "system": model.name,
+                "success": False,
+                "message": message,
+                "tracking_shift": args.track_shift,
+                "converged": False,
+            }
+        )
+    else:
+        print(f"{model.name}: FAILED: {message}")
+    return 1
+
+
+def _control_report(args, model, ctrl, res, x0, t_end) -> int:
+    """Print a closed-loop simulation's result; exit 0 if it converged, else 1."""
     import numpy as np
 
+    converged = res.converged
+    if args.json:
+        out = res.summary()
+        out.update(
+            system=model.name,
+            x0=list(x0),
+            eigs=[[e.real, e.imag] for e in ctrl.eigs],
+            tracking_shift=args.track_shift,
+        )
+        _print_json(out)
+    else:
+        print(f"{model.name}: {res.controller}")
+        print(f"  A - B G* K eigenvalues: {np.round(ctrl.eigs, 3).tolist()}")
+        print(f"  {'success' if res.success else 'FAILED'}: {res.message}")
+        print(f"  x(t_end = {t_end:g} s) = {np.round(res.final_state, 6).tolist()}")
+        print(
+            f"  ||x(t_end) - target|| = {res.final_norm:.3g}, max |{model.input_name}| = "
+            f"{res.peak_input:.3g} {model.input_unit}, max |dhat| = {res.dhat_peak:.3g}"
+        )
+        print(f"  {'converged' if converged else 'NOT converged'}: {res.message}")
+    return 0 if converged else 1
+
+
+def _cmd_control(args) -> int:
+    # On demand, like the studies: scipy's control-design imports cost ~0.15 s of start-up.
     from .control import TOL, fat_controller, simulate
     from .studies.control import CONTROL_DEFAULTS
 
@@ -1424,36 +1551,14 @@ def _cmd_control(args) -> int:
     plant = model
     if args.plant_param:
         plant = _make_model(args.system, parse_params(args.plant_param), base=model)
-    defaults = CONTROL_DEFAULTS.get(model.name)
-    if defaults is None:
-        need = ["--K"] if args.K is None else []
-        if args.track_shift is None:
-            need += [o for o, v in (("--x0", args.x0), ("--t-end", args.t_end)) if v is None]
-        if need:
-            raise UsageError(
-                f"system {model.name!r} has no control example: give {', '.join(need)}"
-            )
-        defaults = (args.K, args.x0, args.t_end)
+    defaults = _control_defaults(args, model, CONTROL_DEFAULTS.get(model.name))
     K = args.K or defaults[0]
     ref = None
     if args.track_shift is not None:
         with solver_output(args.verbose):
             ref = plan_beta(model, args.track_shift, 10.0 if args.T is None else args.T)
-        if not ref.success:  # a planning result, not bad input
-            message = f"cannot track: {ref.message}"
-            if args.json:
-                _print_json(
-                    {
-                        "system": model.name,
-                        "success": False,
-                        "message": message,
-                        "tracking_shift": args.track_shift,
-                        "converged": False,
-                    }
-                )
-            else:
-                print(f"{model.name}: FAILED: {message}")
-            return 1
+        if not ref.success:
+            return _control_untrackable(args, model, ref)
     x0 = args.x0 or ((0.0,) * 4 if ref is not None else defaults[1])
     t_end = args.t_end or (ref.T + 5.0 if ref is not None else defaults[2])
     ctrl = fat_controller(
@@ -1479,27 +1584,7 @@ def _cmd_control(args) -> int:
             reference=ref,
             tol=TOL if args.tol is None else args.tol,
         )
-    converged = res.converged
-    if args.json:
-        out = res.summary()
-        out.update(
-            system=model.name,
-            x0=list(x0),
-            eigs=[[e.real, e.imag] for e in ctrl.eigs],
-            tracking_shift=args.track_shift,
-        )
-        _print_json(out)
-    else:
-        print(f"{model.name}: {res.controller}")
-        print(f"  A - B G* K eigenvalues: {np.round(ctrl.eigs, 3).tolist()}")
-        print(f"  {'success' if res.success else 'FAILED'}: {res.message}")
-        print(f"  x(t_end = {t_end:g} s) = {np.round(res.final_state, 6).tolist()}")
-        print(
-            f"  ||x(t_end) - target|| = {res.final_norm:.3g}, max |{model.input_name}| = "
-            f"{res.peak_input:.3g} {model.input_unit}, max |dhat| = {res.dhat_peak:.3g}"
-        )
-        print(f"  {'converged' if converged else 'NOT converged'}: {res.message}")
-    return 0 if converged else 1
+    return _control_report(args, model, ctrl, res, x0, t_end)
 
 
 #: Factories loaded from ``FILE.py:FACTORY`` specs in this process, by spec.
