@@ -692,12 +692,7 @@ def _run(solver, w0, P, lbw, ubw, lbg, ubg, model, shift, T, N, disc):
     t0 = time.perf_counter()
     try:
         sol = solver(x0=w0, p=P, lbx=lbw, ubx=ubw, lbg=lbg, ubg=ubg)
-        stats = solver.stats()
-        status = str(stats.get("return_status", "unknown"))
-        iters = int(stats.get("iter_count", -1))
-        converged = bool(stats.get("success", False))
-        if status == "User_Requested_Stop":  # IPOPT swallows Ctrl-C; hand it back
-            raise KeyboardInterrupt
+        status, iters, converged = _ipopt_stats(solver)
     except RuntimeError as e:  # casadi raises on evaluation errors it cannot recover from
         return None, Plan.failed(
             message=str(e).splitlines()[0],
@@ -713,6 +708,35 @@ def _run(solver, w0, P, lbw, ubw, lbg, ubg, model, shift, T, N, disc):
             discretisation=disc,
         )
     return (sol, status, iters, converged, time.perf_counter() - t0), None
+
+
+def _ipopt_stats(solver: ca.Function) -> tuple[str, int, bool]:
+    """IPOPT's return status, iteration count and success flag after a solve.
+
+    Parameters
+    ----------
+    solver : casadi.Function
+        An IPOPT ``nlpsol`` just called.
+
+    Returns
+    -------
+    status : str
+    iterations : int
+        -1 if IPOPT did not report them.
+    converged : bool
+
+    Raises
+    ------
+    KeyboardInterrupt
+        IPOPT stopped at the user's request: it swallows Ctrl-C, so it is handed back.
+    """
+    stats = solver.stats()
+    status = str(stats.get("return_status", "unknown"))
+    iters = int(stats.get("iter_count", -1))
+    converged = bool(stats.get("success", False))
+    if status == "User_Requested_Stop":  # IPOPT swallows Ctrl-C; hand it back
+        raise KeyboardInterrupt
+    return status, iters, converged
 
 
 def _verdict(status, converged, residual, ctol, iters, used, why, ib, model):
@@ -765,11 +789,7 @@ def _solve_colloc(
     else:
         w0, used = _colloc_guess(model, shift, T, N, d, guess, bp, Sx, Js)
     mesh, cidx, uidx = _layout(N, d)
-    nv = _n_var(N, d)
-    lbw, ubw = np.full(nv, -np.inf), np.full(nv, np.inf)
-    qrows = np.r_[mesh[1:-1, 2], cidx[:, :, 2].ravel()]  # q_b inside (0, T)
-    lbw[mesh[0]] = ubw[mesh[0]] = 0.0
-    lbw[mesh[-1]] = ubw[mesh[-1]] = np.array([shift, 0.0, 0.0, 0.0]) / Sx
+    lbw, ubw, qrows = _colloc_bounds(N, d, shift, Sx)
     lbg = ubg = np.zeros(N * (4 * d + 4))
     P = np.r_[T, Js, Sx, np.asarray(model.pvec, dtype=float).ravel()]
     # The bound on |q_b| is left out of the first solve where the guess stays well inside
@@ -787,36 +807,94 @@ def _solve_colloc(
         # The bound on |q_b| is active: on a constrained arc Gauss collocation with the
         # bound at its points rings (u oscillates between the points and the check misses
         # by 1e-4 even at N = 128); multiple shooting with a first-order hold does not.
-        plan = _solve_shooting(
-            max(DEFAULT_N["shooting"], N),
-            model,
-            shift,
-            T,
-            guess,
-            qb_bound,
-            tol,
-            max_iter,
-            verbose,
-            check_tol,
-            qlim,
-            why,
-            4,
-            "cvodes",
-            extra=extra,
-        )
-        note = f"the bound on |q_b| ({why}) is active: solved by multiple shooting; "
-        return dataclasses.replace(
-            plan,
-            message=note + plan.message,
-            solve_time_s=plan.solve_time_s + solve_time,
-            iterations=plan.iterations + iters,
-        )
+        args = (model, shift, T, guess, qb_bound, tol, max_iter, verbose, check_tol, qlim, why)
+        return _shooting_instead(N, args, why, solve_time, iters, extra)
     wsol = sol["x"].full().ravel()
     xs, xc = wsol[mesh] * Sx, wsol[cidx] * Sx
     uc = wsol[uidx] * math.sqrt(Js / T)
     tb = collocation_tables(d)
     J = 0.5 * (T / N) * float(np.sum(uc**2 * tb.weights[None, :]))
     spec = PiecewisePolynomialInput(N, d)
+    ctol = check_tol * max(1.0, abs(shift))
+    xT, qb_peak, in_peak, residual, check_time = _colloc_check(
+        model, spec, uc, T, shift, check, status, converged, ctol
+    )
+    lam_T = -sol["lam_x"].full().ravel()[mesh[-1]] * Js / Sx  # dJ*/dx(T), physical units
+    est = float(lam_T @ residual) / J if J > 0 and np.all(np.isfinite(residual)) else math.nan
+    traj = _CollocationTrajectory(model, T, xs, xc, uc, est)
+    ok, message = _verdict(status, converged, residual, ctol, iters, used, why, None, model)
+    if converged:
+        message += f"; a-posteriori |dJ|/J ~ {abs(est):.1e}"
+    return _ocp_plan(
+        model,
+        shift,
+        T,
+        N,
+        disc,
+        traj,
+        success=ok,
+        message=message,
+        J=J,
+        status=status,
+        iterations=iters,
+        solve_time_s=solve_time,
+        check_time_s=check_time,
+        residual=residual,
+        qb_peak=qb_peak,
+        input_peak=in_peak,
+    )
+
+
+def _colloc_bounds(
+    N: int, d: int, shift: float, Sx: np.ndarray
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Scaled variable bounds of the collocation NLP: rest at 0, ``(shift, 0, 0, 0)`` at T.
+
+    Returns
+    -------
+    lbw, ubw : ndarray, shape (n_var,)
+        Free except the end states (the bound on |q_b| is the caller's to set).
+    qrows : ndarray
+        Indices of q_b strictly inside (0, T): mesh and collocation points.
+    """
+    mesh, cidx, _ = _layout(N, d)
+    nv = _n_var(N, d)
+    lbw, ubw = np.full(nv, -np.inf), np.full(nv, np.inf)
+    qrows = np.r_[mesh[1:-1, 2], cidx[:, :, 2].ravel()]  # q_b inside (0, T)
+    lbw[mesh[0]] = ubw[mesh[0]] = 0.0
+    lbw[mesh[-1]] = ubw[mesh[-1]] = np.array([shift, 0.0, 0.0, 0.0]) / Sx
+    return lbw, ubw, qrows
+
+
+def _shooting_instead(N: int, args: tuple, why: str, spent: float, iters: int, extra) -> Plan:
+    """The multiple-shooting plan of the problem, after a collocation solve of ``spent`` s
+    and ``iters`` iterations met the bound on |q_b| (the message says so)."""
+    plan = _solve_shooting(max(DEFAULT_N["shooting"], N), *args, 4, "cvodes", extra=extra)
+    note = f"the bound on |q_b| ({why}) is active: solved by multiple shooting; "
+    return dataclasses.replace(
+        plan,
+        message=note + plan.message,
+        solve_time_s=plan.solve_time_s + spent,
+        iterations=plan.iterations + iters,
+    )
+
+
+def _colloc_check(model, spec, uc, T, shift, check, status, converged, ctol):
+    """Independent simulation of the collocation plan's input: RK4 (or CVODES) from rest.
+
+    A miss of the fixed-step RK4 screen on a converged plan is confirmed with CVODES.
+
+    Returns
+    -------
+    xT : ndarray, shape (4,)
+        Final simulated state (NaN if the simulation failed or was skipped).
+    qb_peak, in_peak : float
+    residual : ndarray, shape (4,)
+        ``xT - (shift, 0, 0, 0)``.
+    check_time : float
+        Seconds of the (last) simulation.
+    """
+    N = spec.N
     steps = N * -(-CHECK_STEPS // N) if check == "rk4" else N
     checker(model, spec, check, steps)  # compile outside the clock
     t1 = time.perf_counter()
@@ -827,7 +905,6 @@ def _solve_colloc(
         except RuntimeError:  # CVODES gives up on NaN/inf: a failed check, not a crash
             pass
     residual = xT - np.array([shift, 0.0, 0.0, 0.0])
-    ctol = check_tol * max(1.0, abs(shift))
     if check == "rk4" and converged and not np.max(np.abs(residual)) <= ctol:
         # The fixed-step RK4 screen can be the inaccurate party for a fast motion: confirm
         # a miss with CVODES (tolerances 1e-12, one segment per interval) before refining.
@@ -838,33 +915,27 @@ def _solve_colloc(
         except RuntimeError:
             xT = np.full(4, math.nan)
         residual = xT - np.array([shift, 0.0, 0.0, 0.0])
-    check_time = time.perf_counter() - t1
-    lam_T = -sol["lam_x"].full().ravel()[mesh[-1]] * Js / Sx  # dJ*/dx(T), physical units
-    est = float(lam_T @ residual) / J if J > 0 and np.all(np.isfinite(residual)) else math.nan
-    traj = _CollocationTrajectory(model, T, xs, xc, uc, est)
-    ok, message = _verdict(status, converged, residual, ctol, iters, used, why, None, model)
-    if converged:
-        message += f"; a-posteriori |dJ|/J ~ {abs(est):.1e}"
+    return xT, qb_peak, in_peak, residual, time.perf_counter() - t1
+
+
+def _ocp_plan(model, shift: float, T: float, N: int, disc: str, traj, **outcome) -> Plan:
+    """The Plan of one OCP solve (collocation or shooting).
+
+    ``outcome`` holds the solve's own fields: ``success``, ``message``, ``J``, ``status``,
+    ``iterations``, ``solve_time_s``, ``check_time_s``, ``residual``, ``qb_peak`` and
+    ``input_peak``.
+    """
     return Plan(
-        success=ok,
-        message=message,
         planner="ocp",
         system=model.name,
         shift=shift,
         T=T,
-        J=J,
         q_max=None,
-        solve_time_s=solve_time,
-        check_time_s=check_time,
-        residual=residual,
-        status=status,
-        iterations=iters,
         n_grid=N,
         discretisation=disc,
-        qb_peak=qb_peak,
-        input_peak=in_peak,
         params=model.params,
         trajectory=traj,
+        **outcome,
     )
 
 
@@ -1024,26 +1095,23 @@ def _solve_shooting(
     ok, message = _verdict(status, converged, residual, ctol, iters, used, why, ib, model)
     if ib is not None and converged:
         message += _bound_note(model, traj, T, N, ib, "nodes")
-    return Plan(
+    return _ocp_plan(
+        model,
+        shift,
+        T,
+        N,
+        disc,
+        traj,
         success=ok,
         message=message,
-        planner="ocp",
-        system=model.name,
-        shift=shift,
-        T=T,
         J=J,
-        q_max=None,
+        status=status,
+        iterations=iters,
         solve_time_s=solve_time,
         check_time_s=check_time,
         residual=residual,
-        status=status,
-        iterations=iters,
-        n_grid=N,
-        discretisation=disc,
         qb_peak=qb_peak,
         input_peak=in_peak,
-        params=model.params,
-        trajectory=traj,
     )
 
 
