@@ -28,6 +28,7 @@ succeeds only if it ends within ``check_tol`` of ``xf``.
 from __future__ import annotations
 
 import dataclasses
+import functools
 import math
 import time
 from collections.abc import Mapping
@@ -54,7 +55,7 @@ from ..validation import (
 )
 from .check import forced_checker, forward_dynamics
 from .limits import bound_pair, validate_problem
-from .ocp import IPOPT_STATUS, SolverOptions, ipopt_options, options_note
+from .ocp import IPOPT_STATUS, SolverOptions, _ipopt_stats, ipopt_options, options_note
 from .plan import Plan
 
 if TYPE_CHECKING:
@@ -540,49 +541,23 @@ def _guess_plan(value, model) -> Plan:
 def _solve(
     model, x0, xf, T, cost, ib, pb, ends, frac, guess, tol, max_iter, check_tol, verbose, extra=()
 ):
+    """One collocation solve on the mesh ``frac`` (fractions of T), checked by simulation.
+
+    Returns
+    -------
+    Plan
+        The plan, or a failed one (infeasible boundary data, an exception in the solve).
+    """
     N = frac.size
-    shift = float(xf[0] - x0[0])
-    h = T * frac
-    tn = np.concatenate([[0.0], np.cumsum(h)])
-    tn[-1] = T
-    tm = np.empty(2 * N + 1)
-    tm[0::2], tm[1::2] = tn, tn[:-1] + h / 2
+    h, tn, tm = _mesh_times(T, frac)
     disc = f"Hermite-Simpson collocation, {N} intervals, piecewise-quadratic {model.input_name}"
     limits = _bounds_text(model, ib, pb)
-    lo = np.full((2 * N + 1, 5), -np.inf)
-    hi = np.full((2 * N + 1, 5), np.inf)
-    if ib is not None:
-        lo[:, 4], hi[:, 4] = ib
-    for name, (a, b) in pb.items():
-        j = 0 if model.coords.index(name) == 0 else 2
-        lo[:, j], hi[:, j] = a, b
-    bad = []
-    for name, (a, b) in pb.items():
-        j = 0 if model.coords.index(name) == 0 else 2
-        for label, xx in (("x0", x0), ("xf", xf)):
-            if not a <= xx[j] <= b:
-                unit = model.coord_units[model.coords.index(name)]
-                bad.append(
-                    f"position bound {name} in [{a:g}, {b:g}] {unit} ({label} has {xx[j]:g})"
-                )
-    lo[0, :4] = hi[0, :4] = x0
-    lo[-1, :4] = hi[-1, :4] = xf
-    for i, v in ((0, ends[0]), (-1, ends[1])):
-        if v is not None:
-            if ib is not None and not ib[0] <= v <= ib[1]:
-                bad.append(f"{limits[0]} (input_at_ends asks {v:g})")
-            lo[i, 4] = hi[i, 4] = v
+    lo, hi, bad = _variable_bounds(model, x0, xf, ib, pb, ends, limits, N)
+    # Every early return is a failed plan of this problem, differing in status and message.
+    fail = functools.partial(_failed, model, x0, xf, cost, T, N, disc)
     if bad:
-        return _failed(
-            model,
-            x0,
-            xf,
-            cost,
-            T,
-            N,
-            disc,
-            "Infeasible_Boundary",
-            "infeasible: the boundary conditions violate the " + bad[0],
+        return fail(
+            "Infeasible_Boundary", "infeasible: the boundary conditions violate the " + bad[0]
         )
     z0 = _plan_guess(guess, tm) if guess is not None else _linear_guess(x0, xf, tm)
     z0 = np.clip(z0, np.where(np.isfinite(lo), lo, -np.inf), np.where(np.isfinite(hi), hi, np.inf))
@@ -592,97 +567,35 @@ def _solve(
         P = np.r_[np.ravel(h), np.asarray(model.pvec, dtype=float).ravel()]
         sol = solver(x0=z0.ravel(), p=P, lbx=lo.ravel(), ubx=hi.ravel(), lbg=0.0, ubg=0.0)
     except RuntimeError as e:
-        return _failed(
-            model,
-            x0,
-            xf,
-            cost,
-            T,
-            N,
-            disc,
-            "NonIpopt_Exception_Thrown",
-            str(e).splitlines()[0],
-            time.perf_counter() - t0,
-        )
+        return fail("NonIpopt_Exception_Thrown", str(e).splitlines()[0], time.perf_counter() - t0)
     solve_time = time.perf_counter() - t0
-    stats = solver.stats()
-    status = str(stats.get("return_status", "unknown"))
-    if status == "User_Requested_Stop":
-        raise KeyboardInterrupt
-    iters = int(stats.get("iter_count", -1))
-    converged = bool(stats.get("success", False))
+    status, iters, converged = _ipopt_stats(solver)
     Z = sol["x"].full().reshape(2 * N + 1, 5)
     J = float(sol["f"])
-    F = forward_dynamics(model).map(2 * N + 1)(Z[:, :4].T, Z[:, 4].reshape(1, -1)).full().T
-    traj = TransferTrajectory(
-        model=model,
-        t=tn,
-        x=Z[0::2, :4].copy(),
-        xm=Z[1::2, :4].copy(),
-        tau=Z[0::2, 4].copy(),
-        tau_m=Z[1::2, 4].copy(),
-        f=F[0::2].copy(),
-        fm=F[1::2].copy(),
-        x0=x0,
-        xf=xf,
-        cost=cost,
-    )
-    t1 = time.perf_counter()
-    xs = np.full((N + 1, 4), math.nan)
-    if np.all(np.isfinite(Z)):
-        P = np.vstack([traj.tau[:-1], traj.tau_m, traj.tau[1:], h])
-        try:
-            xs = forced_checker(model, N)(x0, P).full().T
-        except RuntimeError:  # CVODES gives up: a failed check, not a crash
-            pass
-    check_time = time.perf_counter() - t1
+    traj = _trajectory(model, Z, tn, x0, xf, cost)
+    xs, check_time = _simulate_plan(model, traj, Z, h, x0)
     residual = xs[-1] - xf
     ctol = check_tol * max(1.0, float(np.max(np.abs(xf - x0))))
     checked = bool(np.all(np.isfinite(residual)) and np.max(np.abs(residual)) <= ctol)
-    dense = np.linspace(0.0, T, 8 * N + 1)
-    tau_dense = traj.input(dense)
+    tau_dense = traj.input(np.linspace(0.0, T, 8 * N + 1))
     in_peak = float(np.max(np.abs(tau_dense))) if np.all(np.isfinite(Z)) else math.nan
     qb_peak = float(np.nanmax(np.abs(xs[:, 2]))) if np.any(np.isfinite(xs)) else math.nan
     text = IPOPT_STATUS.get(status, status)
-    what = f"J = {TRANSFER_COSTS[cost]}"
     if converged and checked:
-        est = float(np.max(np.sum(traj.defect(), axis=0)))
-        message = (
-            f"{text}; transfer verified by independent simulation of the full dynamics "
-            f"(|x_sim(T) - xf| = {np.max(np.abs(residual)):.2g}); {what}; collocation "
-            f"error estimate {est:.2g}"
-        )
-        active = _active(traj, ib, pb, model)
-        if active:
-            message += "; active: " + ", ".join(active)
-        if ib is not None:
-            over = max(float(np.max(tau_dense)) - ib[1], ib[0] - float(np.min(tau_dense)))
-            if over > _BOUND_SLACK * max(1.0, *(abs(v) for v in ib if math.isfinite(v))):
-                message += (
-                    f"; between collocation points the piecewise-quadratic "
-                    f"{model.input_name} exceeds its bound by {over:.2g} {model.input_unit} "
-                    "(bounds hold at nodes and midpoints; refine N to shrink it)"
-                )
+        message = _verified_message(text, traj, residual, tau_dense, ib, pb, model, cost)
     elif converged:
         message = (
             f"{text}, but the independent simulation misses xf by "
             f"{np.max(np.abs(residual)):.3g} > {ctol:.3g}: refine N"
         )
     else:
-        if "Infeasible" in status or status == "Restoration_Failed":
-            message = (
-                f"infeasible ({status} after {iters} iterations): no motion from x0 to xf "
-                f"in T = {T:g} s satisfies the "
-                + (" and the ".join(limits) if limits else "boundary conditions")
-            )
-        else:
-            message = f"{text} ({status}) after {iters} iterations"
+        message = _failed_message(text, status, iters, T, limits)
     return Plan(
         success=converged and checked,
         message=message,
         planner="transfer",
         system=model.name,
-        shift=shift,
+        shift=float(xf[0] - x0[0]),
         T=T,
         J=J,
         q_max=None,
@@ -703,6 +616,148 @@ def _solve(
     )
 
 
+def _mesh_times(T: float, frac: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Interval lengths, mesh nodes and the interleaved nodes and midpoints [s].
+
+    Parameters
+    ----------
+    T : float
+        Duration [s].
+    frac : ndarray, shape (N,)
+        Interval lengths in units of T.
+
+    Returns
+    -------
+    h : ndarray, shape (N,)
+    tn : ndarray, shape (N + 1,)
+        Nodes; the last is exactly T (the cumulative sum may round past it).
+    tm : ndarray, shape (2 N + 1,)
+        Node k at ``2 k``, its interval's midpoint at ``2 k + 1``.
+    """
+    N = frac.size
+    h = T * frac
+    tn = np.concatenate([[0.0], np.cumsum(h)])
+    tn[-1] = T
+    tm = np.empty(2 * N + 1)
+    tm[0::2], tm[1::2] = tn, tn[:-1] + h / 2
+    return h, tn, tm
+
+
+def _variable_bounds(
+    model, x0, xf, ib, pb, ends, limits: list[str], N: int
+) -> tuple[np.ndarray, np.ndarray, list[str]]:
+    """Bounds on the NLP variables (one row per node or midpoint: 4 states, tau).
+
+    Returns
+    -------
+    lo, hi : ndarray, shape (2 N + 1, 5)
+    bad : list of str
+        The boundary data that violate a bound (empty if none), for the message.
+    """
+    lo = np.full((2 * N + 1, 5), -np.inf)
+    hi = np.full((2 * N + 1, 5), np.inf)
+    if ib is not None:
+        lo[:, 4], hi[:, 4] = ib
+    for name, (a, b) in pb.items():
+        j = _state_index(model, name)
+        lo[:, j], hi[:, j] = a, b
+    bad = []
+    for name, (a, b) in pb.items():
+        j = _state_index(model, name)
+        for label, xx in (("x0", x0), ("xf", xf)):
+            if not a <= xx[j] <= b:
+                unit = model.coord_units[model.coords.index(name)]
+                bad.append(
+                    f"position bound {name} in [{a:g}, {b:g}] {unit} ({label} has {xx[j]:g})"
+                )
+    lo[0, :4] = hi[0, :4] = x0
+    lo[-1, :4] = hi[-1, :4] = xf
+    for i, v in ((0, ends[0]), (-1, ends[1])):
+        if v is not None:
+            if ib is not None and not ib[0] <= v <= ib[1]:
+                bad.append(f"{limits[0]} (input_at_ends asks {v:g})")
+            lo[i, 4] = hi[i, 4] = v
+    return lo, hi, bad
+
+
+def _state_index(model, name: str) -> int:
+    """Column of coordinate ``name`` in the state ``(q_f, q_f', q_b, q_b')``."""
+    return 0 if model.coords.index(name) == 0 else 2
+
+
+def _trajectory(model, Z: np.ndarray, tn: np.ndarray, x0, xf, cost: str) -> TransferTrajectory:
+    """The plan's trajectory from the NLP solution ``Z`` (rows: nodes and midpoints)."""
+    M = Z.shape[0]
+    F = forward_dynamics(model).map(M)(Z[:, :4].T, Z[:, 4].reshape(1, -1)).full().T
+    return TransferTrajectory(
+        model=model,
+        t=tn,
+        x=Z[0::2, :4].copy(),
+        xm=Z[1::2, :4].copy(),
+        tau=Z[0::2, 4].copy(),
+        tau_m=Z[1::2, 4].copy(),
+        f=F[0::2].copy(),
+        fm=F[1::2].copy(),
+        x0=x0,
+        xf=xf,
+        cost=cost,
+    )
+
+
+def _simulate_plan(
+    model, traj: TransferTrajectory, Z: np.ndarray, h: np.ndarray, x0
+) -> tuple[np.ndarray, float]:
+    """The independent CVODES simulation under the plan's tau: states at the nodes, seconds.
+
+    All NaN if the solution is not finite or CVODES gives up (a failed check, not a crash).
+    """
+    N = h.size
+    t1 = time.perf_counter()
+    xs = np.full((N + 1, 4), math.nan)
+    if np.all(np.isfinite(Z)):
+        P = np.vstack([traj.tau[:-1], traj.tau_m, traj.tau[1:], h])
+        try:
+            xs = forced_checker(model, N)(x0, P).full().T
+        except RuntimeError:  # CVODES gives up: a failed check, not a crash
+            pass
+    return xs, time.perf_counter() - t1
+
+
+def _verified_message(
+    text: str, traj: TransferTrajectory, residual, tau_dense, ib, pb, model, cost: str
+) -> str:
+    """The message of a verified plan: the miss, the error estimate, active bounds."""
+    est = float(np.max(np.sum(traj.defect(), axis=0)))
+    message = (
+        f"{text}; transfer verified by independent simulation of the full dynamics "
+        f"(|x_sim(T) - xf| = {np.max(np.abs(residual)):.2g}); J = {TRANSFER_COSTS[cost]}; "
+        f"collocation error estimate {est:.2g}"
+    )
+    active = _active(traj, ib, pb, model)
+    if active:
+        message += "; active: " + ", ".join(active)
+    if ib is not None:
+        over = max(float(np.max(tau_dense)) - ib[1], ib[0] - float(np.min(tau_dense)))
+        if over > _BOUND_SLACK * max(1.0, *(abs(v) for v in ib if math.isfinite(v))):
+            message += (
+                f"; between collocation points the piecewise-quadratic "
+                f"{model.input_name} exceeds its bound by {over:.2g} {model.input_unit} "
+                "(bounds hold at nodes and midpoints; refine N to shrink it)"
+            )
+    return message
+
+
+def _failed_message(text: str, status: str, iters: int, T: float, limits: list[str]) -> str:
+    """The message of a solve IPOPT did not converge (infeasible limits named)."""
+    if "Infeasible" in status or status == "Restoration_Failed":
+        return (
+            f"infeasible ({status} after {iters} iterations): no motion from x0 to xf "
+            f"in T = {T:g} s satisfies the "
+            + (" and the ".join(limits) if limits else "boundary conditions")
+        )
+    return f"{text} ({status}) after {iters} iterations"
+
+
 def _active(traj: TransferTrajectory, ib, pb, model) -> list[str]:
     out = []
     if ib is not None:
@@ -711,7 +766,7 @@ def _active(traj: TransferTrajectory, ib, pb, model) -> list[str]:
             if math.isfinite(v) and np.any(np.abs(u - v) <= _BOUND_SLACK * max(1.0, abs(v))):
                 out.append(f"{model.input_name} {side} bound {v:g}")
     for name, (a, b) in pb.items():
-        j = 0 if model.coords.index(name) == 0 else 2
+        j = _state_index(model, name)
         q = np.concatenate([traj.x[:, j], traj.xm[:, j]])
         for side, v in (("lower", a), ("upper", b)):
             if math.isfinite(v) and np.any(np.abs(q - v) <= _BOUND_SLACK * max(1.0, abs(v))):
