@@ -54,7 +54,7 @@ from ..validation import (
     vector,
 )
 from .check import forced_checker, forward_dynamics
-from .limits import bound_pair, validate_problem
+from .limits import T_RANGE, bound_pair, validate_problem
 from .ocp import IPOPT_STATUS, SolverOptions, _ipopt_stats, ipopt_options, options_note
 from .plan import Plan
 
@@ -341,7 +341,8 @@ def plan_transfer(
     x0, xf : sequence of 4 floats
         Initial and final states ``(q_f, q_f', q_b, q_b')`` in the model's coordinates.
     T : float
-        Duration [s] (1e-3 .. 1e5).
+        Duration [s], within ``T_RANGE`` (1e-6 .. 1e6, as every planner; see
+        ``pdfbench.planning.limits``).
     cost : {"effort", "input"}, default "effort"
         ``"effort"``: J = 1/2 int (q_b'')^2 dt, the paper's cost; ``"input"``:
         J = 1/2 int tau^2 dt on the physical force or torque.
@@ -400,7 +401,7 @@ def plan_transfer(
     pdf_model(model)
     x0 = vector(x0, "x0", 4, max_abs=1e9)
     xf = vector(xf, "xf", 4, max_abs=1e9)
-    T = bounded(T, "T", 1e-3, 1e5)
+    T = bounded(T, "T", *T_RANGE)
     lookup(TRANSFER_COSTS, cost, "cost")
     ib = None if input_bounds is None else _pair(input_bounds, "input_bounds")
     if ib is not None and ib == (-math.inf, math.inf):
