@@ -470,15 +470,6 @@ def _attempt(model, shift, T, qlim, why, nodes, verify, check_steps, check_tol) 
     q_max, iters, ok, msg = _solve_q_max(model, nodes, res, shift, T, qlim, why)
     solve_time = time.perf_counter() - t0
     disc = f"Beta shape eq. (15), {nodes}-node Gauss-Legendre"
-    base = dict(
-        planner="beta",
-        system=model.name,
-        shift=shift,
-        T=T,
-        params=model.params,
-        n_grid=nodes,
-        discretisation=disc,
-    )
     if not ok:
         return Plan.failed(
             message=msg,
@@ -493,27 +484,63 @@ def _attempt(model, shift, T, qlim, why, nodes, verify, check_steps, check_tol) 
             n_grid=nodes,
             discretisation=disc,
         )
-    J = beta_cost(q_max, T)
-    traj = _BetaTrajectory(model, q_max, T, nodes)
+    base = dict(
+        planner="beta",
+        system=model.name,
+        shift=shift,
+        T=T,
+        params=model.params,
+        n_grid=nodes,
+        discretisation=disc,
+        J=beta_cost(q_max, T),
+        q_max=q_max,
+        solve_time_s=solve_time,
+        status="converged",
+        iterations=iters,
+        trajectory=_BetaTrajectory(model, q_max, T, nodes),
+    )
     if not verify:
         return Plan(
             success=True,
-            message="converged (unverified: verify=False)",
-            J=J,
-            q_max=q_max,
-            solve_time_s=solve_time,
+            message=_UNVERIFIED,
             check_time_s=0.0,
             residual=np.full(4, math.nan),
-            status="converged",
-            iterations=iters,
             qb_peak=abs(q_max),
             input_peak=math.nan,
-            trajectory=traj,
             **base,
         )
+    tol = check_tol * max(1.0, abs(shift))
+    good, residual, qb_peak, in_peak, check_time = _check(model, shift, T, q_max, check_steps, tol)
+    if good:
+        message = _VERIFIED
+    else:
+        message = _miss_message(model, nodes, res, shift, T, q_max, residual, tol, qlim, why)
+    return Plan(
+        success=good,
+        message=message,
+        check_time_s=check_time,
+        residual=residual,
+        qb_peak=qb_peak,
+        input_peak=in_peak,
+        **base,
+    )
+
+
+def _check(model, shift, T, q_max, check_steps, tol):
+    """The independent RK4 simulation of the Beta plan, repeated with 4x the steps (up to
+    4000) while it misses, so that its own discretisation never fails a good plan.
+
+    Returns
+    -------
+    good : bool
+        ``max|x_sim(T) - x_target| <= tol``.
+    residual : ndarray, shape (4,)
+    qb_peak, in_peak : float
+    check_time : float
+        Seconds of all the simulations (compiling excluded).
+    """
     checker(model, BETA_INPUT, "rk4", check_steps)
     t1 = time.perf_counter()
-    tol = check_tol * max(1.0, abs(shift))
     steps = check_steps
     while True:
         xT, qb_peak, in_peak = check_final_state(
@@ -524,47 +551,34 @@ def _attempt(model, shift, T, qlim, why, nodes, verify, check_steps, check_tol) 
         if good or steps >= 4000:
             break
         steps = min(4 * steps, 4000)
-    check_time = time.perf_counter() - t1
-    if good:
-        message = "converged; rest-to-rest verified by independent simulation"
-    else:
-        _, dqfT, _ = res(q_max)
-        speed, vunit = _speed_scale(model, nodes, q_max, T)
-        # What double precision can resolve at that speed: rounding in the velocities,
-        # accumulated over the check's steps, is about 1e3 eps times their scale (measured
-        # on the cart-pole from T = 1e-9 s to 1e-6 s: 1.1e3 to 1.2e3 eps).
-        floor = 1e3 * _EPS * speed
-        message = (
-            f"q_max = {q_max:.6g} rad found, but the independent simulation misses the target "
-            f"by {np.max(np.abs(residual)):.3g} > {tol:.3g}"
-        )
-        if not np.all(np.isfinite(residual)):
-            message += " (the simulation left the representable range)"
-        elif abs(dqfT) > max(tol, 1e-9 * speed):
-            message += f"; the final fiber velocity is {dqfT:.3g}, so {_STRUCTURAL} for this system"
-        elif floor > tol:
-            message += (
-                f": the requested motion is too fast to represent (rounding): velocities reach "
-                f"about {speed:.3g} {vunit}/s in T = {T:g} s, so double-precision rounding "
-                f"(about {floor:.2g}) is above the tolerance; use a longer T"
-            )
-        elif abs(q_max) > 0.9 * qlim:
-            message += f" (|q_max| is close to {why})"
-    return Plan(
-        success=good,
-        message=message,
-        J=J,
-        q_max=q_max,
-        solve_time_s=solve_time,
-        check_time_s=check_time,
-        residual=residual,
-        status="converged",
-        iterations=iters,
-        qb_peak=qb_peak,
-        input_peak=in_peak,
-        trajectory=traj,
-        **base,
+    return good, residual, qb_peak, in_peak, time.perf_counter() - t1
+
+
+def _miss_message(model, nodes, res, shift, T, q_max, residual, tol, qlim, why) -> str:
+    """Why a root failed the independent check: overflow, condition (19), rounding, limit."""
+    _, dqfT, _ = res(q_max)
+    speed, vunit = _speed_scale(model, nodes, q_max, T)
+    # What double precision can resolve at that speed: rounding in the velocities,
+    # accumulated over the check's steps, is about 1e3 eps times their scale (measured
+    # on the cart-pole from T = 1e-9 s to 1e-6 s: 1.1e3 to 1.2e3 eps).
+    floor = 1e3 * _EPS * speed
+    message = (
+        f"q_max = {q_max:.6g} rad found, but the independent simulation misses the target "
+        f"by {np.max(np.abs(residual)):.3g} > {tol:.3g}"
     )
+    if not np.all(np.isfinite(residual)):
+        message += " (the simulation left the representable range)"
+    elif abs(dqfT) > max(tol, 1e-9 * speed):
+        message += f"; the final fiber velocity is {dqfT:.3g}, so {_STRUCTURAL} for this system"
+    elif floor > tol:
+        message += (
+            f": the requested motion is too fast to represent (rounding): velocities reach "
+            f"about {speed:.3g} {vunit}/s in T = {T:g} s, so double-precision rounding "
+            f"(about {floor:.2g}) is above the tolerance; use a longer T"
+        )
+    elif abs(q_max) > 0.9 * qlim:
+        message += f" (|q_max| is close to {why})"
+    return message
 
 
 _TABLE_POINTS = 256  # q_max grid of the cached response table, per side
