@@ -181,6 +181,40 @@ def plan_beta_batch(
     _scan_fn(model, nodes, 2 * _TABLE_POINTS + 1)
     t0 = time.perf_counter()
     tab = response_table(model, nodes, T, qlim)
+    sgn, j, has = _brackets(tab, s)
+    q, ok = _newton(fmap, T, tab, s, sgn, j, has)
+    msgs = ["converged"] * s.size
+    q[s == 0.0] = 0.0
+    for i in np.flatnonzero(~ok):
+        msgs[i] = (
+            unreachable_message(model, nodes, s[i], T, qlim, why)
+            if not has[i]
+            else "Newton did not converge on q_max"
+        )
+        q[i] = np.nan
+    J = beta_cost(q, T)
+    solve_time = time.perf_counter() - t0
+    resid = np.full((s.size, 4), np.nan)
+    check_time = 0.0
+    if verify:
+        ok, resid, check_time = _verify(model, s, q, T, ok, msgs, check_steps, check_tol)
+    else:
+        msgs = [m if m != "converged" else "converged (unverified)" for m in msgs]
+    return BetaBatch(ok, tuple(msgs), s, q, J, resid, T, solve_time, check_time)
+
+
+def _brackets(tab, s: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The side of q_max and the table bracket of the first crossing of every shift.
+
+    Returns
+    -------
+    sgn : ndarray, shape (n,)
+        +1 or -1: the side of q_max searched.
+    j : ndarray of int, shape (n,)
+        The root lies in ``[g[j - 1], g[j]]`` of ``|q_max|``.
+    has : ndarray of bool, shape (n,)
+        A crossing exists (and the shift is not 0).
+    """
     g = tab.g
     sgn = np.where(tab.vpos[1] * s > 0, 1.0, -1.0)
     a_s = np.abs(s)
@@ -199,6 +233,21 @@ def plan_beta_batch(
             has[sel] = k < g.size
             j[sel] = np.clip(k, 1, g.size - 1)
     has &= s != 0.0
+    return sgn, j, has
+
+
+def _newton(fmap, T, tab, s, sgn, j, has) -> tuple[np.ndarray, np.ndarray]:
+    """Vectorised safeguarded Newton from the Hermite guess in each bracket.
+
+    Returns
+    -------
+    q : ndarray, shape (n,)
+        The roots (meaningless where not ``ok``).
+    ok : ndarray of bool, shape (n,)
+        Converged, or the shift is 0.
+    """
+    g = tab.g
+    a_s = np.abs(s)
     pos = sgn > 0
     V = np.where(pos, tab.vpos[j - 1], tab.vneg[j - 1]), np.where(pos, tab.vpos[j], tab.vneg[j])
     D = np.where(pos, tab.dpos[j - 1], tab.dneg[j - 1]), np.where(pos, tab.dpos[j], tab.dneg[j])
@@ -231,36 +280,33 @@ def plan_beta_batch(
                 break
         qn = np.where(bad, 0.5 * (blo + bhi), qn)
         q = np.where(ok, q, qn)
-    ok = ok & has | (s == 0.0)
+    return q, ok & has | (s == 0.0)
 
-    msgs = ["converged"] * s.size
-    q[s == 0.0] = 0.0
-    for i in np.flatnonzero(~ok):
-        msgs[i] = (
-            unreachable_message(model, nodes, s[i], T, qlim, why)
-            if not has[i]
-            else "Newton did not converge on q_max"
-        )
-        q[i] = np.nan
-    J = beta_cost(q, T)
-    solve_time = time.perf_counter() - t0
-    resid = np.full((s.size, 4), np.nan)
-    check_time = 0.0
-    if verify:
-        chk = checker(model, BETA_INPUT, "rk4", check_steps)
-        cm = _mapped(model, f"check{check_steps}", chk, s.size)
-        t1 = time.perf_counter()
-        xT = cm(np.vstack([np.nan_to_num(q), np.full(s.size, T)]), T)[0].full().T
-        check_time = time.perf_counter() - t1
-        resid = xT - np.column_stack([s, np.zeros((s.size, 3))])
-        good = np.max(np.abs(resid), axis=1) <= check_tol * np.maximum(1.0, np.abs(s))
-        for i in np.flatnonzero(ok & ~good):
-            msgs[i] = "independent simulation misses the target; use plan_beta for this shift"
-        ok = ok & good
-        resid[np.isnan(q)] = np.nan
-    else:
-        msgs = [m if m != "converged" else "converged (unverified)" for m in msgs]
-    return BetaBatch(ok, tuple(msgs), s, q, J, resid, T, solve_time, check_time)
+
+def _verify(model, s, q, T, ok, msgs, check_steps, check_tol):
+    """One mapped RK4 check of every plan; ``msgs`` of the plans that miss are rewritten.
+
+    Returns
+    -------
+    ok : ndarray of bool
+        Converged and verified.
+    resid : ndarray, shape (n, 4)
+        ``x_sim(T) - x_target`` (NaN where no root was found).
+    check_time : float
+        Seconds of the check (compiling excluded).
+    """
+    chk = checker(model, BETA_INPUT, "rk4", check_steps)
+    cm = _mapped(model, f"check{check_steps}", chk, s.size)
+    t1 = time.perf_counter()
+    xT = cm(np.vstack([np.nan_to_num(q), np.full(s.size, T)]), T)[0].full().T
+    check_time = time.perf_counter() - t1
+    resid = xT - np.column_stack([s, np.zeros((s.size, 3))])
+    good = np.max(np.abs(resid), axis=1) <= check_tol * np.maximum(1.0, np.abs(s))
+    for i in np.flatnonzero(ok & ~good):
+        msgs[i] = "independent simulation misses the target; use plan_beta for this shift"
+    ok = ok & good
+    resid[np.isnan(q)] = np.nan
+    return ok, resid, check_time
 
 
 def _fast_batch(fast, model: PDFModel, s: np.ndarray, T: float, qlim: float, opts) -> BetaBatch:
