@@ -388,27 +388,7 @@ def simulate(
     D = ca.SX.sym("D", 4, max(nb, 1))
     x_ref, u_ref, tau_ref, target = _reference(reference, t)
     threshold = _tolerance(tol)
-    e = x - x_ref
-    if controller is None:
-        u = ca.SX(0.0)
-        tau = tau_ref
-        Ddot = ca.SX.zeros(4, 1)
-    else:
-        psi = controller.psi(t)
-        ustar = -ca.DM(controller.K) @ e - D @ psi
-        if controller.delta is not None:
-            phi = controller.boundary_layer
-            sw = ca.sign(e) if phi is None else ca.fmin(ca.fmax(e / phi, -1.0), 1.0)
-            ustar = ustar - ca.DM(controller.delta) * sw
-        if controller.gstar == "pinv":
-            G = model.G(x)
-            Wm = ca.DM(np.diag(controller.W))
-            Gs = (G.T @ Wm) / (G.T @ Wm @ G)
-        else:
-            Gs = ca.DM(controller.G_star)
-        u = u_ref + Gs @ ustar
-        tau = model.physical_input(x, u)
-        Ddot = controller.gamma * e @ psi.T
+    u, tau, Ddot = _control_law(model, controller, t, x, D, x - x_ref, u_ref, tau_ref)
     q, dq = ca.vertcat(x[0], x[2]), ca.vertcat(x[1], x[3])
     # External generalised forces in the plant's Lagrangian coordinates (what forward's d
     # means): viscous friction on each coordinate, and the disturbance added to the input,
@@ -421,41 +401,9 @@ def simulate(
     out = ca.Function("out", [z], [u, tau, x_ref])
 
     ts = np.linspace(0.0, float(t_end), n_out)
-    dt = ts[1] - ts[0]
-    discontinuous = (
-        controller is not None
-        and controller.delta is not None
-        and (controller.boundary_layer is None)
-    )
-    if method == "auto":
-        method = "rk4" if discontinuous else "cvodes"
-    # Time is a state, so one integrator over [0, dt] serves every output interval, and a
-    # failure keeps everything integrated before it.
-    if method == "cvodes":
-        opts = {
-            "abstol": atol,
-            "reltol": rtol,
-            "max_num_steps": 20000,
-            "disable_internal_warnings": True,
-        }
-        sim = ca.integrator("cl", "cvodes", {"x": z, "ode": zdot}, 0.0, dt, opts)
-    else:
-        sim = _rk4_map(z, zdot, dt, max(1, math.ceil(dt / 1e-3)))
+    sim = _integrator(controller, method, z, zdot, ts[1] - ts[0], rtol, atol)
     zk = np.concatenate([[0.0], x0, np.zeros(4 * max(nb, 1))])
-    Z = [zk]
-    success, message = True, "integrated to t_end"
-    for k in range(1, n_out):
-        try:
-            zk = sim(x0=zk)["xf"].full().ravel()
-        except RuntimeError as err:
-            success = False
-            message = f"integration failed after t = {ts[k - 1]:.4g} s: " + _first(err)
-            break
-        if not np.all(np.isfinite(zk)):
-            success, message = False, f"state became non-finite after t = {ts[k - 1]:.4g} s"
-            break
-        Z.append(zk)
-    Z = np.array(Z)
+    Z, success, message = _integrate(sim, zk, ts)
     n = len(Z)
     o = out.map(n)(Z.T)
     u_out, tau_out, xr = (np.asarray(v.full()) for v in o)
@@ -487,6 +435,91 @@ def simulate(
         converged=converged,
         tol=threshold,
     )
+
+
+def _control_law(model, controller, t, x, D, e, u_ref, tau_ref):
+    """The FAT law (or the open-loop input) as expressions of t, x and the parameters D.
+
+    Returns
+    -------
+    u : casadi.SX
+        The auxiliary input q_b'' (0 open loop).
+    tau : casadi.SX
+        The physical input, from ``model``'s eq. (3) (the reference's open loop).
+    Ddot : casadi.SX
+        The adaptation law (30) (zeros open loop).
+    """
+    if controller is None:
+        return ca.SX(0.0), tau_ref, ca.SX.zeros(4, 1)
+    psi = controller.psi(t)
+    ustar = -ca.DM(controller.K) @ e - D @ psi
+    if controller.delta is not None:
+        phi = controller.boundary_layer
+        sw = ca.sign(e) if phi is None else ca.fmin(ca.fmax(e / phi, -1.0), 1.0)
+        ustar = ustar - ca.DM(controller.delta) * sw
+    if controller.gstar == "pinv":
+        G = model.G(x)
+        Wm = ca.DM(np.diag(controller.W))
+        Gs = (G.T @ Wm) / (G.T @ Wm @ G)
+    else:
+        Gs = ca.DM(controller.G_star)
+    u = u_ref + Gs @ ustar
+    tau = model.physical_input(x, u)
+    Ddot = controller.gamma * e @ psi.T
+    return u, tau, Ddot
+
+
+def _integrator(controller, method: str, z, zdot, dt: float, rtol: float, atol: float):
+    """One step of the closed loop over ``dt``: CVODES or fixed RK4 steps of at most 1 ms.
+
+    Time is a state, so one integrator over [0, dt] serves every output interval, and a
+    failure keeps everything integrated before it. ``"auto"`` takes RK4 exactly when the
+    law contains sgn (an adaptive integrator stalls on it).
+    """
+    discontinuous = (
+        controller is not None
+        and controller.delta is not None
+        and (controller.boundary_layer is None)
+    )
+    if method == "auto":
+        method = "rk4" if discontinuous else "cvodes"
+    if method == "cvodes":
+        opts = {
+            "abstol": atol,
+            "reltol": rtol,
+            "max_num_steps": 20000,
+            "disable_internal_warnings": True,
+        }
+        return ca.integrator("cl", "cvodes", {"x": z, "ode": zdot}, 0.0, dt, opts)
+    return _rk4_map(z, zdot, dt, max(1, math.ceil(dt / 1e-3)))
+
+
+def _integrate(sim, zk: np.ndarray, ts: np.ndarray) -> tuple[np.ndarray, bool, str]:
+    """The states at the output times from ``zk``, up to the first failure.
+
+    Returns
+    -------
+    Z : ndarray, shape (n, nz)
+        States at ``ts[:n]``.
+    success : bool
+        Integrated to ``ts[-1]`` with finite states.
+    message : str
+        ``"integrated to t_end"`` or where and why it stopped.
+    """
+    Z = [zk]
+    success, message = True, "integrated to t_end"
+    for k in range(1, ts.size):
+        try:
+            zk = sim(x0=zk)["xf"].full().ravel()
+        except RuntimeError as err:
+            success = False
+            message = f"integration failed after t = {ts[k - 1]:.4g} s: " + _first(err)
+            break
+        if not np.all(np.isfinite(zk)):
+            success, message = False, f"state became non-finite after t = {ts[k - 1]:.4g} s"
+            break
+        Z.append(zk)
+    return np.array(Z), success, message
 
 
 def _tolerance(tol) -> np.ndarray:
