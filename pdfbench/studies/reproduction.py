@@ -296,6 +296,29 @@ def compute(config: Mapping = CONFIG, show_progress: bool = True) -> dict[str, p
         physical orientation: singular angle and the largest shift reachable in T).
     """
     T = config["T"]
+    fits = _fits(config, T, show_progress)
+    linear = _linear_regime(config, T)
+    orient = _orientations(config, T)
+    point_mass = _point_mass(config, T)
+    lit = printed_literals()
+    gaps = _printed_gaps(lit)
+    printed = _printed_values(lit)
+    hyp = _hypotheses(config, T, show_progress)
+    bodies = _bodies(config, T, show_progress)
+    return {
+        "reproduction_printed": pd.DataFrame(printed),
+        "reproduction_hypotheses": pd.DataFrame(hyp),
+        "reproduction_bodies": pd.DataFrame(bodies),
+        "reproduction_fits": pd.DataFrame(fits),
+        "reproduction_linear": linear,
+        "reproduction_point_mass": point_mass,
+        "reproduction_printed_gaps": pd.DataFrame(gaps),
+        "reproduction_orientation": pd.DataFrame(orient),
+    }
+
+
+def _fits(config: Mapping, T: float, show_progress: bool) -> list[dict]:
+    """One row per fitted printed row: the parameter value whose Beta J matches it."""
     fits = []
     for spec in config["fits"]:
         tab = PAPER_TABLES[spec["system"]]
@@ -314,6 +337,11 @@ def compute(config: Mapping = CONFIG, show_progress: bool = True) -> dict[str, p
             fits.append(
                 {"system": spec["system"], "param": spec["param"], "shift_pi": k, "value": v}
             )
+    return fits
+
+
+def _linear_regime(config: Mapping, T: float) -> pd.DataFrame:
+    """The ballbot's linear-regime gain argument on one printed row (one row)."""
     bb = make("ballbot")
     m, mp, R, l = (bb.params[k] for k in ("m", "mp", "R", "l"))
     kc = bb.params["kc"]
@@ -321,7 +349,7 @@ def compute(config: Mapping = CONFIG, show_progress: bool = True) -> dict[str, p
     ratio = PAPER_TABLES["ballbot"][k][1] / plan_beta(bb, k * math.pi, T).J
     gain = (kc * m + mp) * R**2 - mp * R * l
     need = gain * math.sqrt(ratio)
-    linear = pd.DataFrame(
+    return pd.DataFrame(
         [
             {
                 "shift_pi": k,
@@ -338,6 +366,10 @@ def compute(config: Mapping = CONFIG, show_progress: bool = True) -> dict[str, p
             }
         ]
     )
+
+
+def _orientations(config: Mapping, T: float) -> list[dict]:
+    """Per printed system and its physical orientation: singular angle, reach in T."""
     orient = []
     for printed, physical in config["orientations"].items():
         for system in (printed, physical):
@@ -352,11 +384,16 @@ def compute(config: Mapping = CONFIG, show_progress: bool = True) -> dict[str, p
                     "T": T,
                 }
             )
+    return orient
+
+
+def _point_mass(config: Mapping, T: float) -> pd.DataFrame:
+    """The Beta J's deviation from the printed row with the parameter scaled (one row)."""
     pm = config["point_mass"]
     base = make(pm["system"])
     v = base.params[pm["param"]] * pm["factor"]
     J = plan_beta(make(pm["system"], **{pm["param"]: v}), pm["shift_pi"] * math.pi, T).J
-    point_mass = pd.DataFrame(
+    return pd.DataFrame(
         [
             {
                 "system": pm["system"],
@@ -367,7 +404,10 @@ def compute(config: Mapping = CONFIG, show_progress: bool = True) -> dict[str, p
             }
         ]
     )
-    lit = printed_literals()
+
+
+def _printed_gaps(lit: dict) -> list[dict]:
+    """Per system and printed row: the printed gap and the range its rounding allows."""
     gaps = []
     for system, tab in PAPER_TABLES.items():
         for k, (Jo, Jb) in sorted(tab.items()):
@@ -382,6 +422,11 @@ def compute(config: Mapping = CONFIG, show_progress: bool = True) -> dict[str, p
                     "rel_rounding": max(dO / Jo, dB / Jb),
                 }
             )
+    return gaps
+
+
+def _printed_values(lit: dict) -> list[dict]:
+    """Every printed value with its significant digits and half a unit in the last one."""
     printed = []
     for system, rows in lit.items():
         for k, texts in sorted(rows.items()):
@@ -397,6 +442,11 @@ def compute(config: Mapping = CONFIG, show_progress: bool = True) -> dict[str, p
                         "half_unit": half,
                     }
                 )
+    return printed
+
+
+def _hypotheses(config: Mapping, T: float, show_progress: bool) -> list[dict]:
+    """J of both planners at every printed shift, for each hypothesis of the config."""
     hyp = []
     for table, specs in config["hypotheses"].items():
         ks = sorted(PAPER_TABLES[table])
@@ -415,6 +465,11 @@ def compute(config: Mapping = CONFIG, show_progress: bool = True) -> dict[str, p
                             "J": J,
                         }
                     )
+    return hyp
+
+
+def _bodies(config: Mapping, T: float, show_progress: bool) -> list[dict]:
+    """J of both planners at every printed ballbot shift, for each candidate hoop body."""
     bodies = []
     kfit = config["fit_m_row_pi"]
     for spec in progress(config["bodies"], "hoop bodies", enabled=show_progress):
@@ -440,13 +495,4 @@ def compute(config: Mapping = CONFIG, show_progress: bool = True) -> dict[str, p
                 bodies.append(
                     {"body": spec["body"], "kc": kc, "m": m, "shift_pi": k, "column": col, "J": J}
                 )
-    return {
-        "reproduction_printed": pd.DataFrame(printed),
-        "reproduction_hypotheses": pd.DataFrame(hyp),
-        "reproduction_bodies": pd.DataFrame(bodies),
-        "reproduction_fits": pd.DataFrame(fits),
-        "reproduction_linear": linear,
-        "reproduction_point_mass": point_mass,
-        "reproduction_printed_gaps": pd.DataFrame(gaps),
-        "reproduction_orientation": pd.DataFrame(orient),
-    }
+    return bodies
