@@ -32,12 +32,13 @@ from .methods import (
     ShapeBasis,
     solve,
 )
-from .ocp import GUESSES, IPOPT_STATUS, converged_cost, plan_ocp, refinement_study
+from .ocp import GUESSES, converged_cost, plan_ocp, refinement_study
 from .plan import STATE_NAMES, Plan, Trajectory
 from .problem import COSTS, Problem, candidate
 from .registry import PLANNERS, SHARED_OPTIONS, register_planner, run_planner, verify_plan
 from .remedies import compare_remedies, min_duration, plan_segments
 from .shape import BETA_SHAPE, beta_base, beta_cost
+from .status import IPOPT_STATUS, STATUSES
 from .transfer import (
     TRANSFER_COSTS,
     plan_transfer,
@@ -62,6 +63,7 @@ __all__ = [
     "check_plan",
     "Check",
     "Plan",
+    "STATUSES",
     "Trajectory",
     "STATE_NAMES",
     "plan_beta",

@@ -38,6 +38,7 @@ from .check import check_final_state, checker
 from .limits import MAX_SHIFT, T_RANGE, validate_problem, working_limit
 from .plan import ZERO_STATE, Plan, rest_target
 from .shape import BetaInput, beta_base, beta_cost
+from .status import CONVERGED, NO_ROOT
 
 __all__ = [
     "plan_beta",
@@ -300,7 +301,7 @@ def plan_beta(
     plan = _attempt(model, shift, T, qlim, why, nodes, verify, check_steps, check_tol)
     # The quadrature converges exponentially while 1/cos-type singular terms stay far away;
     # close to the singular limit it needs more nodes, so a failed check buys a finer one.
-    while verify and not plan.success and plan.status == "converged" and plan.n_grid < 1024:
+    while verify and not plan.success and plan.status == CONVERGED and plan.n_grid < 1024:
         if _STRUCTURAL in plan.message:
             break  # condition (19) fails for the system: no quadrature makes the plan good
         finer = _attempt(
@@ -415,7 +416,7 @@ def _templates(model: PDFModel, nodes: int) -> tuple[dict, dict]:
         "success": True,
         "planner": "beta",
         "system": model.name,
-        "status": "converged",
+        "status": CONVERGED,
         "n_grid": nodes,
         "discretisation": _DISC,
         "params": model.params,
@@ -473,7 +474,7 @@ def _attempt(model, shift, T, qlim, why, nodes, verify, check_steps, check_tol) 
     if not ok:
         return Plan.failed(
             message=msg,
-            status="no root",
+            status=NO_ROOT,
             planner="beta",
             model=model,
             shift=shift,
@@ -495,7 +496,7 @@ def _attempt(model, shift, T, qlim, why, nodes, verify, check_steps, check_tol) 
         J=beta_cost(q_max, T),
         q_max=q_max,
         solve_time_s=solve_time,
-        status="converged",
+        status=CONVERGED,
         iterations=iters,
         trajectory=_BetaTrajectory(model, q_max, T, nodes),
     )

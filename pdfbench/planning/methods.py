@@ -32,10 +32,11 @@ from ..cache import compiled, shared
 from ..models import PDFModel
 from ..validation import InputError, InputTypeError, instance, integer
 from .limits import working_limit
-from .ocp import IPOPT_STATUS, SolverOptions, ipopt_options, plan_ocp
+from .ocp import SolverOptions, ipopt_options, plan_ocp
 from .plan import Plan
 from .problem import Problem, candidate
 from .shooting import plan_shooting
+from .status import IPOPT_STATUS, METHOD_ERROR, NO_ROOT, NOT_A_PLAN, SOLVE_SUCCEEDED, UNSUPPORTED
 from .transfer import plan_transfer
 from .verifier import CHECK_STATUS, check_plan, judged
 
@@ -50,8 +51,6 @@ __all__ = [
     "RETRIES",
 ]
 
-#: Status of a plan refused because the method does not support the problem.
-UNSUPPORTED = "unsupported"
 
 #: Further attempts :func:`solve` makes after a failed check (finer grid or tighter bounds).
 RETRIES = 3
@@ -159,10 +158,10 @@ def _attempt(problem: Problem, target: Problem, method: Method) -> Plan:
     except Exception as e:  # a method's crash is a failed plan, not the caller's crash
         msg = str(e).strip().splitlines()
         text = f"{type(e).__name__}: {msg[0]}" if msg else type(e).__name__
-        return _failed(problem, method.name, "method error", f"{method.name} raised {text}")
+        return _failed(problem, method.name, METHOD_ERROR, f"{method.name} raised {text}")
     if not isinstance(plan, Plan):
         return _failed(
-            problem, method.name, "not a plan", f"{method.name} returned {type(plan).__name__}"
+            problem, method.name, NOT_A_PLAN, f"{method.name} returned {type(plan).__name__}"
         )
     if not math.isfinite(plan.solve_time_s):
         plan = dataclasses.replace(plan, solve_time_s=time.perf_counter() - t0)
@@ -325,7 +324,7 @@ class ShapeBasis:
                 f"shift {shift:g} is not reachable with q_b = a * {self.name}(t/T) in "
                 f"T = {T:g} s within |q_b| <= {qlim:.6g} rad ({why})"
             )
-            return dataclasses.replace(_failed(problem, self.name, "no root", text), **fail)
+            return dataclasses.replace(_failed(problem, self.name, NO_ROOT, text), **fail)
         c = np.zeros(self.k)
         c[0] = a
         if self.k > 1:
@@ -333,12 +332,12 @@ class ShapeBasis:
             iters += more
             if not ok:
                 text = f"Newton on the KKT system did not converge in {more} iterations"
-                return dataclasses.replace(_failed(problem, self.name, "no root", text), **fail)
+                return dataclasses.replace(_failed(problem, self.name, NO_ROOT, text), **fail)
         traj = _ShapeTrajectory(model, self, c, T)
         peak = float(np.max(np.abs(self._B @ c)))
         if peak > qlim * (1.0 + 1e-12):
             text = f"the optimal coefficients reach |q_b| = {peak:.6g} rad, past {why}"
-            return dataclasses.replace(_failed(problem, self.name, "no root", text), **fail)
+            return dataclasses.replace(_failed(problem, self.name, NO_ROOT, text), **fail)
         J = 0.5 * float(c @ self._G @ c) / T**3
         return candidate(
             problem, self.name, traj, J, q_max=float(c[0]), iterations=iters,
@@ -775,7 +774,7 @@ class HermiteSimpson:
             input_bounds=problem.input_bounds, position_bounds=pb or None, N=self.N, refine=0,
             solver_options=_options(self),
         )  # fmt: skip
-        if plan.status == "Solve_Succeeded" and not plan.success:
+        if plan.status == SOLVE_SUCCEEDED and not plan.success:
             text = IPOPT_STATUS.get(plan.status, plan.status)
             plan = dataclasses.replace(plan, success=True, message=text)
         return plan

@@ -63,6 +63,7 @@ from .beta import plan_beta
 from .check import PiecewiseLinearInput, check_final_state, checker
 from .limits import bound_pair, validate_problem, working_limit
 from .plan import Plan
+from .status import IPOPT_STATUS, NON_IPOPT_EXCEPTION, SOLVE_SUCCEEDED, UNKNOWN
 
 if TYPE_CHECKING:
     import pandas as pd
@@ -103,22 +104,6 @@ CHECK_STEPS = 1024
 
 #: Initial guesses plan_ocp accepts.
 GUESSES = ("beta", "linear", "zero")
-
-#: Readable explanations of IPOPT return statuses (others are passed through).
-IPOPT_STATUS = MappingProxyType(
-    {
-        "Solve_Succeeded": "IPOPT converged to the requested tolerance",
-        "Solved_To_Acceptable_Level": "IPOPT stopped at its acceptable (looser) tolerance",
-        "Infeasible_Problem_Detected": "IPOPT found the constraints infeasible: the shift "
-        "cannot be reached within the bound on |q_b| in this T",
-        "Maximum_Iterations_Exceeded": "IPOPT hit its iteration limit",
-        "Restoration_Failed": "IPOPT's feasibility restoration failed",
-        "Invalid_Number_Detected": "the model produced NaN or inf during the solve",
-        "Error_In_Step_Computation": "IPOPT could not compute a step",
-        "Maximum_CpuTime_Exceeded": "IPOPT hit its time limit",
-        "NonIpopt_Exception_Thrown": "the model evaluation raised an error",
-    }
-)
 
 #: IPOPT statuses that mean "no point satisfies the constraints" (or none was found).
 _INFEASIBLE = ("Infeasible_Problem_Detected", "Restoration_Failed")
@@ -673,7 +658,7 @@ def plan_ocp(
     plan = solve(N, *args, *opts, extra=extra)
     spent = plan.solve_time_s
     for _ in range(refine):
-        if plan.success or plan.status != "Solve_Succeeded":
+        if plan.success or plan.status != SOLVE_SUCCEEDED:
             break
         if method == "collocation":
             opts = (degree, check, None)
@@ -696,7 +681,7 @@ def _run(solver, w0, P, lbw, ubw, lbg, ubg, model, shift, T, N, disc):
     except RuntimeError as e:  # casadi raises on evaluation errors it cannot recover from
         return None, Plan.failed(
             message=str(e).splitlines()[0],
-            status="NonIpopt_Exception_Thrown",
+            status=NON_IPOPT_EXCEPTION,
             planner="ocp",
             model=model,
             shift=shift,
@@ -731,7 +716,7 @@ def _ipopt_stats(solver: ca.Function) -> tuple[str, int, bool]:
         IPOPT stopped at the user's request: it swallows Ctrl-C, so it is handed back.
     """
     stats = solver.stats()
-    status = str(stats.get("return_status", "unknown"))
+    status = str(stats.get("return_status", UNKNOWN))
     iters = int(stats.get("iter_count", -1))
     converged = bool(stats.get("success", False))
     if status == "User_Requested_Stop":  # IPOPT swallows Ctrl-C; hand it back

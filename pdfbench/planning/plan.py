@@ -14,6 +14,7 @@ import numpy as np
 
 from ..models import PDFModel
 from ..validation import InputError, instance, integer, vector
+from .status import known_status
 
 __all__ = ["Plan", "Trajectory", "STATE_NAMES", "successful_plan", "rest_target", "ZERO_STATE"]
 
@@ -77,7 +78,8 @@ class Plan:
     residual : ndarray, shape (4,)
         ``x_sim(T) - xf`` from the independent simulation.
     status : str
-        Solver status (``"converged"``, IPOPT's return status, ...).
+        One of :data:`~pdfbench.planning.status.STATUSES` (``"converged"``, ``"no root"``,
+        ``"check failed"``, an IPOPT return status, ...), where its meaning is written.
     iterations : int
         Newton or IPOPT iterations.
     n_grid : int
@@ -125,6 +127,7 @@ class Plan:
     cost: str = "effort"
 
     def __post_init__(self) -> None:
+        known_status(self.status)
         if self.x0 is None:
             object.__setattr__(self, "x0", ZERO_STATE)
         if self.xf is None:

@@ -12,6 +12,7 @@ from ..models import PDFModel, pdf_model
 from ..validation import InputError, InputTypeError, bounded, lookup, optional_positive, vector
 from .limits import MAX_SHIFT, T_RANGE, bound_pair
 from .plan import ZERO_STATE, Plan, rest_target
+from .status import CONVERGED
 
 __all__ = ["Problem", "COSTS", "candidate"]
 
@@ -239,7 +240,7 @@ def candidate(problem: Problem, planner: str, trajectory, J: float, **fields) ->
         "solve_time_s": math.nan,
         "check_time_s": 0.0,
         "residual": np.full(4, math.nan),
-        "status": "converged",
+        "status": CONVERGED,
         "iterations": 0,
         "n_grid": 0,
         "discretisation": planner,

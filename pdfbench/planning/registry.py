@@ -47,6 +47,7 @@ from .beta import plan_beta
 from .ocp import plan_ocp
 from .plan import Plan
 from .problem import Problem
+from .status import NOT_A_PLAN
 from .transfer import transfer_planner
 from .verifier import verify
 
@@ -474,7 +475,7 @@ def run_planner(
     if not isinstance(plan, Plan):
         return Plan.failed(
             message=f"planner {name!r} returned {type(plan).__name__}, not a pdfbench Plan",
-            status="not a plan",
+            status=NOT_A_PLAN,
             planner=name,
             model=model,
             shift=float(shift),

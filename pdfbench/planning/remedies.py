@@ -24,6 +24,7 @@ from .beta import plan_beta
 from .limits import T_RANGE, validate_problem, working_limit
 from .ocp import plan_ocp
 from .plan import Plan
+from .status import NO_ROOT
 
 if TYPE_CHECKING:
     import pandas as pd
@@ -73,7 +74,7 @@ def min_duration(
     rtol = bounded(rtol, "rtol", 1e-12, 0.5)
 
     def ok(T):
-        return plan_beta(model, shift, T, qb_bound=qb_bound, verify=False).status != "no root"
+        return plan_beta(model, shift, T, qb_bound=qb_bound, verify=False).status != NO_ROOT
 
     lo, hi = 1e-3, 1.0
     while not ok(hi):

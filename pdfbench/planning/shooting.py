@@ -68,10 +68,11 @@ from ..models import PDFModel, pdf_model
 from ..validation import InputError, boolean, integer, positive
 from .beta import plan_beta
 from .limits import bound_pair, validate_problem, working_limit
-from .ocp import IPOPT_STATUS, SolverOptions, ipopt_options, options_note
+from .ocp import SolverOptions, ipopt_options, options_note
 from .plan import Plan
 from .problem import Problem, candidate
 from .shape import beta_base
+from .status import IPOPT_STATUS, UNKNOWN
 
 __all__ = ["plan_shooting", "shooting_tables", "ShootingTrajectory", "DENSE", "TIGHTEN"]
 
@@ -602,7 +603,7 @@ def _run(st: _Setup, kind: str, opts: tuple, w0, qlim: float, ib, lam=None):
     except RuntimeError as e:  # an evaluation error CasADi cannot recover from
         return w0, "NonIpopt_Exception_Thrown: " + str(e).splitlines()[0], 0, False, None
     stats = solver.stats()
-    status = str(stats.get("return_status", "unknown"))
+    status = str(stats.get("return_status", UNKNOWN))
     if status == "User_Requested_Stop":  # IPOPT swallows Ctrl-C; hand it back
         raise KeyboardInterrupt
     lam = (sol["lam_x"].full().ravel(), sol["lam_g"].full().ravel())

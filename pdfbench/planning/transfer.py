@@ -55,8 +55,9 @@ from ..validation import (
 )
 from .check import forced_checker, forward_dynamics
 from .limits import T_RANGE, bound_pair, validate_problem
-from .ocp import IPOPT_STATUS, SolverOptions, _ipopt_stats, ipopt_options, options_note
+from .ocp import SolverOptions, _ipopt_stats, ipopt_options, options_note
 from .plan import Plan
+from .status import INFEASIBLE_BOUNDARY, IPOPT_STATUS, NON_IPOPT_EXCEPTION, SOLVE_SUCCEEDED
 
 if TYPE_CHECKING:
     import pandas as pd
@@ -443,7 +444,7 @@ def plan_transfer(
     plan = _solve(*args, frac, guess, tol, max_iter, check_tol, verbose, extra)
     spent = plan.solve_time_s
     for _ in range(refine):
-        if plan.success or plan.status != "Solve_Succeeded":
+        if plan.success or plan.status != SOLVE_SUCCEEDED:
             break
         if 2 * frac.size > MAX_INTERVALS:
             plan = dataclasses.replace(
@@ -558,7 +559,7 @@ def _solve(
     fail = functools.partial(_failed, model, x0, xf, cost, T, N, disc)
     if bad:
         return fail(
-            "Infeasible_Boundary", "infeasible: the boundary conditions violate the " + bad[0]
+            INFEASIBLE_BOUNDARY, "infeasible: the boundary conditions violate the " + bad[0]
         )
     z0 = _plan_guess(guess, tm) if guess is not None else _linear_guess(x0, xf, tm)
     z0 = np.clip(z0, np.where(np.isfinite(lo), lo, -np.inf), np.where(np.isfinite(hi), hi, np.inf))
@@ -568,7 +569,7 @@ def _solve(
         P = np.r_[np.ravel(h), np.asarray(model.pvec, dtype=float).ravel()]
         sol = solver(x0=z0.ravel(), p=P, lbx=lo.ravel(), ubx=hi.ravel(), lbg=0.0, ubg=0.0)
     except RuntimeError as e:
-        return fail("NonIpopt_Exception_Thrown", str(e).splitlines()[0], time.perf_counter() - t0)
+        return fail(NON_IPOPT_EXCEPTION, str(e).splitlines()[0], time.perf_counter() - t0)
     solve_time = time.perf_counter() - t0
     status, iters, converged = _ipopt_stats(solver)
     Z = sol["x"].full().reshape(2 * N + 1, 5)

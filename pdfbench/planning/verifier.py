@@ -35,14 +35,16 @@ from ..models import PDFModel, System
 from ..numerics import rk4_step
 from .plan import Plan
 from .problem import Problem
+from .status import CHECK_FAILED
 
 __all__ = ["Check", "check_plan", "verify", "judged", "BOUND_SLACK", "CHECK_STATUS"]
 
 #: Relative slack on a bound (rounding, not discretisation): ``|v| <= b (1 + BOUND_SLACK)``.
 BOUND_SLACK = 1e-9
 
-#: Status of a plan that fails the check; the reason is in its message.
-CHECK_STATUS = "check failed"
+#: Status of a plan that fails the check (the reason is in its message); the name planners
+#: and plugins import, the value from the one table of statuses.
+CHECK_STATUS = CHECK_FAILED
 
 _STEPS = (16, 64, 256)  # RK4 steps per segment of the successive attempts
 _DENSE = 4001  # samples of the bound checks (and of the cost check of a bounded problem)
