@@ -218,3 +218,23 @@ def test_bad_store_is_one_line_error_naming_the_file(tmp_path, damage, words):
     assert r.stderr.startswith("pdfbench: error: ") and str(path) in r.stderr
     assert len(r.stderr.strip().splitlines()) == 1 and "Traceback" not in r.stderr
     assert not list(tmp_path.glob("sweep_cartpole*.csv"))
+
+
+def test_a_batch_commits_once_and_keeps_finished_cases_when_interrupted(tmp_path):
+    """Store.batch: one transaction for a chunk; a Ctrl-C inside it loses no finished case."""
+    path = tmp_path / STORE_NAME
+    cfgs = [_config(shift=float(i)) for i in range(4)]
+    keys = [case_key(c) for c in cfgs]
+    with Store(path) as s:
+        with s.batch():
+            assert [s.claim(k) for k in keys] == ["claimed"] * 4
+            other = sqlite3.connect(path, timeout=0.05)
+            with pytest.raises(sqlite3.OperationalError, match="locked"):
+                other.execute("BEGIN IMMEDIATE")  # one write transaction holds the batch
+            other.close()
+        with pytest.raises(KeyboardInterrupt), s.batch():
+            s.finish(keys[0], cfgs[0], _row(), None)
+            s.finish(keys[1], cfgs[1], _row(), None)
+            raise KeyboardInterrupt
+        assert sorted(s.results(keys)) == sorted(keys[:2])
+        assert [s.claim(k) for k in keys[:2]] == ["done", "done"]

@@ -304,8 +304,9 @@ def compute_cases(
         while pending or waiting or inflight:
             _check(stop)
             while pending and len(inflight) < in_flight:
-                batch = _claim_batch(st, pending, waiting, bar, fresh_after, retry_before,
-                                     chunker.size(len(pending), in_flight))  # fmt: skip
+                with st.batch():
+                    batch = _claim_batch(st, pending, waiting, bar, fresh_after, retry_before,
+                                         chunker.size(len(pending), in_flight))  # fmt: skip
                 if batch:
                     launch(batch)
             if not inflight:
@@ -331,8 +332,9 @@ def compute_cases(
                 results = result[0] if chunked else [result]
                 if chunked:
                     chunker.measured(len(batch), result[1])
-                for c, r in zip(batch, results, strict=True):
-                    finish(c, r)
+                with st.batch():
+                    for c, r in zip(batch, results, strict=True):
+                        finish(c, r)
             if not pending and waiting and not done:
                 pending, waiting = waiting[::-1], []
     finally:

@@ -17,6 +17,7 @@ file is refused with a one-line :class:`ValueError` naming the file.
 
 from __future__ import annotations
 
+import contextlib
 import functools
 import hashlib
 import json
@@ -424,7 +425,42 @@ class Store:
         return _SQLiteErrors(self)
 
     def _transaction(self):
+        if getattr(self, "_batch_depth", 0):  # inside batch(): its transaction holds
+            return contextlib.nullcontext(self._con)
         return _Transaction(self._con)
+
+    @contextlib.contextmanager
+    def batch(self):
+        """Run several claims or results as one transaction (one commit, not one each).
+
+        A chunk of cases is claimed, and its results stored, together: a transaction per
+        case would make the process that drives the workers the bottleneck of a study of
+        light cases. What was done inside commits at the end even when an exception (a
+        Ctrl-C, say) ends it early: each claim and each result is whole by itself, and a
+        finished case must never be lost; only an SQLite error rolls the batch back.
+
+        Yields
+        ------
+        Store
+            This store.
+        """
+        if getattr(self, "_batch_depth", 0):
+            yield self
+            return
+        with self._errors():
+            self._con.execute("BEGIN IMMEDIATE")
+            self._batch_depth = 1
+            try:
+                yield self
+            except sqlite3.Error:
+                self._batch_depth = 0
+                with contextlib.suppress(sqlite3.Error):
+                    self._con.execute("ROLLBACK")
+                raise
+            finally:
+                if self._batch_depth:
+                    self._batch_depth = 0
+                    self._con.execute("COMMIT")
 
     def close(self) -> None:
         """Close the connection (claims stay until released or taken over)."""
