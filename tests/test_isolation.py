@@ -233,6 +233,9 @@ def test_a_lost_dask_scheduler_is_one_line_and_keeps_the_store(tmp_path):
     from pdfbench.harness.store import Store
 
     class Gone(cf.Executor):  # a scheduler that was killed: every future is cancelled
+        def __init__(self, **options):  # Client.get_executor's options (pure=...)
+            pass
+
         def submit(self, fn, /, *args, **kwargs):
             fut = cf.Future()
             fut.cancel()

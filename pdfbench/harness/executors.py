@@ -137,7 +137,7 @@ class DaskExecutor(cf.Executor):
     def __init__(self, client, timeout: float | None = None):
         self.client = client
         self.timeout = None if timeout is None else float(timeout)
-        self._executor = client.get_executor()
+        self._executor = client.get_executor(pure=False)  # a uuid key: no tokenizing of every chunk
 
     def lost(self, exc: BaseException) -> ExecutorLost | None:
         """The :class:`ExecutorLost` that ``exc`` means, or None (a case's own error).

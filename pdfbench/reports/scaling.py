@@ -6,6 +6,9 @@ configuration (``config["parametric"]["targets"]``, issue 20's), at render time.
 
 from __future__ import annotations
 
+import json
+from collections.abc import Mapping
+
 import pandas as pd
 
 from ..harness.records import RecordSet
@@ -310,6 +313,15 @@ def _efficiency_lines(s: pd.DataFrame, records: RecordSet) -> list[str]:
     ]
 
 
+def _dask_settings(cfg: Mapping) -> list[str]:
+    """The Dask settings of the study's LocalCluster, as configured (nothing if none)."""
+    settings = cfg.get("dask_config") or {}
+    if not settings:
+        return []
+    text = ", ".join(f"`{k}: {json.dumps(v)}`" for k, v in settings.items())
+    return [f"The Dask LocalCluster runs single-threaded workers with {text}.", ""]
+
+
 def render(records: RecordSet) -> dict[str, str]:
     """results/scaling.md.
 
@@ -334,6 +346,7 @@ def render(records: RecordSet) -> dict[str, str]:
         "`manifest.json`, entry `scaling`. The parallel efficiency is the throughput with "
         "n workers over n times the throughput of the same executor kind with one worker.",
         "",
+        *_dask_settings(cfg),
         "Every executor gave "
         + verdict(
             same,

@@ -61,6 +61,20 @@ CONFIG: Mapping = MappingProxyType(
         # "dask" a LocalCluster of that many single-threaded worker processes.
         "executors": (("serial", 1), ("processes", 1), ("processes", 2), ("dask", 1), ("dask", 2)),
         "repeat": 3,  # timed runs per executor after the warm-up (median wall time)
+        # The LocalCluster's Dask settings. Dask's defaults suit long interactive tasks:
+        # a statistical profiler samples every worker thread every 10 ms and monitors poll
+        # every 100-500 ms, which on two busy cores costs a tenth of the machine; a study
+        # of many small chunks needs none of it (the settings a user of such a cluster
+        # would choose, written out in the report).
+        "dask_config": MappingProxyType(
+            {
+                "distributed.worker.profile.enabled": False,
+                "distributed.scheduler.work-stealing": False,
+                "distributed.admin.system-monitor.interval": "2s",
+                "distributed.worker.memory.monitor-interval": "1s",
+                "distributed.admin.tick.interval": "200ms",
+            }
+        ),
         "compare": ("J", "success"),  # the columns that must not depend on the executor
     }
 )
@@ -76,22 +90,26 @@ def _study(s: Mapping) -> dict:
     return space.config_of(data, s["name"])
 
 
-def _start(kind: str, workers: int):
+def _start(kind: str, workers: int, dask_config: Mapping | None = None):
     if kind == "processes":  # a pool even of one: the cases run outside this process
         return process_pool(workers), None
     if kind == "dask":
         # Imported on use: dask is optional (pdfbench[dask]) and costs a second to import.
+        import dask
         from dask.distributed import Client, LocalCluster
 
-        cluster = LocalCluster(
-            n_workers=workers, threads_per_worker=1, processes=True, dashboard_address=None
-        )
-        return DaskExecutor(Client(cluster)), cluster
+        with dask.config.set(dict(dask_config or {})):  # the workers inherit it at start
+            cluster = LocalCluster(
+                n_workers=workers, threads_per_worker=1, processes=True, dashboard_address=None
+            )
+            return DaskExecutor(Client(cluster)), cluster
     return SerialExecutor(), None
 
 
-def _timed(study: dict, kind: str, workers: int, repeat: int) -> tuple[pd.DataFrame, float]:
-    ex, cluster = _start(kind, workers)
+def _timed(
+    study: dict, kind: str, workers: int, repeat: int, dask_config: Mapping | None = None
+) -> tuple[pd.DataFrame, float]:
+    ex, cluster = _start(kind, workers, dask_config)
     try:
         space.run(study, executor=ex, progress=False)  # warm-up: imports, compilation
         walls = []
@@ -131,7 +149,7 @@ def compute(config: Mapping = CONFIG, show_progress: bool = True) -> dict[str, p
     rows, first = [], {}
     jobs = [(s, e) for s in config["studies"] for e in config["executors"]]
     for s, (kind, workers) in progress(jobs, "scaling", enabled=show_progress):
-        df, wall = _timed(_study(s), kind, workers, config["repeat"])
+        df, wall = _timed(_study(s), kind, workers, config["repeat"], config.get("dask_config"))
         numbers = df[list(config["compare"])].reset_index(drop=True)
         first.setdefault(s["name"], numbers)
         rows.append(
