@@ -842,10 +842,12 @@ def _planner_list(text: str, option: str) -> list[str]:
 
 def _no_file_planner_in_workers(args, planners) -> None:
     files = [p for p in planners if p in _FILE_PLANNERS]
-    if files and (args.workers != 1 or args.scheduler is not None):
+    # --timeout runs every case in a worker process too, even with --workers 1
+    elsewhere = args.workers != 1 or args.scheduler is not None
+    if files and (elsewhere or getattr(args, "timeout", None) is not None):
         raise UsageError(
             f"planner {files[0]!r} is loaded from a file in this process only: "
-            "use --workers 1 and no --scheduler, or install it as a plugin"
+            "use --workers 1, no --scheduler and no --timeout, or install it as a plugin"
         )
 
 
@@ -1103,6 +1105,13 @@ def _cmd_plan(args) -> int:
                 out.update(t=t, x=x, u=u, input=plan.physical_input(t))
     except (*_input_errors(), KeyboardInterrupt):
         raise
+    except SystemExit as e:  # a planner's exit is not the program's: a failed case
+        message = f"planner called sys.exit({e.code!r})"
+        if args.json:
+            _print_json({**head, "success": False, "message": message})
+        else:
+            print(f"{model.name}: FAILED: {message}")
+        return 1
     except Exception as e:  # a bug in planning: still one JSON object with --json
         if args.json:
             _print_json({**head, "success": False, "message": f"internal error: {_one_line(e)}"})
@@ -1384,6 +1393,9 @@ def _cmd_study(args) -> int:
     from .studies.space import FILES, load_study, run
 
     if args.list:
+        if args.json:
+            _print_json({"studies": {name: str(path) for name, path in FILES.items()}})
+            return 0
         for name, path in FILES.items():
             print(f"{name}  {path}")
         return 0
@@ -1421,24 +1433,27 @@ def _cmd_study(args) -> int:
     paths += [write_atomic(out / n, t) for n, t in render(records).items()]
     if not args.no_figures:
         paths += space_figures(records, out / "figures")
-    ok = bool(df["success"].astype(bool).all())
+    succeeded = int(df["success"].astype(bool).sum())
+    # a study of some failed cases is a result; one where nothing succeeded failed
+    rc = 0 if succeeded or not len(df) else 1
     if args.json:
         _print_json(
             {
                 "study": cfg["name"],
                 "cases": len(df),
                 "computed": df.attrs["computed"],
-                "success": ok,
+                "succeeded": succeeded,
+                "success": succeeded == len(df),
                 "written": [str(p) for p in paths],
             }
         )
-        return 0
+        return rc
     print(
         f"study {cfg['name']}: {len(df)} cases ({df.attrs['computed']} computed, "
-        f"{int(df['success'].sum())} succeeded)"
+        f"{succeeded} succeeded)"
     )
     print("wrote " + ", ".join(str(p) for p in paths))
-    return 0
+    return rc
 
 
 def _cmd_report(args) -> int:

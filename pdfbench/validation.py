@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import math
 import os
+import tempfile
 from collections.abc import Mapping
 from numbers import Integral, Real
 from pathlib import Path
@@ -34,6 +35,7 @@ __all__ = [
     "ndim",
     "instance",
     "output_folder",
+    "creation_refused",
 ]
 
 V = TypeVar("V")
@@ -505,7 +507,34 @@ def output_folder(path: object, name: str = "--out") -> Path:
     if not probe.is_dir():
         what = "is not a folder" if probe == out else f"cannot be created: {str(probe)!r} is a file"
         raise InputError(f"{name}: {str(out)!r} {what}")
-    if not os.access(probe, os.W_OK | os.X_OK):
+    refused = creation_refused(probe)
+    if refused is not None:
         what = "is not writable" if probe == out else f"cannot be created in {str(probe)!r}"
-        raise InputError(f"{name}: {str(out)!r} {what} (permission denied)")
+        raise InputError(f"{name}: {str(out)!r} {what} ({refused})")
     return out
+
+
+def creation_refused(folder: Path) -> str | None:
+    """Why nothing can be created in an existing folder, or None if something can.
+
+    ``os.access`` answers from the permission bits, which root passes everywhere and
+    which kernel file systems (``/sys``, ``/proc``) do not apply: so a folder is tried,
+    by creating and removing an empty subfolder.
+
+    Parameters
+    ----------
+    folder : pathlib.Path
+        An existing folder.
+
+    Returns
+    -------
+    str or None
+        The reason ("permission denied", or the system's message), or None.
+    """
+    if not os.access(folder, os.W_OK | os.X_OK):
+        return "permission denied"
+    try:
+        os.rmdir(tempfile.mkdtemp(prefix=".pdfbench-probe-", dir=folder))
+    except OSError as e:
+        return e.strerror or type(e).__name__
+    return None

@@ -426,3 +426,74 @@ def test_unwritable_cache_folder_does_not_break_plan(tmp_path):
     assert len(warn) <= 1 and "Traceback" not in r.stderr, r.stderr
     assert not list(folder.iterdir())
     assert math.isfinite(json.loads(r.stdout)["J"])
+
+
+# -- fixed after this suite found them (issue 22) ----------------------------------
+
+_ALLFAIL_GRID = 'shift = [1000.0]\nplanners = ["beta"]'
+
+
+@pytest.mark.parametrize("content", ["garbage{", "{}"], ids=["garbage", "empty-object"])
+@pytest.mark.parametrize("command", ["sweep", "study"])
+def test_scheduler_file_that_is_not_a_scheduler_is_exit_2(tmp_path, capsys, content, command):
+    sched = tmp_path / "sched.json"
+    sched.write_text(content)
+    if command == "sweep":
+        argv = [*SWEEP, "--scheduler", sched]
+    else:
+        argv = ["study", _tiny_toml(tmp_path), "--out", tmp_path / "out", "--no-progress"]
+        argv += ["--scheduler", sched]
+    _refused(*_main(capsys, *argv), "scheduler")
+
+
+@pytest.mark.parametrize("out", ["/sys/kernel/x", "/proc/x"])
+@pytest.mark.parametrize("command", ["sweep", "study"])
+def test_out_on_a_kernel_filesystem_is_exit_2(tmp_path, capsys, out, command):
+    if not Path(out).parent.is_dir():
+        pytest.skip(f"no {Path(out).parent} here")
+    if command == "sweep":
+        argv = [*SWEEP, "--out", out]
+    else:
+        argv = ["study", _tiny_toml(tmp_path), "--out", out, "--no-progress"]
+    _refused(*_main(capsys, *argv), out)
+
+
+def test_figures_out_on_a_kernel_filesystem_is_refused_before_computing(capsys):
+    if not Path("/proc").is_dir():
+        pytest.skip("no /proc here")
+    start = time.monotonic()
+    _refused(*_main(capsys, "figures", "--out", "/proc/x", "--no-progress"), "/proc/x")
+    assert time.monotonic() - start < 10  # the planning sweeps take about 40 s
+
+
+def test_study_exits_1_when_every_case_fails(tmp_path, capsys):
+    toml = _tiny_toml(tmp_path, "allfail", study="qb_bound = 0.05", grid=_ALLFAIL_GRID)
+    rc, out, err = _main(capsys, "study", toml, "--out", tmp_path / "out", "--no-progress")
+    assert "Traceback" not in err and "internal error" not in err, err
+    assert rc == 1, (rc, out, err)
+    assert (tmp_path / "out" / "records" / "allfail.csv").exists()  # the rows are kept
+
+
+def test_study_list_json_is_one_object(capsys):
+    rc, out, err = _main(capsys, "study", "--list", "--json")
+    assert rc == 0, err
+    obj = json.loads(out)
+    assert isinstance(obj, dict)
+
+
+@pytest.mark.parametrize("func", ["exiter", "exit3"])
+def test_a_planner_exit_in_plan_is_a_failed_case(planner_files, capsys, func):
+    argv = ["plan", "--system", "cartpole", "--shift", "1", "--planner", f"exiter.py:{func}"]
+    rc, out, err = _main(capsys, *argv, "--json")
+    assert rc == 1, (rc, out, err)
+    obj = json.loads(out)
+    assert isinstance(obj, dict) and obj["success"] is False
+    assert "sys.exit" in obj["message"]
+
+
+def test_timeout_with_a_planner_file_is_refused_like_workers(planner_files, capsys):
+    """--timeout runs cases in worker processes (its help says so); a planner loaded from
+    a file exists in this process only, exactly as with --workers 2 (refused, exit 2)."""
+    argv = [a if a != "beta" else "hang.py:hang" for a in SWEEP]
+    _refused(*_main(capsys, *argv, "--workers", "2"), "hang", "--workers 1")
+    _refused(*_main(capsys, *argv, "--timeout", "3"), "hang")

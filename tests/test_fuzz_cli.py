@@ -180,8 +180,6 @@ def study_argv(draw, root):
         ],
     )
     opts += _flags(draw, "--resume", "--force", "--retry-failed", "--json", "--list")
-    if ("--list", None) in opts:  # study --list --json prints text: a known bug (issue 22)
-        opts = [o for o in opts if o[0] != "--json"]
     argv = ["study", *_pairs(draw, [*opts, ("--no-progress", None), ("--no-figures", None)])]
     if draw(st.booleans()):
         argv.append(target)

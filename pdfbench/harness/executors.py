@@ -16,6 +16,7 @@ number; the client process alone writes the store.
 from __future__ import annotations
 
 import concurrent.futures as cf
+import json
 import multiprocessing as mp
 import os
 import signal
@@ -609,11 +610,31 @@ def executor(
     is_file = "://" not in text and Path(text).is_file()
     if "://" not in text and not is_file:
         raise InputError(f"scheduler {text!r} is neither tcp://HOST:PORT nor an existing file")
+    address = _scheduler_address(text) if is_file else text
     try:
-        client = Client(scheduler_file=text) if is_file else Client(text, timeout="10s")
+        client = Client(address, timeout="10s")
     except (OSError, TimeoutError, ValueError) as e:
         raise InputError(f"cannot reach the Dask scheduler {text!r}: {e}") from None
     return DaskExecutor(client, timeout)
+
+
+def _scheduler_address(path: str) -> str:
+    """The address in a Dask scheduler file, or a one-line InputError naming the file.
+
+    Dask would read any JSON file and fail with an AssertionError deep inside; a file
+    that is not a scheduler's is the user's mistake and gets the error contract.
+    """
+    try:
+        data = json.loads(Path(path).read_text())
+    except (OSError, UnicodeDecodeError, ValueError) as e:
+        raise InputError(f"scheduler file {path!r} is not a Dask scheduler file: {e}") from None
+    address = data.get("address") if isinstance(data, dict) else None
+    if not isinstance(address, str) or "://" not in address:
+        raise InputError(
+            f"scheduler file {path!r} is not a Dask scheduler file: it names no address "
+            "(a scheduler writes one with --scheduler-file)"
+        )
+    return address
 
 
 def check_timeout(timeout) -> float | None:

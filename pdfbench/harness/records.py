@@ -30,7 +30,7 @@ from pathlib import Path
 
 import pandas as pd
 
-from ..validation import InputError
+from ..validation import InputError, creation_refused
 from .files import csv_text, write_atomic
 from .provenance import PACKAGE_ROOT, provenance
 
@@ -346,8 +346,10 @@ def check_writable(results: str | os.PathLike, *, figures: bool = False) -> Path
 def _writable_folder(folder: Path) -> None:
     if not folder.is_dir():
         raise InputError(f"{folder}: not a folder: cannot save records in it")
-    if not os.access(folder, os.W_OK | os.X_OK):
-        raise InputError(f"{folder}: read-only folder (permission denied): cannot save records")
+    refused = creation_refused(folder)
+    if refused is not None:
+        what = "read-only folder" if refused == "permission denied" else "folder refuses writes"
+        raise InputError(f"{folder}: {what} ({refused}): cannot save records")
 
 
 def save(
