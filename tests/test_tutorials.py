@@ -1,4 +1,5 @@
-"""Every Python block of every tutorial runs as written, in order, in a scratch folder."""
+"""Every Python block of every tutorial, and of every other page of the documentation,
+runs as written, in order, in a scratch folder."""
 
 import contextlib
 import io
@@ -9,6 +10,8 @@ import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
 TUTORIALS = sorted((ROOT / "docs" / "tutorials").glob("*.rst"))
+#: Every page with a Python block: the tutorials and the rest of the documentation.
+PAGES = TUTORIALS + sorted((ROOT / "docs").glob("*.rst"))
 #: Tutorials that need the committed results/ beside them, or an example package on the path.
 NEEDS_RESULTS = {"study.rst"}
 EXAMPLES = {"own_system.rst": ROOT / "examples" / "pdfbench-rollingpendulum" / "src"}
@@ -30,7 +33,7 @@ def blocks(path: Path) -> list[str]:
     return out
 
 
-@pytest.mark.parametrize("path", TUTORIALS, ids=lambda p: p.name)
+@pytest.mark.parametrize("path", PAGES, ids=lambda p: p.name)
 def test_tutorial_runs_as_written(path, tmp_path, monkeypatch):
     code = blocks(path)
     if not code:
