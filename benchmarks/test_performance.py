@@ -211,8 +211,9 @@ def test_driver(benchmark, system, k):
     if isinstance(fast, str):
         pytest.skip(fast)
     ptr, n = _fast_table(fast, 10.0, fast.limit[0])[:2]
-    args = (k * math.pi, 10.0, ptr, n, True, 1e-6, fast.out_ptr)
-    assert benchmark(fast.cplan, *args) == 0
+    # the system's driver takes the model's parameter vector (one library per system)
+    args = (k * math.pi, 10.0, ptr, n, True, 1e-6, fast.out_ptr, fast.params_ptr)
+    assert benchmark(fast.lib.cplan, *args) == 0
     benchmark.extra_info["J"] = p.J
 
 
@@ -225,8 +226,8 @@ def test_driver_unverified(benchmark, system):
     if isinstance(fast, str):
         pytest.skip(fast)
     ptr, n = _fast_table(fast, 10.0, fast.limit[0])[:2]
-    args = (max(SHIFTS) * math.pi, 10.0, ptr, n, False, 1e-6, fast.out_ptr)
-    assert benchmark(fast.cplan, *args) == 0
+    args = (max(SHIFTS) * math.pi, 10.0, ptr, n, False, 1e-6, fast.out_ptr, fast.params_ptr)
+    assert benchmark(fast.lib.cplan, *args) == 0
 
 
 SHIFTS_100K = np.linspace(-20 * math.pi, 20 * math.pi, 100_000)
