@@ -18,7 +18,7 @@ import pandas as pd
 
 from ..harness.records import RecordSet
 from . import figures as _fig
-from .control import _tol, converged
+from .control import converged, tolerance_text
 from .markdown import QUANTILES, num, pct, percent, table, verdict
 
 __all__ = [
@@ -355,7 +355,8 @@ def _control(records: RecordSet) -> str:
     lines = [
         f"# {cfg['name']}: closed loop under plant mismatch ({cfg['system']})",
         "",
-        f"{num(len(df), 'd')} closed-loop runs; final error ||x(t_end) - target||; {_tol(cfg)}:",
+        f"{num(len(df), 'd')} closed-loop runs; final error ||x(t_end) - target||; "
+        f"{tolerance_text(cfg)}:",
         "",
         table(
             s,
