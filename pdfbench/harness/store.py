@@ -362,6 +362,7 @@ class Store:
         self.claim_timeout = float(claim_timeout)
         self.token = uuid.uuid4().hex  # identifies this object's claims
         self._con = None
+        self._batch_depth = 0  # > 0 inside batch(): one transaction holds every write
         if not self.memory:
             if self.path.is_dir():
                 raise InputError(f"{self.path}: is a directory, not a pdfbench store")
@@ -425,7 +426,7 @@ class Store:
         return _SQLiteErrors(self)
 
     def _transaction(self):
-        if getattr(self, "_batch_depth", 0):  # inside batch(): its transaction holds
+        if self._batch_depth:  # inside batch(): its transaction holds
             return contextlib.nullcontext(self._con)
         return _Transaction(self._con)
 
@@ -444,7 +445,7 @@ class Store:
         Store
             This store.
         """
-        if getattr(self, "_batch_depth", 0):
+        if self._batch_depth:
             yield self
             return
         with self._errors():
