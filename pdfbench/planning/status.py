@@ -115,7 +115,7 @@ def known_status(status: object) -> str:
         Not one of :data:`STATUSES` (a ValueError; one line listing pdfbench's own).
     """
     if not isinstance(status, str) or status not in STATUSES:
-        own = ", ".join(repr(s) for s in list(STATUSES)[:8])
+        own = ", ".join(repr(s) for s in STATUSES if s not in IPOPT_STATUS)
         raise InputError(
             f"Plan status must be one of pdfbench.planning.STATUSES ({own}, or an IPOPT "
             f"return status), got {status!r}"
