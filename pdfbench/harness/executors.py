@@ -121,6 +121,23 @@ class SerialExecutor(cf.Executor):
         return fut
 
 
+class _Box:
+    """A call's function and arguments as one object Dask does not look inside."""
+
+    __slots__ = ("fn", "args", "kwargs")
+
+    def __init__(self, fn, args: tuple, kwargs: dict) -> None:
+        self.fn, self.args, self.kwargs = fn, args, kwargs
+
+    def __reduce__(self):
+        return _Box, (self.fn, self.args, self.kwargs)
+
+
+def _call_boxed(box: _Box):
+    """``box.fn(*box.args, **box.kwargs)`` (in a Dask worker)."""
+    return box.fn(*box.args, **box.kwargs)
+
+
 class DaskExecutor(cf.Executor):
     """The ``concurrent.futures`` executor of a Dask client, closing the client with it.
 
@@ -184,7 +201,10 @@ class DaskExecutor(cf.Executor):
         """
         if self.timeout is not None:  # the case runs in a child process of the worker
             return self._executor.submit(isolated_call, fn, args, kwargs, timeout=self.timeout)
-        return self._executor.submit(fn, *args, **kwargs)
+        # Boxed: Dask walks every list, tuple and dict of a task's arguments looking for
+        # futures (about 1.5 ms of this process per chunk of case configurations, taken
+        # from the workers on a machine with no spare core); a chunk holds none.
+        return self._executor.submit(_call_boxed, _Box(fn, args, kwargs))
 
     def shutdown(self, wait: bool = True, *, cancel_futures: bool = False) -> None:
         """Cancel what is left if asked, then close the client (the cluster keeps running).

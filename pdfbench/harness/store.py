@@ -211,6 +211,18 @@ def case_key(config: Mapping) -> str:
         option's default that is an object): its key would differ in every process, so
         the case would never be found again (one line naming the value).
     """
+    try:
+        text = canonical_json(config)
+    except InputError:
+        _refuse_address(config)  # the address is the more useful of the two messages
+        raise
+    if _ADDRESS.search(text):  # one search of the text, the walk only on a hit
+        _refuse_address(config)
+    return hashlib.sha256(text.encode()).hexdigest()
+
+
+def _refuse_address(config: Mapping) -> None:
+    """Raise the one-line InputError for a text of ``config`` that holds an address."""
     found = _address_repr(config, ())
     if found is not None:
         where, text = found
@@ -219,7 +231,6 @@ def case_key(config: Mapping) -> str:
             "reproducibly (the repr holds a memory address, different in every process); "
             "give it a bool, int, float, str or None value"
         )
-    return hashlib.sha256(canonical_json(config).encode()).hexdigest()
 
 
 #: The memory address in an object's default ``repr`` (``<Foo object at 0x7f3a...>``).
