@@ -23,6 +23,7 @@ import math
 import threading
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
+from numbers import Real
 from types import MappingProxyType
 
 import casadi as ca
@@ -609,8 +610,31 @@ def build_system(
     )
 
 
+def check_input_pair(name: str, B) -> None:
+    """Refuse an input map ``B`` that is not a pair of real numbers (``InputTypeError``).
+
+    Parameters
+    ----------
+    name : str
+        The system, for the message.
+    B : object
+        The input map as given.
+
+    Raises
+    ------
+    InputTypeError
+        A string, a non-sequence, a sequence of another length, or a non-real entry
+        (bools included), in one line.
+    """
+    pair = len(B) == 2 if isinstance(B, (tuple, list)) else getattr(B, "shape", None) == (2,)
+    if not (pair and all(isinstance(b, Real) and not isinstance(b, bool) for b in B)):
+        got = " ".join(repr(B).split())  # an array's repr spans lines; the message may not
+        raise InputTypeError(f"{name}: B must be a pair of real numbers, got {got}")
+
+
 def _input_map(name: str, B, E) -> tuple[np.ndarray, np.ndarray]:
     """``B`` and ``E`` as arrays, checked: a finite nonzero 2-vector, a finite invertible 2 x 2."""
+    check_input_pair(name, B)
     B0 = np.asarray(B, dtype=float)
     if B0.shape != (2,) or not np.all(np.isfinite(B0)) or np.allclose(B0, 0.0):
         raise InputError(f"{name}: input map B must be a finite nonzero 2-vector, got {B!r}")

@@ -11,7 +11,7 @@ import casadi as ca
 import numpy as np
 
 from ..validation import InputError, InputTypeError
-from .core import PDFModel, build_model
+from .core import PDFModel, build_model, check_input_pair
 
 #: A system name: it names files and registry entries, so no path separators.
 _SYSTEM_NAME = re.compile(r"[A-Za-z0-9_-]{1,64}")
@@ -150,10 +150,7 @@ def _check_arguments(name, q, dq, B, params, coords, factory, symbols) -> None:
     _symbols_pair(dq, "dq")
     if len({str(v) for v in ca.symvar(ca.vertcat(q, dq))}) != 4:
         raise InputError(f"{name}: q and dq must be four distinct symbols")
-    if isinstance(B, (str, bytes)) or not isinstance(B, (tuple, list, np.ndarray)) or len(B) != 2:
-        raise InputTypeError(f"{name}: B must be a pair of real numbers, got {B!r}")
-    if not all(isinstance(b, Real) and not isinstance(b, bool) for b in B):
-        raise InputTypeError(f"{name}: B must be a pair of real numbers, got {B!r}")
+    check_input_pair(name, B)
     if not (isinstance(coords, (tuple, list)) and len(coords) == 2):
         raise InputError(f"{name}: coords must name the two coordinates, got {coords!r}")
     if not all(isinstance(c, str) and c for c in coords) or coords[0] == coords[1]:
