@@ -1106,7 +1106,9 @@ def _cmd_plan(args) -> int:
     except (*_input_errors(), KeyboardInterrupt):
         raise
     except SystemExit as e:  # a planner's exit is not the program's: a failed case
-        message = f"planner called sys.exit({e.code!r})"
+        from .planning.registry import planner_exit_message
+
+        message = planner_exit_message(e)
         if args.json:
             _print_json({**head, "success": False, "message": message})
         else:

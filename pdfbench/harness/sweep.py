@@ -39,7 +39,7 @@ import pandas as pd
 
 from ..models import PDFModel, make
 from ..planning import PLANNERS, run_planner
-from ..planning.registry import planner_code, system_code
+from ..planning.registry import planner_code, planner_exit_message, system_code
 from ..validation import InputError, InputTypeError, lookup
 from .engine import InterruptFlag, compute_cases, slots, user_interrupt
 from .executors import CaseTimeout, SerialExecutor, check_timeout
@@ -208,7 +208,7 @@ def _safe_case(model, name, shift, T, n, qb_bound, stop=None):
     except Exception as e:  # noqa: BLE001 - a sweep never stops on one case
         message = f"error: {type(e).__name__}: {e}"
     except SystemExit as e:  # a planner's exit is not the program's
-        message = f"planner called sys.exit({e.code!r})"
+        message = planner_exit_message(e)
     except KeyboardInterrupt:
         if user_interrupt():
             raise

@@ -60,6 +60,7 @@ __all__ = [
     "planner_code",
     "system_code",
     "run_planner",
+    "planner_exit_message",
     "verify_plan",
     "load_entry_points",
     "broken_plugins",
@@ -428,6 +429,25 @@ def verify_plan(
     if not plan.success:
         return plan
     return verify(problem, plan, tol=tol)
+
+
+def planner_exit_message(exc: SystemExit) -> str:
+    """The failure message of a case whose planner called ``sys.exit``.
+
+    A planner's exit is not the program's: a sweep and ``pdfbench plan`` catch it and
+    report the case as failed with this message.
+
+    Parameters
+    ----------
+    exc : SystemExit
+        What the planner raised.
+
+    Returns
+    -------
+    str
+        ``"planner called sys.exit(<code>)"``, the code as its ``repr``.
+    """
+    return f"planner called sys.exit({exc.code!r})"
 
 
 def run_planner(
