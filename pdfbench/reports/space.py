@@ -100,13 +100,15 @@ def best_gap_frame(df: pd.DataFrame) -> pd.DataFrame:
     return out
 
 
-def planner_summary(df: pd.DataFrame) -> pd.DataFrame:
+def planner_summary(df: pd.DataFrame, gaps: pd.DataFrame | None = None) -> pd.DataFrame:
     """Per planner: cases, solved, success rate and the gap to the best per case.
 
     Parameters
     ----------
     df : pandas.DataFrame
         A planning study's records (any planners).
+    gaps : pandas.DataFrame, optional
+        ``best_gap_frame(df)``, when the caller has it already (computed if omitted).
 
     Returns
     -------
@@ -116,7 +118,8 @@ def planner_summary(df: pd.DataFrame) -> pd.DataFrame:
         ``best`` (cases where its J is the best), ``median`` and ``max`` of the gap to
         the best successful planner's J, and ``argmax`` (the shift of the largest).
     """
-    gaps = best_gap_frame(df)
+    if gaps is None:
+        gaps = best_gap_frame(df)
     rows = []
     for name, g in gaps.groupby("planner", sort=False):
         d = g.dropna(subset=["gap"])
@@ -177,10 +180,12 @@ def _planning(records: RecordSet) -> str:
         f"planners {', '.join(dict.fromkeys(df['planner']))}.",
         "",
     ]
-    if not _only_beta_and_optimum(df):
-        lines += _planners_lines(df)
-    if "sample" in df.columns:
-        lines += _sample_lines(df)
+    planners, sample = not _only_beta_and_optimum(df), "sample" in df.columns
+    gaps = best_gap_frame(df) if planners or sample else None  # once for both sections
+    if planners:
+        lines += _planners_lines(df, gaps)
+    if sample:
+        lines += _sample_lines(df, gaps)
     if {_BETA, _OPTIMUM} <= set(df["planner"]):
         lines += _beta_lines(df)
     return "\n".join(lines)
@@ -190,13 +195,15 @@ def _qname(q: float) -> str:
     return f"q{percent(q):g}"
 
 
-def sample_summary(df: pd.DataFrame) -> pd.DataFrame:
+def sample_summary(df: pd.DataFrame, gaps: pd.DataFrame | None = None) -> pd.DataFrame:
     """Per planner, over a sampled study: parameter sets, invalid draws, gap quantiles.
 
     Parameters
     ----------
     df : pandas.DataFrame
         A planning study's records with a ``sample`` column (its ``[sample]`` points).
+    gaps : pandas.DataFrame, optional
+        ``best_gap_frame(df)``, when the caller has it already (computed if omitted).
 
     Returns
     -------
@@ -206,7 +213,8 @@ def sample_summary(df: pd.DataFrame) -> pd.DataFrame:
         ``q90``, ``q99`` and ``max`` of the gap to the best successful planner's J, and
         ``worst``: the sample index of the largest gap.
     """
-    gaps = best_gap_frame(df)
+    if gaps is None:
+        gaps = best_gap_frame(df)
     status = df["status"].reindex(gaps.index)
     rows = []
     for name, g in gaps.groupby("planner", sort=False):
@@ -222,9 +230,9 @@ def sample_summary(df: pd.DataFrame) -> pd.DataFrame:
     return pd.DataFrame(rows)
 
 
-def _sample_lines(df: pd.DataFrame) -> list[str]:
+def _sample_lines(df: pd.DataFrame, gaps: pd.DataFrame) -> list[str]:
     """The distribution of the gap and the success rate over the drawn parameter sets."""
-    s = sample_summary(df)
+    s = sample_summary(df, gaps)
     worst = s.loc[s["max"].idxmax()] if s["max"].notna().any() else None
     lines = [
         f"Over the sample ({num(s['sets'].max(), 'd')} parameter sets drawn for "
@@ -262,10 +270,10 @@ def _sample_lines(df: pd.DataFrame) -> list[str]:
     return lines
 
 
-def _planners_lines(df: pd.DataFrame) -> list[str]:
+def _planners_lines(df: pd.DataFrame, gaps: pd.DataFrame) -> list[str]:
     """Success rate and gap to the best successful planner, for any planners."""
-    s = planner_summary(df)
-    per_case = best_gap_frame(df).groupby(_case_keys(df), dropna=False)["J_best"].first()
+    s = planner_summary(df, gaps)
+    per_case = gaps.groupby(_case_keys(df), dropna=False)["J_best"].first()
     n_cases, n_solved = len(per_case), int(per_case.notna().sum())
     top = s.loc[s["best"].idxmax()]
     steady = s.loc[s["rate"].idxmax()]
@@ -425,10 +433,10 @@ def _heatmap(gaps: pd.DataFrame, param: str, path: Path) -> Path:
     return _fig.save(fig, path)
 
 
-def _planners_figure(df: pd.DataFrame, path: Path) -> Path:
+def _planners_figure(df: pd.DataFrame, gaps: pd.DataFrame, path: Path) -> Path:
     """Success rate per planner, and each planner's gap to the best over the shift."""
     plt = _fig._plt()
-    s, gaps = planner_summary(df), best_gap_frame(df)
+    s = planner_summary(df, gaps)
     fig, (a, b) = plt.subplots(1, len(("rate", "gap")))
     a.bar(s["planner"], s["rate"].map(percent))
     a.set_ylabel("cases solved [%]")
@@ -442,10 +450,10 @@ def _planners_figure(df: pd.DataFrame, path: Path) -> Path:
     return _fig.save(fig, path, b)
 
 
-def _sample_figure(df: pd.DataFrame, path: Path) -> Path:
+def _sample_figure(df: pd.DataFrame, gaps: pd.DataFrame, path: Path) -> Path:
     """Each planner's gap to the best against every drawn parameter (log scale)."""
     plt = _fig._plt()
-    params, gaps = _varied(df), best_gap_frame(df)
+    params = _varied(df)
     fig, axes = plt.subplots(1, len(params), sharey=True, squeeze=False)
     for ax, col in zip(axes[0], params, strict=True):
         for name, g in gaps.groupby("planner", sort=False):
@@ -501,10 +509,13 @@ def space_figures(records: RecordSet, out: str | os.PathLike) -> list[Path]:
     name = cfg["name"]
     if cfg["kind"] == "planning":
         paths = []
-        if not _only_beta_and_optimum(df):
-            paths.append(_planners_figure(df, folder / f"{name}_planners.png"))
-        if "sample" in df.columns and _varied(df):
-            paths.append(_sample_figure(df, folder / f"{name}_sample.png"))
+        planners = not _only_beta_and_optimum(df)
+        sample = "sample" in df.columns and bool(_varied(df))
+        gaps = best_gap_frame(df) if planners or sample else None  # once for both figures
+        if planners:
+            paths.append(_planners_figure(df, gaps, folder / f"{name}_planners.png"))
+        if sample:
+            paths.append(_sample_figure(df, gaps, folder / f"{name}_sample.png"))
         if {_BETA, _OPTIMUM} <= set(df["planner"]):
             param = (_varied(df) or ["T"])[0]
             paths.append(_heatmap(gap_frame(df), param, folder / f"{name}_gap.png"))
