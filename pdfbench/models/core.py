@@ -736,7 +736,11 @@ def _first_zero(system: System, p: ca.DM, span: float = math.pi, n: int = 4001) 
     a new parameter set costs a few calls here, not a mapped call per point.
     """
     scan, at = _coeff_functions(system, span, n)
-    both = scan(p).full().ravel()
+    pv = np.ascontiguousarray(np.asarray(p, dtype=float).ravel())
+    row, v = np.zeros(_REFINE), np.empty(_REFINE)
+    refine = _into(at, (row, pv), v)
+    both = np.empty(2 * n)
+    _into(scan, (pv,), both)()
     grid = np.linspace(0.0, span, n)
     brackets = []  # (side, sign at 0, lo, hi) of |q_b|
     for side, vals in ((1.0, both[:n]), (-1.0, both[n:])):
@@ -751,16 +755,32 @@ def _first_zero(system: System, p: ca.DM, span: float = math.pi, n: int = 4001) 
         pts = [x[(x > b[2]) & (x < b[3])] for x, b in zip(pts, brackets, strict=True)]
         if not any(x.size for x in pts):  # every bracket is down to adjacent doubles
             break
-        row = np.zeros(_REFINE)
+        row[:] = 0.0
         for i, (x, b) in enumerate(zip(pts, brackets, strict=True)):
             row[i * per : i * per + x.size] = b[0] * x
-        v = np.sign(at(row.reshape(1, -1), p).full().ravel())
+        refine()
+        sv = np.sign(v)
         for i, (x, (side, s0, lo, hi)) in enumerate(zip(pts, brackets, strict=True)):
-            k = np.nonzero(v[i * per : i * per + x.size] != s0)[0]
+            k = np.nonzero(sv[i * per : i * per + x.size] != s0)[0]
             if x.size:
                 lo, hi = (x[-1], hi) if k.size == 0 else (x[k[0] - 1] if k[0] else lo, x[k[0]])
             brackets[i] = (side, s0, lo, hi)
     return min((b[3] for b in brackets), default=None)
+
+
+def _into(fn: ca.Function, args: tuple[np.ndarray, ...], out: np.ndarray) -> Callable[[], None]:
+    """A call of ``fn`` that reads ``args`` and writes ``out`` in place (arrays it keeps).
+
+    CasADi's buffer interface: no conversion of inputs or outputs, which for a few
+    thousand points costs several times the evaluation. A new buffer per caller, so
+    threads never share one.
+    """
+    buf, call = fn.buffer()
+    for i, a in enumerate(args):
+        buf.set_arg(i, memoryview(a))
+    buf.set_res(0, memoryview(out))
+    keep = (buf, args, out)  # the call reads freed memory once its buffer is collected
+    return lambda: call() if keep else None
 
 
 def _coeff_functions(system: System, span: float, n: int) -> tuple[ca.Function, ca.Function]:
