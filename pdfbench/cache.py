@@ -19,6 +19,7 @@ creates it owner-only and refuses one another user could write to (see
 
 from __future__ import annotations
 
+import functools
 import os
 import stat
 import weakref
@@ -185,10 +186,16 @@ def cache_dir() -> Path:
     pathlib.Path
         The folder.
     """
-    env = os.environ.get("PDFBENCH_CACHE_DIR")
-    if env:
-        return Path(env).expanduser()
-    xdg = os.environ.get("XDG_CACHE_HOME")
+    env = os.environ
+    return _cache_dir(env.get("PDFBENCH_CACHE_DIR"), env.get("XDG_CACHE_HOME"), env.get("HOME"))
+
+
+@functools.lru_cache(maxsize=8)
+def _cache_dir(own: str | None, xdg: str | None, home: str | None) -> Path:
+    # Once per environment: each new parameter set asks, and the path operations cost a
+    # fifth of a millisecond. HOME is part of the key since expanduser and home() read it.
+    if own:
+        return Path(own).expanduser()
     base = Path(xdg).expanduser() if xdg else Path.home() / ".cache"
     return base / "pdfbench"
 

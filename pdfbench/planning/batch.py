@@ -17,9 +17,9 @@ from . import native
 from .beta import (
     _TABLE_POINTS,
     BETA_INPUT,
-    _fast_table,
     _hermite_guess,
     _scan_fn,
+    _whole_table,
     fast_path,
     plan_beta,
     residual_function,
@@ -315,7 +315,7 @@ def _fast_batch(fast, model: PDFModel, s: np.ndarray, T: float, qlim: float, opt
     plan's result."""
     verify = opts["verify"]
     t0 = time.perf_counter()
-    packed = _fast_table(fast, T, qlim)[2]
+    packed = _whole_table(fast, T, qlim)[2]
     out = fast.batch(s, T, packed, verify, opts["check_tol"])
     wall = time.perf_counter() - t0
     back = out[:, 0] != 0.0

@@ -372,20 +372,37 @@ def fast_backend(model: PDFModel) -> str:
     return f"casadi: {fast}" if isinstance(fast, str) else f"compiled: {fast.path}"
 
 
-def _fast_table(fast: native.FastBeta, T: float, qlim: float) -> tuple:
-    """The packed response table of (T, qlim) for the C driver, computed there once."""
+def _fast_table(fast: native.FastBeta, T: float, qlim: float, past: int = 0) -> tuple:
+    """The packed response table of (T, qlim) for the C driver, or a leading part of it.
+
+    A new (T, qlim) gets the first ``_PREFIX`` points of each side; a part of more than
+    ``past`` points (``past`` the size of one the driver handed a plan back on) has 4x as
+    many intervals, at most the whole table. The bracket the driver finds on a part is
+    the one it finds on the whole table whenever the part holds it, since the running
+    maxima of a part are prefixes of the whole table's; where it does not, the driver
+    hands the plan back and :func:`_fast_plan` asks for more. Most plans need a sixteenth
+    of the table (|q_max| within a sixteenth of the working limit), so a new parameter
+    set costs that much.
+    """
     key = (T, qlim)
     hit = fast.tables.get(key)
-    if hit is None:
-        g = np.linspace(0.0, 1.0, _TABLE_POINTS + 1) * qlim * (1.0 - 1e-9)
+    if hit is None or hit[1] <= past:
+        n = _PREFIX if past == 0 else min(4 * (past - 1), _TABLE_POINTS)
+        g = (np.linspace(0.0, 1.0, _TABLE_POINTS + 1) * qlim * (1.0 - 1e-9))[: n + 1]
         vals, der = fast.scan(np.concatenate([-g[:0:-1], g]), T)
         tab = _table_of(g, vals, der)
         packed = native.pack_table(tab.g, tab.vpos, tab.vneg, tab.dpos, tab.dneg, tab.runmax)
         ctx = fast.context(packed)
         hit = fast.tables[key] = (packed.ctypes.data, g.size, packed, ctx.ctypes.data, ctx)
+        fast.tables.move_to_end(key)
         if len(fast.tables) > _TABLE_CACHE:
             fast.tables.popitem(last=False)
     return hit
+
+
+def _whole_table(fast: native.FastBeta, T: float, qlim: float) -> tuple:
+    """The whole packed response table of (T, qlim) (see :func:`_fast_table`)."""
+    return _fast_table(fast, T, qlim, past=_TABLE_POINTS)
 
 
 #: Plan's fields; a plan built by :func:`_new_plan` must set exactly these.
@@ -429,10 +446,16 @@ def _templates(model: PDFModel, nodes: int) -> tuple[dict, dict]:
 def _fast_plan(fast, model, shift, T, qlim, verify, check_tol) -> Plan | None:
     """The plan from the C driver, or None where the reference path must decide."""
     hit = fast.tables.get((T, qlim)) or _fast_table(fast, T, qlim)
-    with fast.lock:  # one output buffer per model: the call and its read, for one thread
-        if fast.cplan_v(shift, T, check_tol, hit[3]) if verify else fast.cplan_u(shift, T, hit[3]):
+    while True:
+        with fast.lock:  # one output buffer per model: the call and its read, for one thread
+            ctx = hit[3]
+            back = fast.cplan_v(shift, T, check_tol, ctx) if verify else fast.cplan_u(shift, T, ctx)
+            if not back:
+                _, q, it, r0, r1, r2, r3, qb_peak, in_peak, t_solve, t_check = fast.out.tolist()
+                break
+        if hit[1] > _TABLE_POINTS:  # the whole table: the reference path decides
             return None
-        _, q, it, r0, r1, r2, r3, qb_peak, in_peak, t_solve, t_check = fast.out.tolist()
+        hit = _fast_table(fast, T, qlim, past=hit[1])
     if verify:
         residual = np.array((r0, r1, r2, r3))
     else:
@@ -584,6 +607,7 @@ def _miss_message(model, nodes, res, shift, T, q_max, residual, tol, qlim, why) 
 
 _TABLE_POINTS = 256  # q_max grid of the cached response table, per side
 _TABLE_CACHE = 64  # response tables (durations T) kept per model
+_PREFIX = 16  # points per side a new table of the C driver starts with (_fast_table)
 
 
 @dataclass(frozen=True)
@@ -694,13 +718,8 @@ def response_table(model: PDFModel, nodes: int, T: float, qlim: float) -> _Table
 def _table_of(g: np.ndarray, vals: np.ndarray, der: np.ndarray) -> _Table:
     """The table from q_f(T; q) and its derivative on the grid (-g[::-1], g) of q."""
     # per side, as functions of a = |q|: values and d/da
-    return _Table(
-        g,
-        vals[_TABLE_POINTS:],
-        vals[_TABLE_POINTS::-1],
-        der[_TABLE_POINTS:],
-        -der[_TABLE_POINTS::-1],
-    )
+    n = g.size - 1
+    return _Table(g, vals[n:], vals[n::-1], der[n:], -der[n::-1])
 
 
 def _tables(model: PDFModel, nodes: int) -> OrderedDict:
