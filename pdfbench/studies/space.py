@@ -74,7 +74,7 @@ from ..models import make
 from ..parsing import parse_shift, parse_shifts
 from ..planning import PLANNERS, converged_cost, plan_beta, run_planner
 from ..planning.limits import MAX_SHIFT, T_RANGE
-from ..planning.registry import planner_code, system_code
+from ..planning.registry import planner_code, planner_exit_message, system_code
 from ..validation import InputError, lookup
 from .control import CONTROL_DEFAULTS, end_facts
 
@@ -577,7 +577,7 @@ def run_case(config: Mapping) -> dict:
     except Exception as e:  # noqa: BLE001 - a study never stops on one case
         message = f"error: {type(e).__name__}: {e}"
     except SystemExit as e:  # a planner's exit is not the program's
-        message = f"planner called sys.exit({e.code!r})"
+        message = planner_exit_message(e)
     except KeyboardInterrupt:
         if user_interrupt():
             raise
