@@ -48,32 +48,44 @@ def overhead(s: pd.DataFrame) -> pd.DataFrame:
 
 def _study_section(d: pd.DataFrame, study) -> list[str]:
     grid = study["grid"]
+    names = {
+        "kind": "executor",
+        "workers": "workers",
+        "wall_s": "wall [s]",
+        "per_case_s": "per case [ms]",
+        "throughput": "cases/s",
+        "efficiency": "parallel efficiency",
+        "client_cpu_s": "client process CPU [s]",
+        "same_numbers": "same numbers",
+    }
+    if "client_cpu_s" not in d:  # records from before the column
+        del names["client_cpu_s"]
     lines = [
         f"## `{study['name']}`: {study['system']}, planners {', '.join(grid['planners'])}, "
         f"shifts {grid['shift']}, T = {num(grid['T'], 'g')} s ({d['cases'].iloc[0]} cases)",
         "",
         table(
             d,
-            {
-                "kind": "executor",
-                "workers": "workers",
-                "wall_s": "wall [s]",
-                "per_case_s": "per case [ms]",
-                "throughput": "cases/s",
-                "efficiency": "parallel efficiency",
-                "same_numbers": "same numbers",
-            },
+            names,
             {
                 "workers": "g",
                 "wall_s": ".3f",
                 "per_case_s": ms,
                 "throughput": ".3g",
                 "efficiency": ".2f",
+                "client_cpu_s": ".3f",
                 "same_numbers": yes_no,
             },
         ),
         "",
     ]
+    if "client_cpu_s" in d:
+        lines += [
+            "The client process column is the CPU time of the process that runs the study "
+            "(its store, the Dask client and the LocalCluster's scheduler): with as many "
+            "workers as cores, that time is taken from the workers.",
+            "",
+        ]
     ov = overhead(d)
     if len(ov):
         lines += [

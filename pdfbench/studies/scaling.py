@@ -60,7 +60,7 @@ CONFIG: Mapping = MappingProxyType(
         # (kind, workers): "serial" runs in this process, "processes" is a local pool,
         # "dask" a LocalCluster of that many single-threaded worker processes.
         "executors": (("serial", 1), ("processes", 1), ("processes", 2), ("dask", 1), ("dask", 2)),
-        "repeat": 3,  # timed runs per executor after the warm-up (median wall time)
+        "repeat": 5,  # timed runs per executor after the warm-up (median wall time)
         # The LocalCluster's Dask settings. Dask's defaults suit long interactive tasks:
         # a statistical profiler samples every worker thread every 10 ms and monitors poll
         # every 100-500 ms, which on two busy cores costs a tenth of the machine; a study
@@ -108,20 +108,21 @@ def _start(kind: str, workers: int, dask_config: Mapping | None = None):
 
 def _timed(
     study: dict, kind: str, workers: int, repeat: int, dask_config: Mapping | None = None
-) -> tuple[pd.DataFrame, float]:
+) -> tuple[pd.DataFrame, float, float]:
     ex, cluster = _start(kind, workers, dask_config)
     try:
         space.run(study, executor=ex, progress=False)  # warm-up: imports, compilation
-        walls = []
+        walls, cpus = [], []
         for _ in range(repeat):
-            t0 = time.perf_counter()
+            c0, t0 = time.process_time(), time.perf_counter()
             df = space.run(study, executor=ex, progress=False)
             walls.append(time.perf_counter() - t0)
+            cpus.append(time.process_time() - c0)
     finally:
         ex.shutdown()
         if cluster is not None:
             cluster.close()
-    return df, statistics.median(walls)
+    return df, statistics.median(walls), statistics.median(cpus)
 
 
 def compute(config: Mapping = CONFIG, show_progress: bool = True) -> dict[str, pd.DataFrame]:
@@ -140,8 +141,10 @@ def compute(config: Mapping = CONFIG, show_progress: bool = True) -> dict[str, p
         ``{"scaling": one row per study and executor}``: ``study``, ``kind``,
         ``workers``, ``cases``,
         ``wall_s`` (median), ``per_case_s``, ``throughput`` [cases/s], ``efficiency`` (against
-        the same kind with one worker; NaN for serial), ``same_numbers`` (the compared
-        columns equal the first run's).
+        the same kind with one worker; NaN for serial), ``client_cpu_s`` (median CPU time
+        of this process per run, all its threads: the store, the client and, for Dask, the
+        scheduler of the LocalCluster; on a machine with one core per worker it is taken
+        from the workers), ``same_numbers`` (the compared columns equal the first run's).
     """
     for kind, _ in config["executors"]:
         if kind not in _KINDS:
@@ -149,7 +152,9 @@ def compute(config: Mapping = CONFIG, show_progress: bool = True) -> dict[str, p
     rows, first = [], {}
     jobs = [(s, e) for s in config["studies"] for e in config["executors"]]
     for s, (kind, workers) in progress(jobs, "scaling", enabled=show_progress):
-        df, wall = _timed(_study(s), kind, workers, config["repeat"], config.get("dask_config"))
+        df, wall, cpu = _timed(
+            _study(s), kind, workers, config["repeat"], config.get("dask_config")
+        )
         numbers = df[list(config["compare"])].reset_index(drop=True)
         first.setdefault(s["name"], numbers)
         rows.append(
@@ -161,6 +166,7 @@ def compute(config: Mapping = CONFIG, show_progress: bool = True) -> dict[str, p
                 "wall_s": wall,
                 "per_case_s": wall / len(df),
                 "throughput": len(df) / wall,
+                "client_cpu_s": cpu,
                 "same_numbers": bool(numbers.equals(first[s["name"]])),
             }
         )
