@@ -1,13 +1,17 @@
 import math
+import os
 
 import numpy as np
 import pytest
+from numpy.polynomial import polynomial as P
 from scipy.integrate import solve_ivp
 from scipy.optimize import brentq
 
 from pdfbench import models, plan_beta
 from pdfbench.paper import TABLE_I, TABLE_II
 from pdfbench.planning import BETA_SHAPE
+from pdfbench.planning.beta import fast_backend, residual_function
+from pdfbench.planning.limits import working_limit
 
 PI = math.pi
 
@@ -78,7 +82,6 @@ def test_root_of_smallest_magnitude_and_sign(cartpole):
     # brute force: scan q_max on a fine grid with an independent quadrature
     qs = np.linspace(-1.49, 1.49, 3001)
     s = np.linspace(0, 1, 4001)
-    from numpy.polynomial import polynomial as P
 
     def qfT(q):
         th = q * P.polyval(s, BETA_SHAPE)
@@ -185,17 +188,76 @@ def test_unknown_option_is_an_error(cartpole):
         plan_beta(cartpole, 1.0, tolerance=1e-3)
 
 
-def test_batch_matches_single_plans(cartpole, ballbot):
+def _reference_twin(factory):
+    """``factory()`` built with PDFBENCH_NO_COMPILE=1: its plans take the CasADi path."""
+    old = os.environ.get("PDFBENCH_NO_COMPILE")
+    os.environ["PDFBENCH_NO_COMPILE"] = "1"
+    try:
+        ref = factory()
+        assert fast_backend(ref) == "casadi: PDFBENCH_NO_COMPILE is set"  # fixed at first use
+    finally:
+        if old is None:
+            del os.environ["PDFBENCH_NO_COMPILE"]
+        else:
+            os.environ["PDFBENCH_NO_COMPILE"] = old
+    return ref
+
+
+def _brentq_root(model, shift, T=10.0, n=801):
+    """The smallest-magnitude root of ``q_f(T; q) = shift`` in the working limit, by a scan of
+    the residual and scipy's brentq: no bracket table, Newton iteration or C driver."""
+    if shift == 0.0:
+        return 0.0
+    res = residual_function(model)
+    qlim = working_limit(model, None)[0]
+
+    def r(q):
+        return float(res(q, T)[0]) - shift
+
+    roots = []
+    for side in (-1.0, 1.0):
+        qs = side * np.linspace(0.0, qlim, n)
+        rs = np.array([r(q) for q in qs])
+        i = np.flatnonzero(np.isfinite(rs[:-1]) & np.isfinite(rs[1:]) & (rs[:-1] * rs[1:] < 0))
+        if i.size:  # the first sign change from 0 outward: the side's smallest root
+            a, b = sorted((qs[i[0]], qs[i[0] + 1]))
+            roots.append(brentq(r, a, b, xtol=1e-300, rtol=4 * np.finfo(float).eps))
+    return min(roots, key=abs)
+
+
+def _effort_by_hand(q_max, T=10.0):
+    """1/2 int_0^T u^2 dt for q_b = q_max P(t / T), derived by hand from eq. (15): with
+    x = 2 s - 1, P = 25 sqrt(5) x (x^2 - 1)^2 / 16, so d^2P/ds^2 = 25 sqrt(5) (5 x^3 - 3 x) and
+    int_0^1 P''^2 ds = 3125 int_{-1}^{1} (5 x^3 - 3 x)^2 dx / 2 = 12500 / 7; u = q_max P'' / T^2."""
+    return 6250 / 7 * q_max**2 / T**3
+
+
+@pytest.mark.fast
+def test_batch_matches_independent_single_plans(cartpole, ballbot):
+    """The batch (C driver) against plans on the CasADi reference path, and against an
+    independent root of the residual by brentq with J in closed form derived by hand.
+
+    The C and CasADi paths agree to rounding (plan_beta's notes), hence 1e-12 relative; the
+    brentq root is located to a few ulps of the same residual, hence the same tolerance."""
     from pdfbench import plan_beta_batch
 
-    for m in (cartpole, ballbot):
+    for m, factory in ((cartpole, models.cartpole), (ballbot, models.ballbot)):
+        if not fast_backend(m).startswith("compiled: "):
+            pytest.skip(f"no compiled fast path here: {fast_backend(m)}")
+        ref = _reference_twin(factory)
         shifts = np.array([0.0, 2 * PI, -6 * PI, 13.7, 20 * PI])
         b = plan_beta_batch(m, shifts, verify=True)
         assert b.success.all()
         for i, s in enumerate(shifts):
-            p = plan_beta(m, s)
-            assert b.q_max[i] == pytest.approx(p.q_max, rel=1e-10, abs=1e-14)
-            assert b.J[i] == pytest.approx(p.J, rel=1e-9, abs=1e-15)
+            p = plan_beta(ref, float(s))
+            assert p.success, p.message
+            assert b.q_max[i] == pytest.approx(p.q_max, rel=1e-12, abs=1e-300)
+            assert b.J[i] == pytest.approx(p.J, rel=1e-12, abs=1e-300)
+            q = _brentq_root(m, float(s))
+            assert b.q_max[i] == pytest.approx(q, rel=1e-12, abs=1e-300)
+            assert b.J[i] == pytest.approx(_effort_by_hand(q), rel=1e-12, abs=1e-300)
+            # the batch's check against the reference path's own independent simulation
+            np.testing.assert_allclose(b.residual[i], p.residual, rtol=0, atol=1e-12)
         assert np.max(np.abs(b.residual)) <= 1e-6 * 20 * PI
         assert list(b.to_frame().columns) == [
             "shift",
