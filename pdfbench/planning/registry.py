@@ -2,7 +2,9 @@
 
 The planner protocol
 --------------------
-A planner is a callable ``fn(model, shift, T, *, qb_bound, verbose) -> Plan``:
+A planner is a :class:`~pdfbench.planning.methods.Method` (registered as a
+:class:`MethodPlanner`: its plans are those of :func:`~pdfbench.planning.methods.solve`) or
+a callable ``fn(model, shift, T, *, qb_bound, verbose) -> Plan``:
 
 - ``model`` (:class:`~pdfbench.models.PDFModel`), ``shift`` (desired fiber displacement)
   and ``T`` (duration [s]) are passed positionally;
@@ -30,8 +32,11 @@ names it (and why) only when it is asked for by name or the registry is listed.
 
 from __future__ import annotations
 
+import dataclasses
+import hashlib
 import inspect
 import math
+import pickle
 import sys
 import threading
 from collections.abc import Callable, Iterator, Mapping
@@ -44,6 +49,7 @@ from ..fingerprint import code_fingerprint
 from ..models import PDFModel, pdf_model
 from ..validation import InputError, InputTypeError, boolean, lookup, positive, real
 from .beta import plan_beta
+from .methods import Method, solve
 from .ocp import plan_ocp
 from .plan import Plan
 from .problem import Problem
@@ -53,6 +59,7 @@ from .verifier import verify
 
 __all__ = [
     "PLANNERS",
+    "MethodPlanner",
     "SHARED_OPTIONS",
     "PLANNER_GROUP",
     "register_planner",
@@ -190,6 +197,49 @@ def _name(name: object, what: str) -> str:
     return name
 
 
+class MethodPlanner:
+    """A :class:`~pdfbench.planning.methods.Method` as a registered planner function.
+
+    ``planner(model, shift, T, qb_bound=..., verbose=...)`` is
+    ``solve(Problem(model, T, shift=shift, qb_bound=qb_bound), method)``: the method's plan,
+    verified by the one verifier, carrying the registered name. ``verbose`` is accepted
+    as every planner's shared option; a method has no log of its own to show.
+
+    Parameters
+    ----------
+    name : str
+        The registered name.
+    method : Method
+        The method (``name``, ``supports(problem)`` and ``solve(problem)``).
+    """
+
+    def __init__(self, name: str, method: Method) -> None:
+        self.name, self.method = name, method
+
+    def __call__(
+        self, model: PDFModel, shift: float, T: float, *, qb_bound=None, verbose=False
+    ) -> Plan:
+        boolean(verbose, "verbose")
+        plan = solve(Problem(model, T, shift=shift, qb_bound=qb_bound), self.method)
+        return plan if plan.planner == self.name else dataclasses.replace(plan, planner=self.name)
+
+    def code(self) -> str:
+        """The method's code and configuration, for case keys.
+
+        Returns
+        -------
+        str
+            ``code_fingerprint`` of the method's class, and the SHA-256 of the pickled
+            method (its configuration; a ShapeBasis pickles its shapes as a CasADi
+            Function), or of its ``repr`` where it does not pickle.
+        """
+        try:
+            blob = pickle.dumps(self.method, protocol=4)
+        except Exception:  # noqa: BLE001 - any unpicklable method: its repr identifies it
+            blob = repr(self.method).encode()
+        return f"{code_fingerprint(type(self.method))}:{hashlib.sha256(blob).hexdigest()[:16]}"
+
+
 def _check_protocol(name: str, fn: object) -> None:
     if not callable(fn):
         raise InputError(f"planner {name!r} must be callable, got {type(fn).__name__}")
@@ -219,8 +269,12 @@ def register_planner(
     ----------
     name : str
         Planner name: lower-case letters, digits, ``_`` and ``-``.
-    fn : callable
-        ``fn(model, shift, T, *, qb_bound, verbose) -> Plan``.
+    fn : callable or Method
+        ``fn(model, shift, T, *, qb_bound, verbose) -> Plan``, or a
+        :class:`~pdfbench.planning.methods.Method` (such as a
+        :class:`~pdfbench.planning.methods.ShapeBasis`): its rest-to-rest plans are
+        ``solve(Problem(model, T, shift=shift, qb_bound=qb_bound), fn)``, verified there
+        (:class:`MethodPlanner`).
     replace : bool, default False
         Replace a planner registered under the same name (a clash is refused otherwise).
     self_checked : bool, default False
@@ -245,6 +299,8 @@ def register_planner(
     name = _name(name, "planner")
     replace = boolean(replace, "replace")
     self_checked = boolean(self_checked, "self_checked")
+    if isinstance(fn, Method) and not callable(fn):  # solve() verifies its plans
+        fn, self_checked = MethodPlanner(name, fn), True
     _check_protocol(name, fn)
     if name in _ENTRIES and not replace:
         raise InputError(
@@ -349,7 +405,9 @@ def planner_code(name: str) -> str:
         Unknown planner.
     """
     entry = _entry(name)
-    return "" if entry.source == "pdfbench" else code_fingerprint(entry.fn)
+    if entry.source == "pdfbench":
+        return ""
+    return entry.fn.code() if isinstance(entry.fn, MethodPlanner) else code_fingerprint(entry.fn)
 
 
 def system_code(model: PDFModel) -> str:
