@@ -199,16 +199,28 @@ def test_report_verify_recomputes_a_sample_and_names_a_forgery(tmp_path):
 
     out = tmp_path / "results"
     shutil.copytree(RESULTS, out, ignore=shutil.ignore_patterns("animations", "figures"))
-    cmd = [sys.executable, "-m", "pdfbench", "report", "--verify", "--sample", "1"]
-    r = subprocess.run([*cmd, "--out", str(out), "--json"], capture_output=True, text=True)
-    assert r.returncode == 0, r.stdout + r.stderr
-    found = json.loads(r.stdout)
-    assert found["verified"] and found["checked"] >= 3 and "tables" not in found["unchecked"]
     # A forged J, saved with a valid integrity record, is still caught by recomputing it.
     rs = load(out, "tables")
     forged = rs["table1"].copy()
     forged["J_beta"] = forged["J_beta"] * (1 - 1e-4)
     alone = tmp_path / "forged"
     save(alone, "tables", {"table1": forged}, rs.config)
-    r = subprocess.run([*cmd, "--out", str(alone)], capture_output=True, text=True)
-    assert r.returncode == 1 and "mismatch: tables/table1" in r.stdout and "J_beta" in r.stdout
+    # The two runs read separate folders and are independent processes: run them at once
+    # (each recomputes on one core) and check each one's own exit code and output.
+    cmd = [sys.executable, "-m", "pdfbench", "report", "--verify", "--sample", "1"]
+    pipe = {"stdout": subprocess.PIPE, "stderr": subprocess.PIPE, "text": True}
+    whole = subprocess.Popen([*cmd, "--out", str(out), "--json"], **pipe)
+    lone = subprocess.Popen([*cmd, "--out", str(alone)], **pipe)
+    try:
+        lone_out, lone_err = lone.communicate(timeout=600)
+        whole_out, whole_err = whole.communicate(timeout=600)
+    finally:
+        for proc in (whole, lone):
+            if proc.poll() is None:
+                proc.kill()
+                proc.communicate()
+    assert whole.returncode == 0, whole_out + whole_err
+    found = json.loads(whole_out)
+    assert found["verified"] and found["checked"] >= 3 and "tables" not in found["unchecked"]
+    assert lone.returncode == 1, lone_out + lone_err
+    assert "mismatch: tables/table1" in lone_out and "J_beta" in lone_out
