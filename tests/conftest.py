@@ -96,3 +96,23 @@ def cartpole():
 @pytest.fixture(scope="session")
 def ballbot():
     return models.ballbot()
+
+
+@pytest.fixture(scope="session")
+def continuous_optimum():
+    """``converged_cost(model, shift, T)``, computed once per session per (system, parameter
+    values, shift, T): the Richardson reference is deterministic, and several test modules
+    compare against the same one (the cart-pole at 20 pi), each solve being seconds."""
+    import numpy as np
+
+    from pdfbench.planning.ocp import converged_cost
+
+    memo: dict = {}
+
+    def get(model, shift, T=10.0):
+        key = (model.name, tuple(np.asarray(model.pvec).ravel().tolist()), float(shift), float(T))
+        if key not in memo:
+            memo[key] = converged_cost(model, shift, T)
+        return memo[key]
+
+    return get

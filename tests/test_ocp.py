@@ -20,22 +20,22 @@ def test_table_I_ocp_column(cartpole, k):
     assert "collocation" in plan.discretisation
 
 
-def _optimum(model, shift):
-    """Continuous optimum: Richardson extrapolation of shooting at N = 200, 400 (O(h^4))."""
-    a = plan_ocp(model, shift, method="shooting", N=200)
-    b = plan_ocp(model, shift, method="shooting", N=400)
-    assert a.success and b.success
-    return b.J + (b.J - a.J) / 15
+def _optimum(continuous_optimum, model, shift):
+    """Continuous optimum: Richardson extrapolation of shooting at N = 200, 400 (O(h^4)),
+    i.e. ``converged_cost``, shared through the session's ``continuous_optimum`` fixture."""
+    J, ok = continuous_optimum(model, shift)
+    assert ok  # both shooting solves succeeded
+    return J
 
 
 @pytest.mark.parametrize(
     "system,kw,table",
     [("cartpole", {}, TABLE_I), ("ballbot", {}, TABLE_II), ("ballbot", {"kc": 5 / 3}, TABLE_II)],
 )
-def test_optimum_never_costs_more_than_beta(system, kw, table):
+def test_optimum_never_costs_more_than_beta(system, kw, table, continuous_optimum):
     model = models.make(system, **kw)
     for k in sorted(table):
-        assert _optimum(model, k * PI) <= plan_beta(model, k * PI).J
+        assert _optimum(continuous_optimum, model, k * PI) <= plan_beta(model, k * PI).J
 
 
 def test_refinement_converges_at_fourth_order(cartpole):

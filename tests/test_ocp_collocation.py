@@ -10,19 +10,19 @@ from pdfbench import models, plan_beta, plan_ocp
 from pdfbench.cache import _CACHE
 from pdfbench.planning import ocp as ocp_mod
 from pdfbench.planning import refinement_study
-from pdfbench.planning.ocp import collocation_tables, converged_cost, plan_ocp_sweep
+from pdfbench.planning.ocp import collocation_tables, plan_ocp_sweep
 
 PI = math.pi
 
 
 @pytest.mark.parametrize("system", ["cartpole", "ballbot", "inverted_cartpole", "upright_ballbot"])
 @pytest.mark.parametrize("k", [2, 20])
-def test_default_plan_reaches_the_continuous_optimum(system, k):
+def test_default_plan_reaches_the_continuous_optimum(system, k, continuous_optimum):
     """Issue 12 target 3: J within 1e-9 of the optimum, so J_ocp <= J_beta for the plan."""
     model = models.make(system)
     plan = plan_ocp(model, k * PI)
     assert plan.success, plan.message
-    J_star, ok = converged_cost(model, k * PI)  # Richardson of shooting: independent
+    J_star, ok = continuous_optimum(model, k * PI)  # converged_cost: Richardson of shooting
     assert ok
     assert abs(plan.J / J_star - 1) < 1e-9
     assert plan.J <= plan_beta(model, k * PI).J
@@ -49,10 +49,10 @@ def test_collocation_tables_are_exact():
         assert np.allclose(tb.end @ pts**d, 1.0, atol=1e-13)
 
 
-def test_collocation_converges_at_high_order(cartpole):
+def test_collocation_converges_at_high_order(cartpole, continuous_optimum):
     """J's error falls by more than 2^6 per halving of h at degree 5 (asymptotically 2^10:
     order 2d; shooting's first-order hold gives 2^4)."""
-    J_star, _ = converged_cost(cartpole, 20 * PI)
+    J_star, _ = continuous_optimum(cartpole, 20 * PI)
     df = refinement_study(cartpole, 20 * PI, grids=(4, 8, 16), method="collocation", degree=5)
     err = (df["J"] / J_star - 1).abs().to_numpy()
     assert df["success"].iloc[1:].all()

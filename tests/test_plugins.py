@@ -17,7 +17,7 @@ import pytest
 
 import pdfbench
 from pdfbench import models
-from pdfbench.planning import Plan, converged_cost, plan_beta, run_planner
+from pdfbench.planning import Plan, plan_beta, run_planner
 from pdfbench.validation import InputError
 from tests.helpers import EXE
 
@@ -67,8 +67,8 @@ def cli(site, *args, timeout=300):
 
 
 @pytest.fixture(scope="module")
-def optimum(cartpole):
-    return converged_cost(cartpole, SHIFT, 10.0)
+def optimum(cartpole, continuous_optimum):
+    return continuous_optimum(cartpole, SHIFT, 10.0)
 
 
 def test_installed_planner_plans_through_cli(site, cartpole, optimum):

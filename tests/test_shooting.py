@@ -14,21 +14,19 @@ from numpydoc.validate import validate
 
 import pdfbench
 from pdfbench import models
-from pdfbench.planning.ocp import converged_cost, plan_ocp
+from pdfbench.planning.ocp import plan_ocp
 from pdfbench.planning.shooting import ShootingTrajectory, plan_shooting, shooting_tables
 from pdfbench.validation import InputError
 
 SIX = ("cartpole", "ballbot", "hoop_pendulum", "segway", "inverted_cartpole", "upright_ballbot")
-_REF: dict = {}
 
 
-def _ref(model, k):
-    """converged_cost is a few seconds per shift: computed once per (system, shift)."""
-    if (model.name, k) not in _REF:
-        J, ok = converged_cost(model, k * math.pi)
-        assert ok
-        _REF[model.name, k] = J
-    return _REF[model.name, k]
+def _ref(continuous_optimum, model, k):
+    """converged_cost is a few seconds per shift: computed once per session per (system,
+    shift) by the ``continuous_optimum`` fixture (conftest.py)."""
+    J, ok = continuous_optimum(model, k * math.pi)
+    assert ok
+    return J
 
 
 class _Local:
@@ -56,11 +54,11 @@ class _Local:
         pytest.param("ballbot", 10, marks=pytest.mark.slow),
     ],
 )
-def test_cost_matches_continuous_optimum(system, k, request):
+def test_cost_matches_continuous_optimum(system, k, request, continuous_optimum):
     m = request.getfixturevalue(system)
     p = plan_shooting(m, k * math.pi)
     assert p.success and p.status == "Solve_Succeeded" and p.iterations > 0
-    assert abs(p.J / _ref(m, k) - 1.0) <= 1e-9
+    assert abs(p.J / _ref(continuous_optimum, m, k) - 1.0) <= 1e-9
 
 
 @pytest.mark.parametrize("system", SIX)
