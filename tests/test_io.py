@@ -3,7 +3,6 @@
 import dataclasses
 import json
 import pickle
-import re
 import subprocess
 import sys
 from pathlib import Path
@@ -414,20 +413,3 @@ def test_sim_plot(run, cp):
         assert [a.get_ylabel() for a in axes][:2] == ["q_f", "dq_f/dt"]
     finally:
         plt.close(axes[0].figure)
-
-
-# -- the tutorial ----------------------------------------------------------------------------
-
-
-def test_the_tutorial_runs(tmp_path, monkeypatch):
-    text = (ROOT / "docs" / "tutorials" / "save_load.rst").read_text()
-    blocks = re.findall(r"\.\. code-block:: python\n\n((?:   .*\n|\n)+)", text)
-    assert len(blocks) == 4
-    monkeypatch.chdir(tmp_path)
-    scope = {}
-    for block in blocks:
-        code = "\n".join(ln[3:] for ln in block.splitlines())
-        exec(compile(code, "save_load.rst", "exec"), scope)
-    assert (tmp_path / "plan.png").stat().st_size > 0 and (tmp_path / "run.png").stat().st_size > 0
-    assert scope["back"].summary() == scope["plan"].summary()
-    plt.close("all")

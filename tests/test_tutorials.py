@@ -56,6 +56,14 @@ def test_tutorial_runs_as_written(path, tmp_path, monkeypatch):
         assert env["mine"].success and env["plan"].success and env["mine"].J > env["best"].J
     if path.name == "study.rst":
         assert out.getvalue().strip().splitlines()[-1] == "[]"
+    if path.name == "save_load.rst":  # (run here only, not again in test_io.py)
+        assert len(code) == 4
+        assert (tmp_path / "plan.png").stat().st_size > 0
+        assert (tmp_path / "run.png").stat().st_size > 0
+        assert env["back"].summary() == env["plan"].summary()
+        import matplotlib.pyplot as plt
+
+        plt.close("all")
 
 
 def test_every_tutorial_is_in_the_index():
