@@ -16,6 +16,24 @@ def run(*args, timeout=600):
     return subprocess.run([*EXE, *args], capture_output=True, text=True, timeout=timeout)
 
 
+def run_all(*argvs, timeout=600):
+    """Run independent ``pdfbench ARGS`` commands as subprocesses at once (the suite runs
+    serially on two cores); return their CompletedProcesses, in order."""
+    pipe = {"stdout": subprocess.PIPE, "stderr": subprocess.PIPE, "text": True}
+    procs = [subprocess.Popen([*EXE, *args], **pipe) for args in argvs]
+    try:
+        outs = [p.communicate(timeout=timeout) for p in procs]
+    finally:
+        for p in procs:
+            if p.poll() is None:
+                p.kill()
+                p.communicate()
+    return [
+        subprocess.CompletedProcess(p.args, p.returncode, out, err)
+        for p, (out, err) in zip(procs, outs, strict=True)
+    ]
+
+
 def cartpole_twin(m=1.0, mp=1.0, l=0.1, g=9.8):
     """The cart-pole of eqs. (43)-(44) built from its kinetic and potential energy."""
     q, dq = ca.SX.sym("q", 2), ca.SX.sym("dq", 2)

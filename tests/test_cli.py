@@ -8,6 +8,7 @@ import pytest
 from pdfbench.cli import STUDY_NAMES
 from pdfbench.parsing import parse_shift
 from pdfbench.studies import STUDIES
+from tests.helpers import run_all
 
 EXE = [sys.executable, "-m", "pdfbench"]  # the code under test, not a pdfbench on PATH
 
@@ -160,18 +161,14 @@ def test_negative_shift_as_separate_argument(shift):
 
 
 def test_negative_vector_and_range_arguments(tmp_path):
-    r = run(
-        "sweep",
-        "--system",
-        "cartpole",
-        "--shifts",
-        "-2pi:2pi:3",
-        "--planners",
-        "beta",
-        "--no-progress",
-    )
+    r, c = run_all(
+        ("sweep", "--system", "cartpole", "--shifts", "-2pi:2pi:3", "--planners", "beta",
+         "--no-progress"),
+        ("control", "--system", "cartpole", "--json", "--x0", "-1,0,0,0", "--t-end", "15"),
+        timeout=300,
+    )  # fmt: skip
     assert r.returncode == 0, r.stderr
-    r = run("control", "--system", "cartpole", "--json", "--x0", "-1,0,0,0", "--t-end", "15")
+    r = c
     assert r.returncode == 0, r.stderr
     assert json.loads(r.stdout)["x0"][0] == -1.0
 

@@ -10,6 +10,7 @@ from pathlib import Path
 import pytest
 
 from pdfbench import cli
+from tests.helpers import run_all
 
 EXE = [sys.executable, "-m", "pdfbench"]
 PKG = Path(cli.__file__).resolve().parent
@@ -270,12 +271,13 @@ def test_tables_prints_one_line_per_table(tmp_path, monkeypatch, capsys):
 def test_study_list_and_names():
     from pdfbench.studies.space import FILES
 
-    r = run("study", "--list")
+    r, no_out, nosuch = run_all(("study", "--list"), ("study", "space_gap"),
+                                ("study", "nosuch", "--out", "x"), timeout=300)  # fmt: skip
     assert r.returncode == 0, r.stderr
     for name, path in FILES.items():
         assert f"{name}  {path}" in r.stdout
-    one_error_line(run("study", "space_gap"), "--out")
-    one_error_line(run("study", "nosuch", "--out", "x"), "no study 'nosuch'", "space_gap")
+    one_error_line(no_out, "--out")
+    one_error_line(nosuch, "no study 'nosuch'", "space_gap")
 
 
 def test_study_by_name_finds_the_shipped_file(monkeypatch, tmp_path):

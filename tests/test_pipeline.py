@@ -79,17 +79,23 @@ def test_renderers_hold_no_numeric_literals(path):
 
 
 def test_report_check_cli(tmp_path):
-    res = tmp_path / "results"
-    shutil.copytree(RESULTS, res, ignore=shutil.ignore_patterns("figures"))
-    cmd = [sys.executable, "-m", "pdfbench", "report", "--out", str(res)]
-    ok = subprocess.run([*cmd, "--check"], capture_output=True, text=True, timeout=120)
+    from tests.helpers import run_all
+
+    # Two copies, one as committed and one hand-edited: the two checks run at once.
+    res, edited = tmp_path / "results", tmp_path / "edited"
+    for folder in (res, edited):
+        shutil.copytree(RESULTS, folder, ignore=shutil.ignore_patterns("figures"))
+    (edited / "control.md").write_text("hand-edited\n")
+    ok, bad = run_all(
+        ("report", "--out", str(res), "--check"), ("report", "--out", str(edited), "--check"),
+        timeout=120,
+    )  # fmt: skip
     assert ok.returncode == 0, ok.stdout + ok.stderr
-    (res / "control.md").write_text("hand-edited\n")
-    bad = subprocess.run([*cmd, "--check"], capture_output=True, text=True, timeout=120)
     assert bad.returncode == 1 and "control.md" in bad.stdout
+    cmd = [sys.executable, "-m", "pdfbench", "report", "--out", str(edited)]
     fixed = subprocess.run([*cmd, "--no-figures"], capture_output=True, text=True, timeout=120)
     assert fixed.returncode == 0, fixed.stderr
-    assert (res / "control.md").read_text() == (RESULTS / "control.md").read_text()
+    assert (edited / "control.md").read_text() == (RESULTS / "control.md").read_text()
 
 
 def test_manifest_is_json_with_provenance():
