@@ -5,6 +5,11 @@ in seconds (``FAST_MODULES``) plus single tests marked ``@pytest.mark.fast`` els
 It never replaces the default run, which CI executes in full.
 """
 
+import math
+import multiprocessing as mp
+import os
+
+import numpy as np
 import pytest
 
 from pdfbench import models
@@ -98,21 +103,76 @@ def ballbot():
     return models.ballbot()
 
 
+#: The Richardson references (``converged_cost``) the default run compares against, in the
+#: order it needs them: each costs seconds of solving, and the first of a system tens of
+#: seconds of building its two shooting NLPs (N = 200 and 400). When a selected test uses
+#: ``continuous_optimum``, one background process at the lowest priority computes them with
+#: the same function while the tests before them run, on the core the serial run leaves idle.
+PREFETCH = [
+    *(("cartpole", k * math.pi, 10.0) for k in range(2, 21, 2)),  # test_ocp: Table I
+    ("ballbot", 2 * math.pi, 10.0),  # test_ocp_collocation
+    ("ballbot", 20 * math.pi, 10.0),
+    ("inverted_cartpole", 20 * math.pi, 10.0),
+    ("upright_ballbot", 20 * math.pi, 10.0),
+]
+
+_PREFETCHED: dict = {}
+_POOL: list = []
+
+
+def _key(model, shift, T):
+    return (model.name, tuple(np.asarray(model.pvec).ravel().tolist()), float(shift), float(T))
+
+
+def pytest_collection_finish(session):
+    if os.environ.get("PDFBENCH_TEST_NO_PREFETCH"):
+        return
+    if not any("continuous_optimum" in getattr(i, "fixturenames", ()) for i in session.items):
+        return
+    from concurrent.futures import ProcessPoolExecutor
+
+    from tests.helpers import converged_cost_of
+
+    pool = ProcessPoolExecutor(
+        max_workers=1, mp_context=mp.get_context("spawn"), initializer=os.nice, initargs=(19,)
+    )
+    _POOL.append(pool)
+    for system, shift, T in PREFETCH:
+        key = _key(models.make(system), shift, T)
+        _PREFETCHED[key] = pool.submit(converged_cost_of, system, shift, T)
+
+
+def pytest_sessionfinish(session):
+    for pool in _POOL:
+        if not all(f.done() for f in _PREFETCHED.values()):
+            for proc in list(getattr(pool, "_processes", {}).values()):
+                proc.terminate()  # a reference no test asked for is not waited for
+        pool.shutdown(wait=False)
+    _POOL.clear()
+    _PREFETCHED.clear()
+
+
 @pytest.fixture(scope="session")
 def continuous_optimum():
     """``converged_cost(model, shift, T)``, computed once per session per (system, parameter
     values, shift, T): the Richardson reference is deterministic, and several test modules
-    compare against the same one (the cart-pole at 20 pi), each solve being seconds."""
-    import numpy as np
-
+    compare against the same one (the cart-pole at 20 pi), each solve being seconds. A
+    reference in :data:`PREFETCH` comes from the background process (the same function on
+    the same model), any other is computed here."""
     from pdfbench.planning.ocp import converged_cost
 
     memo: dict = {}
 
     def get(model, shift, T=10.0):
-        key = (model.name, tuple(np.asarray(model.pvec).ravel().tolist()), float(shift), float(T))
+        key = _key(model, shift, T)
         if key not in memo:
-            memo[key] = converged_cost(model, shift, T)
+            future = _PREFETCHED.pop(key, None)
+            try:
+                if future is None or not (future.running() or future.done()):
+                    raise LookupError(key)  # not prefetched, or not started yet
+                memo[key] = future.result(timeout=900)
+            except Exception:  # computed here, also if the background process failed
+                memo[key] = converged_cost(model, shift, T)
         return memo[key]
 
     return get

@@ -66,3 +66,18 @@ def ballbot_twin(m=2.0, mp=1.0, R=0.2, l=0.3, g=9.8, kc=4 / 3):
     T = 0.5 * Jc * dq[0] ** 2 - mp * R * l * c * dq[0] * dq[1] + 0.5 * Jp * dq[1] ** 2
     V = -mp * g * l * c
     return models.from_lagrangian("bb", T, V, q, dq, (-1.0, 1.0), coords=("phi", "theta"))
+
+
+def converged_cost_of(system: str, shift: float, T: float):
+    """``converged_cost(models.make(system), shift, T)``: run in conftest's background process
+    (a module-level function, so that a spawned process can import it)."""
+    from pdfbench import cache
+    from pdfbench.planning.ocp import converged_cost
+
+    if _LAST_SYSTEM and _LAST_SYSTEM[-1] != system:
+        cache.clear()  # the previous system's NLPs are not needed again: free their memory
+    _LAST_SYSTEM[:] = [system]
+    return converged_cost(models.make(system), shift, T)
+
+
+_LAST_SYSTEM: list = []
