@@ -68,6 +68,7 @@ _UNDOCUMENTED = {
         "core",
         "lagrangian",
         "systems",
+        "drawing",
         "plan",
         "limits",
         "check",

@@ -14,7 +14,8 @@ from PIL import Image
 
 import pdfbench
 from pdfbench import models
-from pdfbench.reports.animate import GEOMETRY, Scene, animate_plans
+from pdfbench.models import GEOMETRY
+from pdfbench.reports.animate import Scene, animate_plans
 from pdfbench.validation import InputError, InputTypeError
 from tests.helpers import run
 

@@ -25,6 +25,7 @@ from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from numbers import Real
 from types import MappingProxyType
+from typing import NamedTuple
 
 import casadi as ca
 import numpy as np
@@ -36,6 +37,7 @@ __all__ = [
     "System",
     "Bound",
     "ParamSpec",
+    "Labels",
     "build_model",
     "build_system",
     "parametric",
@@ -51,6 +53,36 @@ class ParamSpec:
     default: float
     unit: str
     doc: str
+
+
+class Labels(NamedTuple):
+    """Names and units of a system's coordinates and input: what its plots are labelled with.
+
+    A factory declares them once and passes them on to :func:`build_model` (positionally,
+    ``*labels``, in this order) or :func:`~pdfbench.models.from_lagrangian` (as
+    ``**labels._asdict()``); reports look them up by system name with
+    :func:`pdfbench.models.labels`, without building a model.
+
+    Attributes
+    ----------
+    coords : tuple[str, str]
+        Names of ``(q_f, q_b)``, e.g. ``("s", "theta")``.
+    coord_units : tuple[str, str]
+        Units of ``(q_f, q_b)``, e.g. ``("m", "rad")``.
+    input_name, input_unit : str
+        Name and unit of the physical input, e.g. ``"f"`` and ``"N"``.
+    """
+
+    coords: tuple[str, str]
+    coord_units: tuple[str, str]
+    input_name: str
+    input_unit: str
+
+    @property
+    def state_labels(self) -> tuple[str, str, str, str]:
+        """Labels of the four states with units, e.g. ``"s [m]"``."""
+        (qf, qb), (uf, ub) = self.coords, self.coord_units
+        return (f"{qf} [{uf}]", f"d{qf}/dt [{uf}/s]", f"{qb} [{ub}]", f"d{qb}/dt [{ub}/s]")
 
 
 class Bound:
@@ -230,6 +262,8 @@ class PDFModel:
         Units of ``(q_f, q_b)``.
     input_name, input_unit : str
         Name and unit of the physical input (cart force ``f`` [N], joint torque ``tau`` [N m]).
+    labels : Labels
+        The four above together (what a built-in system's factory declares).
     qb_singular : float or None
         Smallest ``|q_b|`` [rad] at which the coefficient of ``q_f''`` in the
         unactuated equation vanishes (the partial feedback linearisation is
@@ -320,10 +354,14 @@ class PDFModel:
         return _first_zero(self.system, self.pvec)
 
     @property
+    def labels(self) -> Labels:
+        """Names and units of the coordinates and the input (see :class:`Labels`)."""
+        return Labels(self.coords, self.coord_units, self.input_name, self.input_unit)
+
+    @property
     def state_labels(self) -> tuple[str, str, str, str]:
         """Labels of the four states with units, e.g. ``"s [m]"``."""
-        (qf, qb), (uf, ub) = self.coords, self.coord_units
-        return (f"{qf} [{uf}]", f"d{qf}/dt [{uf}/s]", f"{qb} [{ub}]", f"d{qb}/dt [{ub}/s]")
+        return self.labels.state_labels
 
     def with_params(self, **params: float) -> PDFModel:
         """A model of the same system with some parameters changed.

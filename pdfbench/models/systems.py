@@ -9,12 +9,14 @@ from types import MappingProxyType
 import casadi as ca
 
 from ..validation import lookup
-from .core import ParamSpec, PDFModel, build_model, parametric
+from .core import Labels, ParamSpec, PDFModel, build_model, parametric
 from .lagrangian import from_lagrangian
 
 __all__ = [
     "SYSTEMS",
     "PARAMS",
+    "LABELS",
+    "labels",
     "cartpole",
     "ballbot",
     "hoop_pendulum",
@@ -56,6 +58,12 @@ BALLBOT_PARAMS: Mapping[str, ParamSpec] = MappingProxyType(
 )
 
 
+#: Coordinates and input of the cart-poles (the printed and the inverted one).
+CARTPOLE_LABELS = Labels(("s", "theta"), ("m", "rad"), "f", "N")
+#: Coordinates and input of the wheeled systems: wheel (hoop) angle, body angle, motor torque.
+WHEEL_LABELS = Labels(("phi", "theta"), ("rad", "rad"), "tau", "N m")
+
+
 @parametric(CARTPOLE_PARAMS)
 def cartpole(p: Mapping[str, ca.SX]) -> PDFModel:
     """Cart-pole of the paper's eqs. (43)-(44).
@@ -90,10 +98,7 @@ def cartpole(p: Mapping[str, ca.SX]) -> PDFModel:
         "cartpole",
         _defaults(CARTPOLE_PARAMS),
         {k: v.unit for k, v in CARTPOLE_PARAMS.items()},
-        ("s", "theta"),
-        ("m", "rad"),
-        "f",
-        "N",
+        *CARTPOLE_LABELS,
         q,
         dq,
         M,
@@ -143,10 +148,7 @@ def ballbot(p: Mapping[str, ca.SX]) -> PDFModel:
         "ballbot",
         _defaults(BALLBOT_PARAMS),
         {k: v.unit for k, v in BALLBOT_PARAMS.items()},
-        ("phi", "theta"),
-        ("rad", "rad"),
-        "tau",
-        "N m",
+        *WHEEL_LABELS,
         q,
         dq,
         M,
@@ -211,8 +213,7 @@ def hoop_pendulum(p: Mapping[str, ca.SX]) -> PDFModel:
         (-1.0, 1.0),
         params=_defaults(HOOP_PENDULUM_PARAMS),
         param_units={k: v.unit for k, v in HOOP_PENDULUM_PARAMS.items()},
-        coords=("phi", "theta"),
-        coord_units=("rad", "rad"),
+        **WHEEL_LABELS._asdict(),
         symbols=p,
     )
 
@@ -257,8 +258,7 @@ def segway(p: Mapping[str, ca.SX]) -> PDFModel:
         (-1.0, 1.0),
         params=_defaults(SEGWAY_PARAMS),
         param_units={k: v.unit for k, v in SEGWAY_PARAMS.items()},
-        coords=("phi", "theta"),
-        coord_units=("rad", "rad"),
+        **WHEEL_LABELS._asdict(),
         symbols=p,
     )
 
@@ -304,10 +304,7 @@ def inverted_cartpole(p: Mapping[str, ca.SX]) -> PDFModel:
         (1.0, 0.0),
         params=_defaults(CARTPOLE_PARAMS),
         param_units={k: v.unit for k, v in CARTPOLE_PARAMS.items()},
-        coords=("s", "theta"),
-        coord_units=("m", "rad"),
-        input_name="f",
-        input_unit="N",
+        **CARTPOLE_LABELS._asdict(),
         symbols=p,
     )
 
@@ -356,8 +353,7 @@ def upright_ballbot(p: Mapping[str, ca.SX]) -> PDFModel:
         (-1.0, 1.0),
         params=_defaults(BALLBOT_PARAMS),
         param_units={k: v.unit for k, v in BALLBOT_PARAMS.items()},
-        coords=("phi", "theta"),
-        coord_units=("rad", "rad"),
+        **WHEEL_LABELS._asdict(),
         symbols=p,
     )
 
@@ -383,6 +379,19 @@ PARAMS: Mapping[str, Mapping[str, ParamSpec]] = MappingProxyType(
         "segway": SEGWAY_PARAMS,
         "inverted_cartpole": CARTPOLE_PARAMS,
         "upright_ballbot": BALLBOT_PARAMS,
+    }
+)
+
+#: Coordinates and input of the built-in systems, by name: their plots are labelled from
+#: these without building a model (see :func:`labels`).
+LABELS: Mapping[str, Labels] = MappingProxyType(
+    {
+        "cartpole": CARTPOLE_LABELS,
+        "ballbot": WHEEL_LABELS,
+        "hoop_pendulum": WHEEL_LABELS,
+        "segway": WHEEL_LABELS,
+        "inverted_cartpole": CARTPOLE_LABELS,
+        "upright_ballbot": WHEEL_LABELS,
     }
 )
 
@@ -413,3 +422,30 @@ def make(system: str, **params: float) -> PDFModel:
         Unknown system or parameter.
     """
     return lookup(SYSTEM_LOOKUP[-1], system, "system")(**params)
+
+
+def labels(system: str) -> Labels:
+    """Names and units of a system's coordinates and input, by system name.
+
+    A built-in system's are read from ``LABELS``, without building its model (reports
+    label their axes with them); any other registered system is built once with its
+    default parameters and asked.
+
+    Parameters
+    ----------
+    system : str
+        A key of :data:`SYSTEMS`, or a system registered through :mod:`pdfbench.plugins`.
+
+    Returns
+    -------
+    Labels
+        ``coords``, ``coord_units``, ``input_name``, ``input_unit`` and ``state_labels``.
+
+    Raises
+    ------
+    ValueError
+        Unknown system.
+    """
+    if isinstance(system, str) and system in LABELS:
+        return LABELS[system]
+    return make(system).labels

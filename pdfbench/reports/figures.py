@@ -10,7 +10,7 @@ import numpy as np
 import pandas as pd
 
 from ..harness.records import RecordSet
-from ..models import make
+from ..models import labels
 from ..paper import PAPER_TABLES
 from .pareto import front
 
@@ -75,12 +75,12 @@ def save(fig, path: Path, *axes) -> Path:
 
 def _surface(d: pd.DataFrame, system: str, variant: str, planner: str, T: float, path: Path):
     plt = _plt()
-    model = make(system)
+    lab = labels(system)
     shifts = np.sort(d["shift"].unique())
     t = np.sort(d["t"].unique())
     tt, ss = np.meshgrid(t, shifts / math.pi)
     fig = plt.figure(figsize=(11, 4.6))
-    (qf, qb), (uf, ub) = model.coords, model.coord_units
+    (qf, qb), (uf, ub) = lab.coords, lab.coord_units
     for j, (col, name, unit) in enumerate((("q_f", qf, uf), ("q_b", qb, ub))):
         Z = d.pivot(index="shift", columns="t", values=col).loc[shifts, t].to_numpy()
         ax = fig.add_subplot(1, 2, j + 1, projection="3d")
@@ -156,7 +156,7 @@ def _cost_and_gap(sweeps: dict[str, pd.DataFrame], path: Path) -> Path:
             )
         gx.axhline(0.0, color="gray", lw=0.8)
         gx.set_yscale("symlog", linthresh=1e-10)
-        unit = make(system).coord_units[0]
+        unit = labels(system).coord_units[0]
         ax.set_title(tag)
         ax.set_ylabel("J = 1/2 int u^2 dt")
         gx.set_xlabel(f"desired shift [pi {unit}]")
@@ -240,15 +240,15 @@ def planning_figures(records: RecordSet, out: str | os.PathLike) -> list[Path]:
 
 def _closed_loop(d: pd.DataFrame, system: str, title: str, paper_style: str, path: Path) -> Path:
     plt = _plt()
-    model = make(system)
+    lab = labels(system)
     fig, ax = plt.subplots(figsize=(7.5, 4.2))
     if paper_style == "Fig. 6":  # paper: cart solid, pendulum dashed
         styles = [("-", "tab:blue"), ("-", "tab:orange"), ("--", "tab:green"), ("--", "tab:red")]
     else:  # paper: hoop red solid, body blue solid
         styles = [("-", "tab:red"), ("-", "salmon"), ("-", "tab:blue"), ("-", "lightsteelblue")]
     for j, (col, (ls, c)) in enumerate(zip(("q_f", "dq_f", "q_b", "dq_b"), styles, strict=True)):
-        ax.plot(d["t"], d[col], ls=ls, color=c, label=f"x{j + 1}: {model.state_labels[j]}")
-    ax.plot(d["t"], d["input"], "k--", lw=1, label=f"{model.input_name} [{model.input_unit}]")
+        ax.plot(d["t"], d[col], ls=ls, color=c, label=f"x{j + 1}: {lab.state_labels[j]}")
+    ax.plot(d["t"], d["input"], "k--", lw=1, label=f"{lab.input_name} [{lab.input_unit}]")
     ax.set_xlabel("t [s]")
     ax.set_ylabel("state / input")
     ax.set_title(title)
@@ -285,7 +285,7 @@ def control_figures(records: RecordSet, out: str | os.PathLike) -> list[Path]:
     tr = records["control_tracking_traj"]
     T = float(records.config["tracking_T"])
     for system, d in tr.groupby("system", sort=False):
-        model = make(system)
+        lab = labels(system)
         fig, axes = plt.subplots(2, 1, figsize=(7.5, 6), sharex=True)
         ref = d[d["method"] == "FAT tracking"]
         axes[0].plot(ref["t"], ref["q_f_ref"], "k:", label="plan")
@@ -295,8 +295,8 @@ def control_figures(records: RecordSet, out: str | os.PathLike) -> list[Path]:
         ):
             axes[0].plot(e["t"], e["q_f"], color=c, label=name)
             axes[1].plot(e["t"], e["q_b"], color=c, label=name)
-        axes[0].set_ylabel(model.state_labels[0])
-        axes[1].set_ylabel(model.state_labels[2])
+        axes[0].set_ylabel(lab.state_labels[0])
+        axes[1].set_ylabel(lab.state_labels[2])
         axes[1].set_xlabel("t [s]")
         axes[0].set_title(f"{system}: tracking a Beta plan on a mismatched plant")
         for a in axes:

@@ -8,7 +8,6 @@ import casadi as ca
 import numpy as np
 
 from pdfbench import models
-from pdfbench.reports.animate import register_geometry
 
 DEFAULTS = {"mw": 3.0, "R": 0.25, "mb": 1.5, "l": 0.2, "g": 9.81}
 
@@ -49,7 +48,7 @@ def rolling_pendulum(**params):
     )
 
 
-@register_geometry("rolling_pendulum")
+@models.register_geometry("rolling_pendulum")
 def draw(model, x):
     """Wheel rolling on y = 0 (axle at (R phi, R)), body hanging from the axle.
 
