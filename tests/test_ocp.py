@@ -55,18 +55,6 @@ def test_guesses_reach_the_same_optimum(ballbot):
     assert "guess: beta" in Js[0].message and "guess: zero" in Js[2].message
 
 
-def test_sample_replays_the_discretisation(cartpole):
-    plan = plan_ocp(cartpole, 6 * PI, N=50, method="shooting")
-    tr = plan.trajectory
-    t_nodes = np.linspace(0, plan.T, 51)
-    x, u = plan.sample(t_nodes)
-    assert np.allclose(x, tr.xs, atol=1e-9) and np.allclose(u, tr.us)
-    tt = np.linspace(0, plan.T, 777)
-    x, u = plan.sample(tt)
-    assert np.allclose(u, np.interp(tt, t_nodes, tr.us))
-    assert 0.5 * np.trapezoid(u**2, tt) == pytest.approx(plan.J, rel=1e-4)
-
-
 def test_bound_is_respected(cartpole):
     bp = plan_beta(cartpole, 8 * PI)
     bound = 0.9 * bp.qb_peak

@@ -1,6 +1,6 @@
 """An OCP plan's sampled motion is a motion of the model under its sampled input.
 
-Replaces ``test_ocp.py::test_sample_replays_the_discretisation``, which compared
+Replaces ``test_ocp.py::test_sample_replays_the_discretisation`` (issue 19), which compared
 ``plan.sample`` at the nodes with the plan's own node states and between them with the
 interpolation the sampler itself uses (for shooting, the same RK4 the plan was made with).
 Here the full model (6) is integrated by scipy's DOP853 at tight tolerances under
