@@ -274,7 +274,7 @@ def register_planner(
         :class:`~pdfbench.planning.methods.Method` (such as a
         :class:`~pdfbench.planning.methods.ShapeBasis`): its rest-to-rest plans are
         ``solve(Problem(model, T, shift=shift, qb_bound=qb_bound), fn)``, verified there
-        (:class:`MethodPlanner`).
+        (:class:`~pdfbench.planning.registry.MethodPlanner`).
     replace : bool, default False
         Replace a planner registered under the same name (a clash is refused otherwise).
     self_checked : bool, default False
