@@ -38,7 +38,7 @@ from .check import check_final_state, checker
 from .limits import MAX_SHIFT, T_RANGE, validate_problem, working_limit
 from .plan import ZERO_STATE, Plan, rest_target
 from .shape import BetaInput, beta_base, beta_cost
-from .status import CONVERGED, NO_ROOT
+from .status import CHECK_FAILED, CONVERGED, NO_ROOT, SYMMETRY_FAILED
 
 __all__ = [
     "plan_beta",
@@ -301,9 +301,8 @@ def plan_beta(
     plan = _attempt(model, shift, T, qlim, why, nodes, verify, check_steps, check_tol)
     # The quadrature converges exponentially while 1/cos-type singular terms stay far away;
     # close to the singular limit it needs more nodes, so a failed check buys a finer one.
-    while verify and not plan.success and plan.status == CONVERGED and plan.n_grid < 1024:
-        if _STRUCTURAL in plan.message:
-            break  # condition (19) fails for the system: no quadrature makes the plan good
+    # SYMMETRY_FAILED is not retried: condition (19) fails, no quadrature mends the plan.
+    while verify and not plan.success and plan.status == CHECK_FAILED and plan.n_grid < 1024:
         finer = _attempt(
             model, shift, T, qlim, why, min(4 * plan.n_grid, 1024), verify, check_steps, check_tol
         )
@@ -313,7 +312,7 @@ def plan_beta(
 
 
 _T_LO, _T_HI = T_RANGE
-#: The structural failure no finer quadrature mends (the message names it).
+#: The structural failure no finer quadrature mends, as its message names it.
 _STRUCTURAL = "the symmetry condition (19) does not hold"
 _DISC = f"Beta shape eq. (15), {native.FAST_NODES}-node Gauss-Legendre"
 _VERIFIED = "converged; rest-to-rest verified by independent simulation"
@@ -538,7 +537,10 @@ def _attempt(model, shift, T, qlim, why, nodes, verify, check_steps, check_tol) 
     if good:
         message = _VERIFIED
     else:
-        message = _miss_message(model, nodes, res, shift, T, q_max, residual, tol, qlim, why)
+        message, structural = _miss_message(
+            model, nodes, res, shift, T, q_max, residual, tol, qlim, why
+        )
+        base["status"] = SYMMETRY_FAILED if structural else CHECK_FAILED
     return Plan(
         success=good,
         message=message,
@@ -578,8 +580,16 @@ def _check(model, shift, T, q_max, check_steps, tol):
     return good, residual, qb_peak, in_peak, time.perf_counter() - t1
 
 
-def _miss_message(model, nodes, res, shift, T, q_max, residual, tol, qlim, why) -> str:
-    """Why a root failed the independent check: overflow, condition (19), rounding, limit."""
+def _miss_message(model, nodes, res, shift, T, q_max, residual, tol, qlim, why):
+    """Why a root failed the independent check: overflow, condition (19), rounding, limit.
+
+    Returns
+    -------
+    message : str
+        One line.
+    structural : bool
+        The final fiber velocity says condition (19) fails (:data:`SYMMETRY_FAILED`).
+    """
     _, dqfT, _ = res(q_max)
     speed, vunit = _speed_scale(model, nodes, q_max, T)
     # What double precision can resolve at that speed: rounding in the velocities,
@@ -590,9 +600,10 @@ def _miss_message(model, nodes, res, shift, T, q_max, residual, tol, qlim, why) 
         f"q_max = {q_max:.6g} rad found, but the independent simulation misses the target "
         f"by {np.max(np.abs(residual)):.3g} > {tol:.3g}"
     )
+    structural = bool(np.all(np.isfinite(residual)) and abs(dqfT) > max(tol, 1e-9 * speed))
     if not np.all(np.isfinite(residual)):
         message += " (the simulation left the representable range)"
-    elif abs(dqfT) > max(tol, 1e-9 * speed):
+    elif structural:
         message += f"; the final fiber velocity is {dqfT:.3g}, so {_STRUCTURAL} for this system"
     elif floor > tol:
         message += (
@@ -602,7 +613,7 @@ def _miss_message(model, nodes, res, shift, T, q_max, residual, tol, qlim, why) 
         )
     elif abs(q_max) > 0.9 * qlim:
         message += f" (|q_max| is close to {why})"
-    return message
+    return message, structural
 
 
 _TABLE_POINTS = 256  # q_max grid of the cached response table, per side

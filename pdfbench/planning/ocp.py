@@ -63,7 +63,14 @@ from .beta import plan_beta
 from .check import PiecewiseLinearInput, check_final_state, checker
 from .limits import bound_pair, validate_problem, working_limit
 from .plan import Plan
-from .status import IPOPT_STATUS, NON_IPOPT_EXCEPTION, SOLVE_SUCCEEDED, UNKNOWN
+from .status import (
+    INFEASIBLE_PROBLEM,
+    IPOPT_STATUS,
+    NON_IPOPT_EXCEPTION,
+    RESTORATION_FAILED,
+    SOLVE_SUCCEEDED,
+    UNKNOWN,
+)
 
 if TYPE_CHECKING:
     import pandas as pd
@@ -106,7 +113,7 @@ CHECK_STEPS = 1024
 GUESSES = ("beta", "linear", "zero")
 
 #: IPOPT statuses that mean "no point satisfies the constraints" (or none was found).
-_INFEASIBLE = ("Infeasible_Problem_Detected", "Restoration_Failed")
+_INFEASIBLE = (INFEASIBLE_PROBLEM, RESTORATION_FAILED)
 
 #: Normalised IPOPT options: sorted ``(name, value)`` pairs, hashable (a cache key).
 SolverOptions = tuple[tuple[str, "str | int | float | bool"], ...]
@@ -727,7 +734,7 @@ def _ipopt_stats(solver: ca.Function) -> tuple[str, int, bool]:
 def _verdict(status, converged, residual, ctol, iters, used, why, ib, model):
     checked = bool(np.all(np.isfinite(residual)) and np.max(np.abs(residual)) <= ctol)
     text = IPOPT_STATUS.get(status, status)
-    if ib is not None and status == "Infeasible_Problem_Detected":
+    if ib is not None and status == INFEASIBLE_PROBLEM:
         text = (
             "IPOPT found the constraints infeasible: the shift cannot be reached within "
             f"{_bound_text(model, ib)} and the bound on |q_b| in this T"
@@ -743,7 +750,7 @@ def _verdict(status, converged, residual, ctol, iters, used, why, ib, model):
         message = f"{text} ({status}) after {iters} iterations (guess: {used})"
         if status in _INFEASIBLE or ib is not None:
             message += f"; the working limit is {why}"
-        if ib is not None and status != "Infeasible_Problem_Detected":
+        if ib is not None and status != INFEASIBLE_PROBLEM:
             message += f"; {_bound_text(model, ib)} may be too tight for this shift in this T"
     return converged and checked, message
 

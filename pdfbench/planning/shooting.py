@@ -72,7 +72,7 @@ from .ocp import SolverOptions, ipopt_options, options_note
 from .plan import Plan
 from .problem import Problem, candidate
 from .shape import beta_base
-from .status import IPOPT_STATUS, UNKNOWN
+from .status import INFEASIBLE_PROBLEM, IPOPT_STATUS, RESTORATION_FAILED, UNKNOWN
 
 __all__ = ["plan_shooting", "shooting_tables", "ShootingTrajectory", "DENSE", "TIGHTEN"]
 
@@ -492,12 +492,12 @@ def _plan(st: _Setup, out: tuple, t0: float) -> Plan:
     disc = f"multiple shooting, {st.N} intervals, Legendre u of degree {st.d}, {st.n}-node fiber"
     status, iters, converged, traj, note = out
     text = IPOPT_STATUS.get(status, status)
-    if st.ib and status == "Infeasible_Problem_Detected":
+    if st.ib and status == INFEASIBLE_PROBLEM:
         text = f"IPOPT found the constraints infeasible: {_ib_text(st)} and |q_b| <= "
         text += f"{st.qlim:.6g} rad admit no motion to this shift in this T"
     if not converged:
         msg = f"{text} ({status}) after {iters} iterations (guess: {st.used})"
-        if status in ("Infeasible_Problem_Detected", "Restoration_Failed") or st.ib:
+        if status in (INFEASIBLE_PROBLEM, RESTORATION_FAILED) or st.ib:
             msg += f"; the working limit is {st.why}"
             if st.ib and _ib_text(st) not in text:
                 msg += f"; {_ib_text(st)} may be too tight for this shift in this T"

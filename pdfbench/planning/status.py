@@ -22,12 +22,15 @@ __all__ = [
     "CONVERGED",
     "NO_ROOT",
     "CHECK_FAILED",
+    "SYMMETRY_FAILED",
     "NOT_A_PLAN",
     "UNSUPPORTED",
     "METHOD_ERROR",
     "INFEASIBLE_BOUNDARY",
     "UNKNOWN",
     "SOLVE_SUCCEEDED",
+    "INFEASIBLE_PROBLEM",
+    "RESTORATION_FAILED",
     "NON_IPOPT_EXCEPTION",
     "known_status",
 ]
@@ -38,6 +41,9 @@ CONVERGED = "converged"
 NO_ROOT = "no root"
 #: The solve converged but the independent check of the plan did not hold.
 CHECK_FAILED = "check failed"
+#: The amplitude's root leaves the fiber moving at T: the system violates the symmetry
+#: condition (19), so no finer quadrature makes the plan rest-to-rest (not retried).
+SYMMETRY_FAILED = "symmetry (19) fails"
 #: A planner returned something that is not a Plan.
 NOT_A_PLAN = "not a plan"
 #: The method does not support the problem (refused before solving; the reason follows).
@@ -50,6 +56,10 @@ INFEASIBLE_BOUNDARY = "Infeasible_Boundary"
 UNKNOWN = "unknown"
 #: IPOPT converged to the requested tolerance.
 SOLVE_SUCCEEDED = "Solve_Succeeded"
+#: IPOPT found the constraints infeasible.
+INFEASIBLE_PROBLEM = "Infeasible_Problem_Detected"
+#: IPOPT's feasibility restoration failed.
+RESTORATION_FAILED = "Restoration_Failed"
 #: The model evaluation (or anything else outside IPOPT) raised during the solve.
 NON_IPOPT_EXCEPTION = "NonIpopt_Exception_Thrown"
 
@@ -58,14 +68,14 @@ IPOPT_STATUS = MappingProxyType(
     {
         SOLVE_SUCCEEDED: "IPOPT converged to the requested tolerance",
         "Solved_To_Acceptable_Level": "IPOPT stopped at its acceptable (looser) tolerance",
-        "Infeasible_Problem_Detected": "IPOPT found the constraints infeasible: the shift "
+        INFEASIBLE_PROBLEM: "IPOPT found the constraints infeasible: the shift "
         "cannot be reached within the bound on |q_b| in this T",
         "Search_Direction_Becomes_Too_Small": "IPOPT's search direction became too small",
         "Diverging_Iterates": "IPOPT's iterates diverged",
         "User_Requested_Stop": "the solve was interrupted",
         "Feasible_Point_Found": "IPOPT found a feasible point (square problem)",
         "Maximum_Iterations_Exceeded": "IPOPT hit its iteration limit",
-        "Restoration_Failed": "IPOPT's feasibility restoration failed",
+        RESTORATION_FAILED: "IPOPT's feasibility restoration failed",
         "Error_In_Step_Computation": "IPOPT could not compute a step",
         "Maximum_CpuTime_Exceeded": "IPOPT hit its time limit",
         "Maximum_WallTime_Exceeded": "IPOPT hit its wall-time limit",
@@ -86,6 +96,8 @@ STATUSES = MappingProxyType(
         CONVERGED: "the root finder or the method's solver converged",
         NO_ROOT: "the amplitude equation has no root within the working limit on |q_b|",
         CHECK_FAILED: "the solve converged, but the independent check of the plan failed",
+        SYMMETRY_FAILED: "the Beta root leaves the fiber moving at T: the system violates "
+        "the symmetry condition (19), which rest-to-rest Beta plans need",
         NOT_A_PLAN: "the planner returned something that is not a Plan",
         UNSUPPORTED: "the method does not support this problem (refused before solving)",
         METHOD_ERROR: "the method raised an exception instead of returning a plan",
