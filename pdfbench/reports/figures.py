@@ -156,9 +156,9 @@ def _cost_and_gap(sweeps: dict[str, pd.DataFrame], path: Path) -> Path:
             )
         gx.axhline(0.0, color="gray", lw=0.8)
         gx.set_yscale("symlog", linthresh=1e-10)
-        unit = labels(system).coord_units[0]
+        unit, base = labels(system).coord_units
         ax.set_title(tag)
-        ax.set_ylabel("J = 1/2 int u^2 dt")
+        ax.set_ylabel(f"J = 1/2 int u^2 dt [{base}^2/s^3]")  # u: the base acceleration
         gx.set_xlabel(f"desired shift [pi {unit}]")
         gx.set_ylabel("relative gap, Beta over OCP")
     save(fig, path, *axes.ravel())
