@@ -102,10 +102,11 @@ def test_own_planner_example_is_registered_and_verified(outputs):
 def test_core_example_plans_a_new_shape_and_a_transfer(outputs):
     out, envs = outputs
     env = envs[4]
-    first, second = out[4].splitlines()
+    first, second, third = out[4].splitlines()
     assert first.split()[0] == "True" and float(first.split()[1]) > 0
-    assert second == "True"
+    assert second == "True" and third == "True"  # the transfer; the registered method
     assert env["mine"].planner == "sine3" and env["best"].success
+    assert "sine3" in PLANNERS
 
 
 def test_readme_beta_speed_claim_holds_in_the_bench_records():

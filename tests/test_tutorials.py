@@ -76,4 +76,4 @@ def test_every_tutorial_is_in_the_index():
 def test_block_extraction_keeps_indented_code():
     sample = ROOT / "docs" / "tutorials" / "own_planner.rst"
     code = blocks(sample)
-    assert len(code) == 3 and "class Replay" in code[1] and "    name = " in code[1]
+    assert len(code) == 4 and "class Replay" in code[1] and "    name = " in code[1]
