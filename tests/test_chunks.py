@@ -8,7 +8,14 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from pdfbench.harness.engine import CHUNK_TARGET_S, compute_cases, run_chunk
+from pdfbench.harness.engine import (
+    CHUNK_MAX,
+    CHUNK_MIN_S,
+    CHUNK_TARGET_S,
+    _Chunker,
+    compute_cases,
+    run_chunk,
+)
 from pdfbench.harness.executors import SerialExecutor, WorkerDied
 from pdfbench.harness.progress import counter
 from pdfbench.harness.store import MEASURED, Store, case_key
@@ -76,10 +83,21 @@ def test_chunks_grow_to_the_work_and_every_case_is_stored_once(tmp_path):
     np.testing.assert_array_equal(J, np.arange(400.0))
     assert ex.sizes[0] == 1 and max(ex.sizes) > 10  # measured first, then chunked
     assert sum(ex.sizes) == 400
-    # never one last chunk so large that the other worker idles: at most half of what was left
-    left = 400 - np.cumsum([0, *ex.sizes[:-1]])
-    assert all(s <= max(1, r // 4) or s == 1 for s, r in zip(ex.sizes, left, strict=True))
     assert CHUNK_TARGET_S > 0
+
+
+def test_chunk_sizes_balance_the_workers_down_to_a_least_work_per_task():
+    ch = _Chunker(True)
+    assert ch.size(600, 4) == 1  # nothing measured yet
+    ch.measured(1, 0.01)  # 10 ms per case
+    assert abs(ch.size(600, 4) - CHUNK_TARGET_S / 0.01) <= 1  # the target work per task
+    # the last chunks shrink to an even share of what is left (pending / (2 in_flight)) ...
+    assert ch.size(160, 4) == 20
+    # ... but not below CHUNK_MIN_S of work: a task of one light case costs more than it
+    assert abs(ch.size(8, 4) - CHUNK_MIN_S / 0.01) <= 1
+    ch.per_case = 1e-6  # microsecond cases: the cap on cases per task
+    assert ch.size(10**6, 2) == CHUNK_MAX
+    assert _Chunker(False).size(600, 4) == 1  # per-case time limits: one case per task
 
 
 def test_a_crashed_chunk_is_rerun_case_by_case_and_only_the_culprit_fails(tmp_path):

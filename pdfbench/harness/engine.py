@@ -37,6 +37,7 @@ __all__ = [
     "slots",
     "user_interrupt",
     "CHUNK_TARGET_S",
+    "CHUNK_MIN_S",
 ]
 
 _ACTIVE: list = []  # the InterruptFlags installed now
@@ -187,6 +188,11 @@ def run_chunk(fn: Callable[[Any], Any], args: list) -> tuple[list, float]:
 #: Work per task that chunking aims at [s]: long enough that an executor's per-task cost
 #: (a Dask round trip is milliseconds) is a few percent, short enough to balance the load.
 CHUNK_TARGET_S = 0.3
+#: Least work per task once the load is balanced [s]: the last chunks shrink to balance
+#: the workers, but not below this, since a task of one light case costs an executor more
+#: than the case (a Dask task costs its client and scheduler milliseconds of CPU, taken
+#: from the workers when there is one core per worker). At most this long idles a worker.
+CHUNK_MIN_S = 0.05
 #: Most cases in one task.
 CHUNK_MAX = 512
 
@@ -200,9 +206,10 @@ class _Chunker:
     def size(self, pending: int, in_flight: int) -> int:
         if not self.enabled or self.per_case is None:
             return 1
-        want = int(CHUNK_TARGET_S / max(self.per_case, 1e-9))
+        per = max(self.per_case, 1e-9)
+        want, least = int(CHUNK_TARGET_S / per), int(CHUNK_MIN_S / per)
         # never so large that the last cases wait on one worker while the others idle
-        fair = max(1, pending // max(1, 2 * in_flight))
+        fair = max(1, pending // max(1, 2 * in_flight), least)
         return max(1, min(want, fair, CHUNK_MAX))
 
     def measured(self, n: int, seconds: float) -> None:
