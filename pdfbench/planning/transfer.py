@@ -57,7 +57,9 @@ from .check import forced_checker, forward_dynamics
 from .limits import T_RANGE, bound_pair, validate_problem
 from .ocp import SolverOptions, _ipopt_stats, ipopt_options, options_note
 from .plan import Plan
+from .problem import Problem
 from .status import INFEASIBLE_BOUNDARY, IPOPT_STATUS, NON_IPOPT_EXCEPTION, SOLVE_SUCCEEDED
+from .verifier import check_plan
 
 if TYPE_CHECKING:
     import pandas as pd
@@ -387,8 +389,12 @@ def plan_transfer(
         ``planner="transfer"``, ``shift`` the fiber displacement ``xf[0] - x0[0]``,
         ``J`` the cost minimised, ``residual = x_sim(T) - xf``, ``input_peak`` the largest
         ``|tau|`` of the plan; ``success`` only if IPOPT converged and the simulation of the
-        full model under the plan's ``tau(t)`` reaches ``xf``. Infeasible bounds give
-        ``success=False`` with a message naming them. The trajectory is a
+        full model under the plan's ``tau(t)`` reaches ``xf``, or, where that open-loop
+        replay still misses after the refinements (it diverges from any plan of an
+        open-loop-unstable motion), the one verifier passes
+        (:func:`~pdfbench.planning.verifier.check_plan`: segment-wise replay from the
+        plan's own states, ends, cost, bounds on a dense grid; ``residual`` is then its).
+        Infeasible bounds give ``success=False`` with a message naming them. The trajectory is a
         ``TransferTrajectory`` (``input(t)``, ``defect()``).
 
     Raises
@@ -457,9 +463,44 @@ def plan_transfer(
         plan = dataclasses.replace(
             plan, solve_time_s=spent, message=plan.message + f" (mesh refined to N = {frac.size})"
         )
+    if not plan.success and plan.status == SOLVE_SUCCEEDED:
+        plan = _segment_verified(plan, model, x0, xf, T, cost, ib, pb, check_tol)
     if extra:
         plan = dataclasses.replace(plan, message=plan.message + options_note(extra))
     return plan
+
+
+def _segment_verified(plan: Plan, model, x0, xf, T, cost, ib, pb, check_tol) -> Plan:
+    """A converged transfer whose open-loop replay misses ``xf``, judged by the one verifier.
+
+    On an open-loop-unstable system the replay of the input from ``x0`` diverges from any
+    plan, however fine the mesh. The verifier replays the full dynamics segment by segment
+    from the plan's own states and checks its ends, its cost and every bound on a dense
+    grid (:func:`~pdfbench.planning.verifier.check_plan`); a plan that passes succeeds, with
+    the open-loop miss reported in its message, and one that fails keeps its message.
+    """
+    problem = Problem(
+        model, T, x0=x0, xf=xf, cost=cost, input_bounds=ib, position_bounds=pb or None
+    )
+    found = check_plan(problem, plan, tol=check_tol)
+    if not found.ok:
+        return plan
+    miss = max(found.defect, float(np.max(np.abs(found.residual))))
+    open_loop = float(np.max(np.abs(plan.residual)))  # tau(t) replayed from x0
+    text = IPOPT_STATUS.get(plan.status, plan.status)
+    return dataclasses.replace(
+        plan,
+        success=True,
+        message=(
+            f"{text}; verified segment-wise on the full dynamics (largest miss {miss:.2g}, "
+            f"N = {plan.n_grid}); the open-loop replay of its {model.input_name} from x0 "
+            f"misses xf by {open_loop:.3g}, as on an open-loop-unstable system"
+        ),
+        residual=found.residual,
+        check_time_s=plan.check_time_s + found.seconds,
+        qb_peak=found.qb_peak,
+        input_peak=found.input_peak,
+    )
 
 
 def transfer_planner(
