@@ -330,7 +330,7 @@ def _dask_settings(cfg: Mapping) -> list[str]:
     settings = cfg.get("dask_config") or {}
     if not settings:
         return []
-    text = ", ".join(f"`{k}: {json.dumps(v)}`" for k, v in settings.items())
+    text = ", ".join(f"`{k}: {json.dumps(v, default=dict)}`" for k, v in settings.items())
     return [f"The Dask LocalCluster runs single-threaded workers with {text}.", ""]
 
 
