@@ -64,6 +64,7 @@ from .check import PiecewiseLinearInput, check_final_state, checker
 from .limits import bound_pair, validate_problem, working_limit
 from .plan import Plan
 from .status import (
+    CHECK_FAILED,
     INFEASIBLE_PROBLEM,
     IPOPT_STATUS,
     NON_IPOPT_EXCEPTION,
@@ -71,6 +72,7 @@ from .status import (
     SOLVE_SUCCEEDED,
     UNKNOWN,
 )
+from .verifier import BOUND_SLACK
 
 if TYPE_CHECKING:
     import pandas as pd
@@ -674,9 +676,50 @@ def plan_ocp(
         plan = dataclasses.replace(
             plan, solve_time_s=spent, message=plan.message + f" (grid refined to N = {plan.n_grid})"
         )
+    if qb_bound is not None and plan.success:
+        plan = _held_between_nodes(plan, qb_bound, qlim, lambda q: solve(
+            plan.n_grid, *args[:9], q, why, *opts, extra=extra))  # fmt: skip
     if extra:
         plan = dataclasses.replace(plan, message=plan.message + options_note(extra))
     return plan
+
+
+#: Re-solves with a bound moved inward where the plan exceeds ``qb_bound`` between nodes.
+_BOUND_RETRIES = 3
+_DENSE = 4001  # samples of the plan on which |q_b| <= qb_bound is checked
+
+
+def _held_between_nodes(plan: Plan, qb_bound: float, qlim: float, resolve) -> Plan:
+    """``plan`` if ``|q_b| <= qb_bound`` holds on a dense grid, not only at the nodes.
+
+    The NLP bounds ``q_b`` at its nodes; the collocation polynomial (or the RK4 motion of a
+    shooting interval) may bulge past it in between. Where it does, the bound the NLP sees
+    moves inward by twice the excess and the problem is solved again, at most
+    ``_BOUND_RETRIES`` times; a plan that still exceeds it fails with ``CHECK_FAILED``.
+    ``qb_peak`` is the dense grid's.
+    """
+    spent = plan.solve_time_s
+    for attempt in range(_BOUND_RETRIES + 1):
+        x, _ = plan.sample(np.linspace(0.0, plan.T, _DENSE))
+        peak = float(np.max(np.abs(x[:, 2])))
+        if peak <= qb_bound * (1.0 + BOUND_SLACK):
+            return dataclasses.replace(plan, qb_peak=peak, solve_time_s=spent)
+        if attempt == _BOUND_RETRIES:
+            break
+        qlim -= 1.05 * (peak - qb_bound)
+        plan = resolve(qlim)
+        spent += plan.solve_time_s
+        if not plan.success:  # the tighter problem failed: its own status says why
+            return dataclasses.replace(plan, solve_time_s=spent)
+    return dataclasses.replace(
+        plan,
+        success=False,
+        status=CHECK_FAILED,
+        solve_time_s=spent,
+        qb_peak=peak,
+        message=f"{plan.message}; but |q_b| reaches {peak:.6g} between the nodes, beyond "
+        f"qb_bound = {qb_bound:g} (after {_BOUND_RETRIES} re-solves with the bound moved in)",
+    )
 
 
 def _run(solver, w0, P, lbw, ubw, lbg, ubg, model, shift, T, N, disc):
