@@ -43,7 +43,6 @@ SLOW_TESTS = {
     "test_plugins.py::test_installed_system_and_planner_appear_in_the_tables",
     "test_plugins.py::test_installed_planner_sweeps_beside_the_builtins",
     "test_figures.py::test_report_draws_every_committed_figure",
-    "test_figures.py::test_planning_figures_one_per_surface_and_named_as_the_paper",
     "test_ocp.py::test_optimum_never_costs_more_than_beta[ballbot-kw1-table1]",
     "test_ocp.py::test_optimum_never_costs_more_than_beta[ballbot-kw2-table2]",
     "test_ocp.py::test_quiet_by_default",
