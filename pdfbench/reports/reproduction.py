@@ -794,7 +794,7 @@ def _table2(tab: RecordSet, rep: RecordSet) -> list[str]:
         _linear_evidence(lin),
         _kc_fit_evidence(rep, d, printed, fixed, kc),
         _corrected_evidence(fixed, tol, kc, variants[-1], rep.config["worst_rows_quoted"]),
-        _digits_sentence(tab, rep, fixed),
+        _digits_sentence(tab, rep, fixed, kc),
         "4. Physical reading: `J_c` is the hoop's inertia about the contact point, "
         "`m R^2 + I_hoop + m_p R^2`. The printed `kc = 4/3` means `I_hoop = m R^2 / 3`, "
         "which is no standard body (thin ring: kc = 2; disk: 3/2; solid sphere: 7/5). "
@@ -812,7 +812,7 @@ def _table2(tab: RecordSet, rep: RecordSet) -> list[str]:
     ]
 
 
-def _digits_sentence(tab: RecordSet, rep: RecordSet, fixed: pd.DataFrame) -> str:
+def _digits_sentence(tab: RecordSet, rep: RecordSet, fixed: pd.DataFrame, kc: float) -> str:
     """Table II with the corrected kc to the printed digits, against Table I's sign."""
     printed = rep["reproduction_printed"]
     r2 = residual_units(_long(fixed), printed, "ballbot")
@@ -830,8 +830,8 @@ def _digits_sentence(tab: RecordSet, rep: RecordSet, fixed: pd.DataFrame) -> str
             "of the opposite sign to Table I's residual",
             "of the same sign as Table I's residual",
         )
-        + ' (see "To the printed digits" below): kc = 5/3 explains the as-printed '
-        "model's offset, not the last digits."
+        + f' (see "To the printed digits" below): kc = {num(kc, ".5f")} explains the '
+        "as-printed model's offset, not the last digits."
     )
 
 
