@@ -200,20 +200,34 @@ def test_beta_casadi(benchmark, system, k):
     benchmark.extra_info["J"] = p.J
 
 
+def _generated(fast, shift: float, verify: bool):
+    """The generated functions' calls alone (root search, then the check), no Plan built."""
+    root = _fast_table(fast, 10.0, fast.limit[0])[0]
+
+    def run() -> float:
+        fast.x[0], fast.x[1], fast.x[2] = shift, 10.0, 1e-6
+        root()
+        if verify:
+            fast.x[3] = fast.root_out[1]
+            fast.verdict()
+            return fast.root_out[0] + (1.0 - fast.verdict_out[0])
+        return fast.root_out[0]
+
+    return run
+
+
 @pytest.mark.parametrize("system,k", CASES)
 def test_driver(benchmark, system, k):
-    """One call of the compiled C driver alone (bracket, Newton, check), no Plan built:
-    what the verified plan costs without Python."""
+    """The compiled functions alone (bracket, Newton, check), no Plan built: what the
+    verified plan costs without Python."""
     _tag(benchmark, system, k, "driver")
     m = SYSTEMS[system]
     p = plan_beta(m, k * math.pi)
     fast = fast_path(m)
     if isinstance(fast, str):
         pytest.skip(fast)
-    ptr, n = _fast_table(fast, 10.0, fast.limit[0])[:2]
-    # the system's driver takes the model's parameter vector (one library per system)
-    args = (k * math.pi, 10.0, ptr, n, True, 1e-6, fast.out_ptr, fast.params_ptr)
-    assert benchmark(fast.lib.cplan, *args) == 0
+    # the system's functions take the model's parameter vector (one library per system)
+    assert benchmark(_generated(fast, k * math.pi, True)) == 0.0
     benchmark.extra_info["J"] = p.J
 
 
@@ -225,9 +239,7 @@ def test_driver_unverified(benchmark, system):
     fast = fast_path(m)
     if isinstance(fast, str):
         pytest.skip(fast)
-    ptr, n = _fast_table(fast, 10.0, fast.limit[0])[:2]
-    args = (max(SHIFTS) * math.pi, 10.0, ptr, n, False, 1e-6, fast.out_ptr, fast.params_ptr)
-    assert benchmark(fast.lib.cplan, *args) == 0
+    assert benchmark(_generated(fast, max(SHIFTS) * math.pi, False)) == 0.0
 
 
 SHIFTS_100K = np.linspace(-20 * math.pi, 20 * math.pi, 100_000)

@@ -17,14 +17,12 @@ from . import native
 from .beta import (
     _TABLE_POINTS,
     BETA_INPUT,
-    _hermite_guess,
     _scan_fn,
     _whole_table,
     fast_path,
     plan_beta,
-    residual_function,
     response_table,
-    unreachable_message,
+    root_function,
 )
 from .check import checker
 from .limits import MAX_SHIFT, validate_problem, working_limit
@@ -90,12 +88,13 @@ def _maps(model: PDFModel, what: str) -> OrderedDict:
     return OrderedDict()
 
 
-def _mapped(model: PDFModel, what: str, fn: ca.Function, n: int) -> ca.Function:
-    """fn mapped over n columns, on two threads (the machines here have two cores)."""
+def _mapped(model: PDFModel, what: str, fn: ca.Function, n: int, shared_in=()) -> ca.Function:
+    """fn mapped over n columns, on two threads (the machines here have two cores); the
+    inputs ``shared_in`` are the same for every column."""
     maps = compiled(model, _maps, what)
     f = maps.get(n)
     if f is None:
-        f = maps[n] = fn.map(n, "thread", 2)
+        f = maps[n] = fn.map(n, "thread", 2, list(shared_in), [])
         if len(maps) > 8:
             maps.popitem(last=False)
     return f
@@ -176,22 +175,18 @@ def plan_beta_batch(
                 check_tol=check_tol,
             )
             return _fast_batch(fast, model, s, T, qlim, opts)
-    fn = residual_function(model, nodes)
-    fmap = _mapped(model, "res", fn, s.size)
+    root = root_function(model, nodes, _TABLE_POINTS + 1)
+    fmap = _mapped(model, f"root{nodes}", root.fn, s.size, (1, 2, 3))
     _scan_fn(model, nodes, 2 * _TABLE_POINTS + 1)
     t0 = time.perf_counter()
     tab = response_table(model, nodes, T, qlim)
-    sgn, j, has = _brackets(tab, s)
-    q, ok = _newton(fmap, T, tab, s, sgn, j, has)
+    flag, q, _, _, _ = (v.full().ravel() for v in fmap(s.reshape(1, -1), T, tab.packed, root.p))
+    ok = flag == 0.0
     msgs = ["converged"] * s.size
-    q[s == 0.0] = 0.0
-    for i in np.flatnonzero(~ok):
-        msgs[i] = (
-            unreachable_message(model, nodes, s[i], T, qlim, why)
-            if not has[i]
-            else "Newton did not converge on q_max"
-        )
-        q[i] = np.nan
+    for i in np.flatnonzero(~ok):  # the single planner's message (and Brent's method)
+        p = plan_beta(model, float(s[i]), T, qb_bound=qb_bound, nodes=nodes, verify=False)
+        ok[i], msgs[i], q[i] = p.success, p.message, p.q_max
+    q[~ok] = np.nan
     J = beta_cost(q, T)
     solve_time = time.perf_counter() - t0
     resid = np.full((s.size, 4), np.nan)
@@ -201,86 +196,6 @@ def plan_beta_batch(
     else:
         msgs = [m if m != "converged" else "converged (unverified)" for m in msgs]
     return BetaBatch(ok, tuple(msgs), s, q, J, resid, T, solve_time, check_time)
-
-
-def _brackets(tab, s: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """The side of q_max and the table bracket of the first crossing of every shift.
-
-    Returns
-    -------
-    sgn : ndarray, shape (n,)
-        +1 or -1: the side of q_max searched.
-    j : ndarray of int, shape (n,)
-        The root lies in ``[g[j - 1], g[j]]`` of ``|q_max|``.
-    has : ndarray of bool, shape (n,)
-        A crossing exists (and the shift is not 0).
-    """
-    g = tab.g
-    sgn = np.where(tab.vpos[1] * s > 0, 1.0, -1.0)
-    a_s = np.abs(s)
-    j = np.ones(s.size, dtype=int)
-    has = np.zeros(s.size, dtype=bool)
-    # First crossing of |shift| on the chosen side: the running maximum of sign(shift) *
-    # q_f(T; q) along |q| is monotone, so a binary search per (side, sign) group finds it.
-    for side_sign in (1.0, -1.0):
-        vals = tab.vpos if side_sign > 0 else tab.vneg
-        for shift_sign in (1.0, -1.0):
-            sel = (sgn == side_sign) & (np.sign(s) == shift_sign)
-            if not sel.any():
-                continue
-            runmax = np.maximum.accumulate(shift_sign * vals)
-            k = np.searchsorted(runmax, a_s[sel], side="left")
-            has[sel] = k < g.size
-            j[sel] = np.clip(k, 1, g.size - 1)
-    has &= s != 0.0
-    return sgn, j, has
-
-
-def _newton(fmap, T, tab, s, sgn, j, has) -> tuple[np.ndarray, np.ndarray]:
-    """Vectorised safeguarded Newton from the Hermite guess in each bracket.
-
-    Returns
-    -------
-    q : ndarray, shape (n,)
-        The roots (meaningless where not ``ok``).
-    ok : ndarray of bool, shape (n,)
-        Converged, or the shift is 0.
-    """
-    g = tab.g
-    a_s = np.abs(s)
-    pos = sgn > 0
-    V = np.where(pos, tab.vpos[j - 1], tab.vneg[j - 1]), np.where(pos, tab.vpos[j], tab.vneg[j])
-    D = np.where(pos, tab.dpos[j - 1], tab.dneg[j - 1]), np.where(pos, tab.dpos[j], tab.dneg[j])
-    lo, hi = g[j - 1], g[j]
-    q = sgn * _hermite_guess(lo, hi, V[0], V[1], D[0], D[1], s)
-    blo, bhi = sgn * lo, sgn * hi  # bracket in signed q
-    tol = 1e-11 * np.maximum(1.0, a_s)
-    curv = np.abs(D[1] - D[0]) / (hi - lo) * 4.0 + 1e-300  # as in _solve_q_max
-    ok = ~has
-    for it in range(60):  # vectorised safeguarded Newton: one mapped call per iteration
-        out = fmap(q.reshape(1, -1), T)
-        r = out[0].full().ravel() - s
-        dr = out[2].full().ravel()
-        conv = np.abs(r) <= tol
-        ok = ok | (has & conv)
-        if ok.all():
-            break
-        before = np.sign(r) == -np.sign(s)  # still short of the shift: q becomes the lower end
-        blo = np.where(before & ~conv, q, blo)
-        bhi = np.where(~before & ~conv, q, bhi)
-        with np.errstate(divide="ignore", invalid="ignore"):
-            qn = q - r / dr
-        a_, b_ = np.minimum(blo, bhi), np.maximum(blo, bhi)
-        bad = ~np.isfinite(qn) | (qn <= a_) | (qn >= b_)
-        if it == 0:  # the step-acceptance rule of _solve_q_max: no second call needed
-            done = has & ~ok & ~bad & (0.5 * curv * (qn - q) ** 2 <= tol)
-            q = np.where(done, qn, q)
-            ok = ok | done
-            if ok.all():
-                break
-        qn = np.where(bad, 0.5 * (blo + bhi), qn)
-        q = np.where(ok, q, qn)
-    return q, ok & has | (s == 0.0)
 
 
 def _verify(model, s, q, T, ok, msgs, check_steps, check_tol):
@@ -310,9 +225,9 @@ def _verify(model, s, q, T, ok, msgs, check_steps, check_tol):
 
 
 def _fast_batch(fast, model: PDFModel, s: np.ndarray, T: float, qlim: float, opts) -> BetaBatch:
-    """Every shift through the compiled driver of plan_beta (a C loop on two threads); the
-    shifts it hands back are planned one by one by plan_beta, so every entry is the single
-    plan's result."""
+    """Every shift through plan_beta's generated functions (chunks on two threads); the
+    shifts they do not finish are planned one by one by plan_beta, so every entry is the
+    single plan's result."""
     verify = opts["verify"]
     t0 = time.perf_counter()
     packed = _whole_table(fast, T, qlim)[2]
@@ -331,7 +246,7 @@ def _fast_batch(fast, model: PDFModel, s: np.ndarray, T: float, qlim: float, opt
         ok[i], msgs[i], q[i] = p.success, p.message, p.q_max
         if verify:
             resid[i] = p.residual
-    # the driver's own clocks split its wall time between solving and checking
+    # the chunks' own clocks split the wall time between solving and checking
     solve, check = float(out[:, 9].sum()), float(out[:, 10].sum())
     share = check / (solve + check) if solve + check > 0.0 else 0.0
     solve_time = wall * (1.0 - share) + (time.perf_counter() - t1)

@@ -208,12 +208,54 @@ def rk4_parts(model: PDFModel, spec: InputSpec, steps: int) -> tuple[ca.Function
     return step, tau
 
 
+def rk4_fused(model: PDFModel, spec: InputSpec, steps: int) -> ca.Function:
+    """One RK4 step and the physical input at its start node, in one function.
+
+    They share the trigonometry of the state at that node: the check's time is mostly
+    libm's sincos, one call per RK4 stage. Common subexpressions are merged (``ca.cse``):
+    the same operations on the same values, done once, so the results are those of the
+    two functions of :func:`rk4_parts`.
+
+    Returns
+    -------
+    casadi.Function
+        ``(x, s, p, T[, mp]) -> (x after the step, input at (x, s))``.
+    """
+    step1, tau = rk4_parts(model, spec, steps)
+    x, s, p, T = ca.SX.sym("x", 4), ca.SX.sym("s"), ca.SX.sym("p", spec.n_par), ca.SX.sym("T")
+    mp = _model_inputs(model)
+    outs = ca.cse([step1(x, s, p, T, *mp), tau(x, s, p, *mp)])
+    return ca.Function("rk4_step", [x, s, p, T, *mp], outs)
+
+
+def rk4_checker(model: PDFModel, spec: InputSpec, steps: int) -> ca.Function:
+    """The RK4 check: ``steps`` fused steps (:func:`rk4_fused`) from rest, and the peaks.
+
+    Returns
+    -------
+    casadi.Function
+        ``(p, T[, mp]) -> (x(T), max |q_b|, max |input|)`` over the nodes of the grid.
+    """
+    fused, tau = rk4_fused(model, spec, steps), rk4_parts(model, spec, steps)[1]
+    p, T = ca.MX.sym("p", spec.n_par), ca.MX.sym("T")
+    mp = [ca.MX.sym("mp", m.numel()) for m in _model_inputs(model)]
+    grid = np.linspace(0.0, 1.0, steps + 1)
+    X, taus = fused.mapaccum("rk4_steps", steps, 1, {"base": -1})(
+        ca.DM.zeros(4), ca.DM(grid[:-1]).T, p, T, *mp
+    )
+    last = tau(X[:, -1], float(grid[-1]), p, *mp)
+    peaks = [ca.mmax(ca.fabs(X[2, :])), ca.mmax(ca.fabs(ca.horzcat(taus, last)))]
+    return ca.Function("checker", [p, T, *mp], [X[:, -1], *peaks])
+
+
 def _model_inputs(model: PDFModel) -> list[ca.SX]:
     """``[p]`` for a symbolic model (its parameters are a function input), else ``[]``."""
     return [model.pvec] if isinstance(model.pvec, ca.SX) else []
 
 
 def _build_checker(model: PDFModel, spec: InputSpec, method: str, steps: int) -> ca.Function:
+    if method == "rk4":  # expanded to SX: the virtual machine runs it 1.5x faster than a loop
+        return rk4_checker(model, spec, steps).expand()
     x = ca.SX.sym("x", 4)
     s = ca.SX.sym("s")
     p = ca.SX.sym("p", spec.n_par)
@@ -222,18 +264,7 @@ def _build_checker(model: PDFModel, spec: InputSpec, method: str, steps: int) ->
     ode = T * model.rhs(x, u)
     grid = np.linspace(0.0, 1.0, steps + 1)
     mp = _model_inputs(model)
-    if method == "rk4":
-        step = rk4_parts(model, spec, steps)[0]
-        X = step.mapaccum(steps)(
-            ca.DM.zeros(4),
-            ca.DM(grid[:-1]).T,
-            ca.repmat(p, 1, steps),
-            ca.repmat(T, 1, steps),
-            *(ca.repmat(m, 1, steps) for m in mp),
-        )
-        X = ca.horzcat(ca.DM.zeros(4), X)
-        pin, Tin = p, T
-    elif method == "cvodes":
+    if method == "cvodes":
         # CVODES' tolerances act on the states it integrates, so those are scaled to their
         # natural size for any T: velocities as d/ds (= T x'), the base by the amplitude the
         # input can give it, S_b = T^2 max|u|. Without this, at T = 1e3 s the base moves by

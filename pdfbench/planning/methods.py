@@ -31,6 +31,7 @@ import numpy as np
 from ..cache import compiled, shared
 from ..models import PDFModel
 from ..validation import InputError, InputTypeError, instance, integer
+from . import rootfind
 from .limits import working_limit
 from .ocp import SolverOptions, ipopt_options, plan_ocp
 from .plan import Plan
@@ -315,8 +316,9 @@ class ShapeBasis:
         qlim, why = working_limit(model, problem.qb_bound)
         first = shared(model, _first_residual, self)
         amax = qlim / self.peak * (1.0 - 1e-9)
-        scan = _scan(compiled(model, _scans, self), first, T, amax, self.grid)
-        a, iters = _smallest_root(first, T, shift, scan)
+        table = _scan(compiled(model, _scans, self), first, T, amax, self.grid)
+        root = shared(model, _root, self)
+        a, iters = _smallest_root(first, root, T, shift, table)
         disc = f"shape basis {self.name} ({self.k} shapes), {self.nodes}-node Gauss-Legendre"
         fail = {"solve_time_s": time.perf_counter() - t0, "discretisation": disc}
         if a is None:
@@ -390,10 +392,19 @@ def _qf_T(model: PDFModel, basis: ShapeBasis, c, T):
 
 
 def _first_residual(model: PDFModel, basis: ShapeBasis) -> ca.Function:
-    """(a, T) -> q_f(T) of ``a * shape_1``."""
+    """(a, T) -> (q_f(T), 0, d q_f(T)/da) of ``a * shape_1``: the root finder's residual
+    (:func:`pdfbench.planning.rootfind.root_function`; the fiber velocity is not used)."""
     a, T = ca.SX.sym("a"), ca.SX.sym("T")
     c = ca.vertcat(a, ca.SX.zeros(basis.k - 1))
-    return ca.Function("shape_residual", [a, T, model.pvec], [_qf_T(model, basis, c, T)])
+    qf = _qf_T(model, basis, c, T)
+    return ca.Function(
+        "shape_residual", [a, T, model.pvec], [qf, ca.SX.zeros(1), ca.jacobian(qf, a)]
+    )
+
+
+def _root(model: PDFModel, basis: ShapeBasis) -> ca.Function:
+    """The Beta planner's root search on the amplitude of ``shape_1``."""
+    return rootfind.root_function(_first_residual(model, basis), basis.grid + 1)
 
 
 def _kkt_function(model: PDFModel, basis: ShapeBasis) -> ca.Function:
@@ -464,45 +475,29 @@ def _scans(model: PDFModel, basis: ShapeBasis) -> OrderedDict:
     return OrderedDict()
 
 
-def _scan(cache: OrderedDict, res: ca.Function, T: float, amax: float, n: int):
-    """``(grid, q_f(T; grid))`` on ``[-amax, amax]``, ``2 n + 1`` points, from the cache."""
+def _scan(cache: OrderedDict, res, T: float, amax: float, n: int) -> rootfind.Table:
+    """The response table of ``res`` on ``|a| <= amax``, ``n + 1`` points a side, cached."""
     key = (T, amax, n)
     hit = cache.get(key)
     if hit is None:
         a = amax * np.linspace(0.0, 1.0, n + 1)
         grid = np.concatenate([-a[:0:-1], a])
-        hit = cache[key] = (grid, np.asarray(res.map(grid.size)(grid.reshape(1, -1), T)).ravel())
+        out = res.map(grid.size)(grid.reshape(1, -1), T)
+        hit = cache[key] = rootfind.table_of(a, *(np.asarray(out[i]).ravel() for i in (0, 2)))
         if len(cache) > _SCANS_KEPT:
             cache.popitem(last=False)
     return hit
 
 
-def _smallest_root(res: ca.Function, T: float, shift: float, scan) -> tuple[float | None, int]:
-    """The smallest-|a| root of ``res(a, T) = shift`` on the scan's range, or None."""
-    if shift == 0.0:
-        return 0.0, 0
-    grid, vals = scan
-    n = grid.size // 2
-    f = vals - shift
-    best = None
-    for side in (1, -1):  # walk outward from a = 0 on each side to the first sign change
-        idx = np.arange(n, 2 * n + 1) if side > 0 else np.arange(n, -1, -1)
-        fs = f[idx]
-        ok = np.isfinite(fs)
-        cross = np.nonzero(ok[:-1] & ok[1:] & (np.sign(fs[:-1]) != np.sign(fs[1:])))[0]
-        if cross.size and (best is None or abs(grid[idx[cross[0]]]) < abs(best[0])):
-            best = (grid[idx[cross[0]]], grid[idx[cross[0] + 1]])
-    if best is None:
-        return None, 0
-    # On demand: scipy.optimize costs ~0.8 s of every process's start-up (`pdfbench plan`).
-    from scipy.optimize import brentq
-
-    lo, hi = sorted(best)
-    root, info = brentq(
-        lambda q: float(res(q, T)) - shift, lo, hi, xtol=1e-15, rtol=4 * np.finfo(float).eps,
-        maxiter=200, full_output=True, disp=False,
-    )  # fmt: skip
-    return (float(root), int(info.iterations)) if info.converged else (None, info.iterations)
+def _smallest_root(res, root, T: float, shift: float, table) -> tuple[float | None, int]:
+    """The smallest-|a| root of ``res(a, T) = shift`` on the table's range, or None."""
+    flag, a, it, lo, hi = (float(v) for v in root(shift, T, table.packed))
+    if flag == 0.0:
+        return a, int(it)
+    if flag == 3.0:
+        a, it, ok, _ = rootfind.brent(lambda q: (float(res(q, T)[0]),), shift, lo, hi, int(it))
+        return (a, it) if ok else (None, it)
+    return None, 0
 
 
 class _ShapeTrajectory:

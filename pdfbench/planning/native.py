@@ -1,23 +1,21 @@
-"""The Beta planner's compiled fast path: CasADi-generated C, compiled once per model.
+"""The Beta planner's compiled fast path: C that CasADi generates, compiled once per system.
 
-CasADi's code generator writes C for the planner's residual ``(q_max, T) -> (q_f(T),
-q_f'(T), d q_f(T)/d q_max)`` (the same Gauss-Legendre quadrature :func:`residual_function
-<pdfbench.planning.beta.residual_function>` evaluates) and for one RK4 step and the
-physical input of the independent check (:func:`~pdfbench.planning.check.rk4_parts`, the
-functions :func:`~pdfbench.planning.check.checker` maps). A small hand-written C driver,
-appended to the generated file, runs the whole plan in one call: the bracket from the
-response table, the Hermite start, the Newton step with its acceptance rule, the
-safeguarded Newton iteration of :func:`~pdfbench.planning.beta.plan_beta` (same operations
-in the same order), then the independent forward simulation of the full model (6) under the
-planned input, 250 RK4 steps, with the same pass rule. A batch entry point loops over
-shifts in C on two threads.
+Every function of the library is CasADi's own code generation of a function the reference
+path evaluates through CasADi (:func:`functions`): the residual scans that build the
+response table, the whole root search of :func:`pdfbench.planning.rootfind.root_function`
+(bracket, Hermite start, Newton with its acceptance rule and its bisection safeguard), and
+:func:`~pdfbench.planning.rootfind.verdict_function`, the independent RK4 check of the full
+model (6) with its pass rule, plus their maps over :data:`CHUNK` shifts for batches. There
+is no hand-written C: the compiled and the reference path are one definition, evaluated by
+two machines, and give the same numbers bit for bit (``-ffp-contract=off``).
 
 The file is compiled with the system C compiler (``$PDFBENCH_CC``, ``$CC``, ``cc``,
 ``gcc`` or ``clang``) into a shared library in the user cache
 (:func:`pdfbench.cache.private_cache_dir`), named by :func:`cache_key` (a hash of the C
 source, the compiler, its command and flags, the CasADi version and the platform), so a
-later process loads it in about a millisecond. It is called through ctypes with
-preallocated numpy buffers: a plan costs one foreign call and no CasADi call.
+later process loads it in about a millisecond. Its functions are called through ctypes in
+CasADi's calling convention, on preallocated buffers (:class:`Call`): a plan costs two
+foreign calls (the root search, then the check) and no CasADi call.
 
 Trust model: loading a library runs its code, so only a library this user built is
 loaded. The cache folder is created 0700 whatever the umask; a folder, library or sidecar
@@ -46,10 +44,9 @@ second waits on the first's lock ``.lock-KEY`` (removed by its holder on release
 then loads what the first installed. ``pdfbench cache info`` and ``pdfbench cache clear``
 show and empty the folder (:func:`cache_info`, :func:`clear_cache`).
 
-Whatever the driver does not finish itself (an unreachable shift, a failed check, a
-Newton iteration that needs Brent's method, options other than the defaults) it hands back,
-and the planner runs its reference CasADi path, so every message and retry is the reference
-one. Where no compiler exists, or ``PDFBENCH_NO_COMPILE=1``, or compilation fails, the
+Whatever the generated functions do not finish (an unreachable shift, a failed check, a
+Newton iteration that needs Brent's method, options other than the defaults) the planner
+hands to its reference CasADi path, so every message and retry is the reference one. Where no compiler exists, or ``PDFBENCH_NO_COMPILE=1``, or compilation fails, the
 reference path runs for every plan; :func:`pdfbench.planning.beta.fast_backend` says
 which path a model gets and why.
 """
@@ -77,6 +74,7 @@ import warnings
 import weakref
 from collections import OrderedDict
 from collections.abc import Iterator
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
 from datetime import UTC, datetime
 from pathlib import Path
@@ -91,7 +89,8 @@ import numpy as np
 
 from ..cache import UntrustedCacheError, cache_dir, owner_only, private_cache_dir, shortcut
 from ..models import Bound, PDFModel, System
-from .check import rk4_parts
+from . import rootfind
+from .check import rk4_checker
 from .shape import BetaInput
 
 __all__ = [
@@ -108,6 +107,12 @@ __all__ = [
     "Library",
     "FAST_STEPS",
     "OUT_SIZE",
+    "CHUNK",
+    "Call",
+    "Generated",
+    "TABLE_SIZES",
+    "functions",
+    "source",
 ]
 
 #: Quadrature nodes and RK4 check steps the compiled path is generated for (the defaults
@@ -115,18 +120,18 @@ __all__ = [
 FAST_NODES = 32
 FAST_STEPS = 250
 
-#: Doubles the driver writes per plan: status, q_max, iterations, residual (4), qb_peak,
-#: input_peak, solve time, check time.
+#: Doubles per plan of :meth:`FastBeta.batch`: status, q_max, iterations, residual (4),
+#: qb_peak, input_peak, solve time, check time.
 OUT_SIZE = 11
 
 #: Compiler flags. No contraction into fused multiply-adds, so that the C does the same
-#: roundings as the CasADi virtual machine and the Python driver it replaces.
-CFLAGS = ("-O2", "-fPIC", "-shared", "-pthread", "-fno-math-errno", "-ffp-contract=off")
+#: roundings as the CasADi virtual machine.
+CFLAGS = ("-O2", "-fPIC", "-shared", "-fno-math-errno", "-ffp-contract=off")
 #: Libraries linked after the source.
 LIBS = ("-lm",)
 #: Layout of the cache (library plus sidecar), part of the key: libraries of an older
 #: layout, which have no sidecar, are never looked at.
-CACHE_FORMAT = "pdfbench-beta-2"
+CACHE_FORMAT = "pdfbench-beta-3"
 #: Default bound on the libraries in the cache [MB of 2**20 bytes]; ``$PDFBENCH_CACHE_MAX_MB``
 #: sets another.
 CACHE_MAX_MB = 256.0
@@ -135,388 +140,72 @@ CACHE_MAX_MB = 256.0
 BUILD_WAIT_S = 900.0
 LOCK_WAIT_S = 60.0
 
-_DRIVER = r"""
-/* ---- pdfbench driver: bracket, Newton on q_max and the independent RK4 check ---- */
-#include <math.h>
-#include <time.h>
-#include <pthread.h>
-
-#define PDF_STEPS @STEPS@
-static const double PDF_GRID[PDF_STEPS + 1] = {@GRID@};
-
-static double pdf_now(void) {
-  struct timespec t;
-  clock_gettime(CLOCK_MONOTONIC, &t);
-  return (double) t.tv_sec + 1e-9 * (double) t.tv_nsec;
-}
-
-static void pdf_res(double q, double T, const double* mp, double* o) {
-  const casadi_real* arg[@RES_ARG@];
-  casadi_real* res[@RES_RES@];
-  casadi_int iw[@RES_IW@ + 1];
-  casadi_real w[@RES_W@ + 1];
-  arg[0] = &q; arg[1] = &T; arg[2] = mp;
-  res[0] = o; res[1] = o + 1; res[2] = o + 2;
-  beta_residual(arg, res, iw, w, 0);
-}
-
-static double pdf_tau(const double* x, double s, const double* p, const double* mp) {
-  const casadi_real* arg[@TAU_ARG@];
-  casadi_real* res[@TAU_RES@];
-  casadi_int iw[@TAU_IW@ + 1];
-  casadi_real w[@TAU_W@ + 1];
-  double o;
-  arg[0] = x; arg[1] = &s; arg[2] = p; arg[3] = mp;
-  res[0] = &o;
-  phys_tau(arg, res, iw, w, 0);
-  return o;
-}
-
-/* x(T), max |q_b| and max |input| on the grid, as checker() computes them. */
-static void pdf_check(double q, double T, const double* mp, double* x, double* qb_peak,
-                      double* in_peak) {
-  const casadi_real* arg[@STEP_ARG@];
-  casadi_real* res[@STEP_RES@];
-  casadi_int iw[@STEP_IW@ + 1];
-  casadi_real w[@STEP_W@ + 1];
-  double p[2], xn[4], s, qb = 0.0, tin = 0.0, tk;
-  int k, i;
-  p[0] = q; p[1] = T;
-  for (i = 0; i < 4; ++i) x[i] = 0.0;
-  for (k = 0; k < PDF_STEPS; ++k) {
-    s = PDF_GRID[k];
-    arg[0] = x; arg[1] = &s; arg[2] = p; arg[3] = &T; arg[4] = mp;
-    res[0] = xn; res[1] = &tk;
-    rk4_step(arg, res, iw, w, 0); /* x at node k + 1 and the input at node k */
-    tin = k == 0 ? fabs(tk) : fmax(tin, fabs(tk));
-    for (i = 0; i < 4; ++i) x[i] = xn[i];
-    qb = fmax(qb, fabs(x[2]));
-  }
-  tin = fmax(tin, fabs(pdf_tau(x, PDF_GRID[PDF_STEPS], p, mp)));
-  *qb_peak = qb;
-  *in_peak = tin;
-}
-
-/* Python's min(a, b) and max(a, b): the first argument unless the second is smaller/larger. */
-static double py_min(double a, double b) { return b < a ? b : a; }
-static double py_max(double a, double b) { return b > a ? b : a; }
-
-static double pdf_hermite(double lo, double hi, double wl, double wh, double dl, double dh,
-                          double target) {
-  double h = hi - lo, secant, x, x2, x3, f, df;
-  int k;
-  secant = wh != wl ? py_min(py_max((target - wl) / (wh - wl), 0.0), 1.0) : 1.0;
-  x = secant;
-  for (k = 0; k < 3; ++k) {
-    x2 = x * x; x3 = x * x * x;
-    f = (2 * x3 - 3 * x2 + 1) * wl + (x3 - 2 * x2 + x) * h * dl + (-2 * x3 + 3 * x2) * wh
-        + (x3 - x2) * h * dh - target;
-    df = (6 * x2 - 6 * x) * (wl - wh) + (3 * x2 - 4 * x + 1) * h * dl
-         + (3 * x2 - 2 * x) * h * dh;
-    if (df == 0.0 || !isfinite(f / df)) return lo + h * secant;
-    x = py_min(py_max(x - f / df, 0.0), 1.0);
-  }
-  return lo + h * x;
-}
-
-/* _hybrid_newton of beta.py. Returns 1 if converged. */
-static int pdf_hybrid(double shift, double T, const double* mp, double lo, double hi,
-                      double q, double tol, int maxit, double* q_out, int* it_out) {
-  double s0 = -copysign(1.0, shift), step_old = fabs(hi - lo), o[3], r, dr, a, b, qn;
-  int it;
-  const double eps = 2.220446049250313e-16;
-  for (it = 1; it <= maxit; ++it) {
-    pdf_res(q, T, mp, o);
-    r = o[0] - shift; dr = o[2];
-    if (fabs(r) <= tol) { *q_out = q; *it_out = it; return 1; }
-    if (!isfinite(r)) hi = q;
-    else if (copysign(1.0, r) == s0) lo = q;
-    else hi = q;
-    a = py_min(lo, hi); b = py_max(lo, hi);
-    if (b - a <= 4.0 * eps * py_max(py_max(fabs(a), fabs(b)), 1e-300)) {
-      *q_out = q; *it_out = it; return isfinite(r);
-    }
-    qn = (dr != 0.0 && isfinite(r)) ? q - r / dr : NAN;
-    if (!(isfinite(qn) && a < qn && qn < b) || fabs(qn - q) > 0.5 * step_old) qn = 0.5 * (a + b);
-    step_old = fabs(qn - q);
-    if (qn == q) { *q_out = q; *it_out = it; return isfinite(r); }
-    q = qn;
-  }
-  *q_out = q; *it_out = maxit;
-  return 0;
-}
-
-/* _solve_q_max of beta.py on a packed response table of m points per row:
-   g, vpos, vneg, dpos, dneg, then the running maxima for (side, shift sign) =
-   (+,+), (+,-), (-,+), (-,-). Returns 0 with q_max, or 1: the reference path decides. */
-static int pdf_solve(double shift, double T, const double* mp, const double* tab, int m,
-                     double* q_out, int* it_out) {
-  const double *g = tab, *vpos = tab + m, *vneg = tab + 2 * m, *dpos = tab + 3 * m,
-               *dneg = tab + 4 * m, *rm, *vals, *ders;
-  double slope, sgn, ssg, as, lo, hi, wl, wh, dl, dh, a, tol, o[3], r, dr, step, q1, curv, q0;
-  int j, lo_i, hi_i, mid, it, ok, inside;
-  if (shift == 0.0) { *q_out = 0.0; *it_out = 0; return 0; }
-  slope = vpos[1];
-  if (!isfinite(slope) || slope == 0.0) return 1;
-  sgn = slope * shift > 0 ? 1.0 : -1.0;
-  ssg = shift > 0 ? 1.0 : -1.0;
-  rm = tab + (5 + (sgn > 0 ? 0 : 2) + (ssg > 0 ? 0 : 1)) * m;
-  as = fabs(shift);
-  lo_i = 0; hi_i = m; /* numpy searchsorted, side="left" */
-  while (lo_i < hi_i) {
-    mid = lo_i + (hi_i - lo_i) / 2;
-    if (rm[mid] < as) lo_i = mid + 1; else hi_i = mid;
-  }
-  j = lo_i;
-  if (j >= m) return 1;
-  if (j < 1) j = 1;
-  vals = sgn > 0 ? vpos : vneg;
-  ders = sgn > 0 ? dpos : dneg;
-  lo = g[j - 1]; hi = g[j];
-  wl = vals[j - 1]; wh = vals[j]; dl = ders[j - 1]; dh = ders[j];
-  a = pdf_hermite(lo, hi, wl, wh, dl, dh, shift);
-  tol = 1e-11 * py_max(1.0, fabs(shift));
-  pdf_res(sgn * a, T, mp, o);
-  r = o[0] - shift; dr = o[2];
-  if (fabs(r) <= tol) { *q_out = sgn * a; *it_out = 1; return 0; }
-  step = dr != 0.0 ? -r / dr : NAN;
-  q1 = sgn * a + step;
-  curv = fabs(dh - dl) / (hi - lo) * 4.0 + 1e-300;
-  inside = isfinite(step) && lo <= sgn * q1 && sgn * q1 <= hi;
-  if (inside && 0.5 * curv * step * step <= tol) { *q_out = q1; *it_out = 1; return 0; }
-  q0 = inside ? q1 : sgn * a;
-  ok = pdf_hybrid(shift, T, mp, sgn * lo, sgn * hi, q0, tol, 100, q_out, &it);
-  if (!ok) return 1;
-  *it_out = it + 1;
-  return 0;
-}
-
-static int pdf_one(double shift, double T, const double* mp, const double* tab, int m, int verify,
-                   double check_tol, int timed, double* out) {
-  double t0 = timed ? pdf_now() : 0.0, t1, q, x[4], tol, worst = 0.0, d;
-  int it = 0, i, good = 1;
-  if (pdf_solve(shift, T, mp, tab, m, &q, &it)) { out[0] = 1.0; return 1; }
-  t1 = timed ? pdf_now() : 0.0;
-  out[1] = q; out[2] = (double) it;
-  out[9] = t1 - t0;
-  out[10] = 0.0;
-  if (!verify) { out[0] = 0.0; return 0; }
-  pdf_check(q, T, mp, x, out + 7, out + 8);
-  out[3] = x[0] - shift; out[4] = x[1] - 0.0; out[5] = x[2] - 0.0; out[6] = x[3] - 0.0;
-  tol = check_tol * py_max(1.0, fabs(shift));
-  for (i = 0; i < 4; ++i) {
-    d = fabs(out[3 + i]);
-    if (!isfinite(d)) good = 0;
-    else worst = py_max(worst, d);
-  }
-  if (!(good && worst <= tol)) { out[0] = 1.0; return 1; }
-  out[10] = timed ? pdf_now() - t1 : 0.0;
-  out[0] = 0.0;
-  return 0;
-}
-
-CASADI_SYMBOL_EXPORT int pdf_plan(double shift, double T, const double* tab, int m,
-                                  int verify, double check_tol, double* out,
-                                  const double* mp) {
-  return pdf_one(shift, T, mp, tab, m, verify, check_tol, 1, out);
-}
-
-/* The same through a context (int64: table address, points per row, output address):
-   fewer arguments for ctypes to convert, so less Python around each plan. */
-CASADI_SYMBOL_EXPORT int pdf_plan_v(double shift, double T, double check_tol,
-                                    const long long* ctx) {
-  return pdf_one(shift, T, (const double*) (size_t) ctx[3], (const double*) (size_t) ctx[0],
-                 (int) ctx[1], 1, check_tol, 1,
-                 (double*) (size_t) ctx[2]);
-}
-
-CASADI_SYMBOL_EXPORT int pdf_plan_u(double shift, double T, const long long* ctx) {
-  return pdf_one(shift, T, (const double*) (size_t) ctx[3], (const double*) (size_t) ctx[0],
-                 (int) ctx[1], 0, 0.0, 1,
-                 (double*) (size_t) ctx[2]);
-}
-
-CASADI_SYMBOL_EXPORT void pdf_scan(int n, const double* qs, double T, double* vals,
-                                   double* ders, const double* mp) {
-  double o[3];
-  int i;
-  for (i = 0; i < n; ++i) {
-    pdf_res(qs[i], T, mp, o);
-    vals[i] = o[0]; ders[i] = o[2];
-  }
-}
-
-typedef struct {
-  int lo, hi, m, verify;
-  const double *shifts, *tab, *mp;
-  double T, check_tol, *out;
-} pdf_job;
-
-/* The checks of up to PDF_LANES plans, step by step in lockstep: one plan's RK4 steps form
-   a chain of dependent operations (its time is latency), so independent plans side by side
-   keep the core busy. Each plan's arithmetic is exactly pdf_check's. */
-#define PDF_LANES 4
-static void pdf_check_lanes(int nl, const double* q, double T, const double* mp, double* x,
-                            double* qbpk, double* inpk) {
-  const casadi_real* arg[@STEP_ARG@];
-  casadi_real* res[@STEP_RES@];
-  casadi_int iw[@STEP_IW@ + 1];
-  casadi_real w[@STEP_W@ + 1];
-  double p[PDF_LANES][2], xn[4], s, qb[PDF_LANES], tin[PDF_LANES], tk;
-  int k, i, l;
-  for (l = 0; l < nl; ++l) {
-    p[l][0] = q[l]; p[l][1] = T; qb[l] = 0.0; tin[l] = 0.0;
-    for (i = 0; i < 4; ++i) x[4 * l + i] = 0.0;
-  }
-  for (k = 0; k < PDF_STEPS; ++k) {
-    s = PDF_GRID[k];
-    for (l = 0; l < nl; ++l) {
-      arg[0] = x + 4 * l; arg[1] = &s; arg[2] = p[l]; arg[3] = &T; arg[4] = mp;
-      res[0] = xn; res[1] = &tk;
-      rk4_step(arg, res, iw, w, 0);
-      tin[l] = k == 0 ? fabs(tk) : fmax(tin[l], fabs(tk));
-      for (i = 0; i < 4; ++i) x[4 * l + i] = xn[i];
-      qb[l] = fmax(qb[l], fabs(xn[2]));
-    }
-  }
-  for (l = 0; l < nl; ++l) {
-    qbpk[l] = qb[l];
-    inpk[l] = fmax(tin[l], fabs(pdf_tau(x + 4 * l, PDF_GRID[PDF_STEPS], p[l], mp)));
-  }
-}
-
-static void* pdf_run(void* arg) {
-  pdf_job* J = (pdf_job*) arg;
-  int i, l, nl, idx[PDF_LANES], it, good, c;
-  double q[PDF_LANES], x[4 * PDF_LANES], qbpk[PDF_LANES], inpk[PDF_LANES], *o, tol, worst, d;
-  double t0, t1, dt;
-  if (!J->verify) {
-    for (i = J->lo; i < J->hi; ++i)
-      pdf_one(J->shifts[i], J->T, J->mp, J->tab, J->m, 0, J->check_tol, 1, J->out + @OUT@ * i);
-    return 0;
-  }
-  for (i = J->lo; i < J->hi;) {
-    nl = 0;
-    t0 = pdf_now();
-    while (nl < PDF_LANES && i < J->hi) {  /* solve the next plans, keep those to check */
-      o = J->out + @OUT@ * i;
-      if (pdf_solve(J->shifts[i], J->T, J->mp, J->tab, J->m, &q[nl], &it)) {
-        o[0] = 1.0; ++i; continue;
-      }
-      o[1] = q[nl]; o[2] = (double) it; o[9] = 0.0; o[10] = 0.0;
-      idx[nl++] = i++;
-    }
-    if (nl == 0) continue;
-    t1 = pdf_now();
-    pdf_check_lanes(nl, q, J->T, J->mp, x, qbpk, inpk);
-    dt = pdf_now() - t1;
-    for (l = 0; l < nl; ++l) {
-      o = J->out + @OUT@ * idx[l];
-      o[9] = (t1 - t0) / nl; o[10] = dt / nl;
-      o[7] = qbpk[l]; o[8] = inpk[l];
-      o[3] = x[4 * l] - J->shifts[idx[l]];
-      for (c = 1; c < 4; ++c) o[3 + c] = x[4 * l + c] - 0.0;
-      tol = J->check_tol * py_max(1.0, fabs(J->shifts[idx[l]]));
-      good = 1; worst = 0.0;
-      for (c = 0; c < 4; ++c) {
-        d = fabs(o[3 + c]);
-        if (!isfinite(d)) good = 0;
-        else worst = py_max(worst, d);
-      }
-      o[0] = (good && worst <= tol) ? 0.0 : 1.0;
-    }
-  }
-  return 0;
-}
-
-/* Every shift through pdf_one on up to 8 threads; out holds @OUT@ doubles per shift. */
-CASADI_SYMBOL_EXPORT void pdf_batch(int n, const double* shifts, double T, const double* tab,
-                                    int m, int verify, double check_tol, double* out,
-                                    int threads, const double* mp) {
-  pthread_t th[8];
-  pdf_job jobs[8];
-  int k, started[8];
-  if (threads < 1) threads = 1;
-  if (threads > 8) threads = 8;
-  for (k = 0; k < threads; ++k) {
-    jobs[k].lo = (int) ((long long) n * k / threads);
-    jobs[k].hi = (int) ((long long) n * (k + 1) / threads);
-    jobs[k].m = m; jobs[k].verify = verify; jobs[k].shifts = shifts; jobs[k].tab = tab;
-    jobs[k].T = T; jobs[k].check_tol = check_tol; jobs[k].out = out; jobs[k].mp = mp;
-    started[k] = k > 0 && pthread_create(&th[k], 0, pdf_run, &jobs[k]) == 0;
-  }
-  pdf_run(&jobs[0]);
-  for (k = 1; k < threads; ++k) {
-    if (started[k]) pthread_join(th[k], 0);
-    else pdf_run(&jobs[k]);
-  }
-}
-"""
+#: Sizes of the response tables the root functions read, points per row: a new (model, T)
+#: starts on the first, and a plan the first cannot bracket goes on to the next.
+TABLE_SIZES = (17, 65, 257)
+#: Shifts per call of the generated batch functions (a batch is cut into such chunks).
+CHUNK = 256
 
 
-def _work(fn: ca.Function, prefix: str) -> dict[str, str]:
-    return {
-        f"{prefix}_ARG": str(max(fn.sz_arg(), 1)),
-        f"{prefix}_RES": str(max(fn.sz_res(), 1)),
-        f"{prefix}_IW": str(fn.sz_iw()),
-        f"{prefix}_W": str(fn.sz_w()),
-    }
-
-
-def source(model: PDFModel, residual: Bound | ca.Function) -> str:
-    """The C source of the fast path for a system: generated functions, then the driver.
+def functions(model: PDFModel, residual: Bound | ca.Function) -> list[ca.Function]:
+    """The functions the library exports, every one built from the planner's own definitions.
 
     Parameters
     ----------
     model : PDFModel
-        Any model of the system. The generated functions take the parameter vector as their
-        last input, so the source (and the library) is the same for every parameter set.
+        Any model of the system (its parameters are an input of every function).
     residual : pdfbench.models.Bound or casadi.Function
-        The planner's residual with :data:`FAST_NODES` nodes (named ``beta_residual``), or
-        the system's function ``(q_max, T, p)`` behind it.
+        The planner's residual with :data:`FAST_NODES` nodes, or the system's function
+        ``(q_max, T, p)`` behind it.
+
+    Returns
+    -------
+    list of casadi.Function
+        ``beta_scan_<n>`` (the residual at n amplitudes), ``beta_root_<m>`` (the root
+        search of :func:`pdfbench.planning.rootfind.root_function` on a table of m points
+        per row), ``beta_verdict`` (:func:`~pdfbench.planning.rootfind.verdict_function`
+        on the RK4 checker of :func:`pdfbench.planning.check.checker`), and their maps over
+        :data:`CHUNK` shifts, ``beta_root_batch`` and ``beta_verdict_batch``.
+    """
+    model = model.system.symbolic()
+    residual = getattr(residual, "fn", residual)
+    ins = residual.sx_in()
+    residual = ca.Function(
+        "beta_residual", ins, ca.cse(residual.call(ins)), residual.name_in(), residual.name_out()
+    )
+    n_p = model.pvec.numel()
+    scans = [
+        residual.map(f"beta_scan_{2 * m - 1}", "serial", 2 * m - 1, [1, 2], []) for m in TABLE_SIZES
+    ]
+    roots = [rootfind.root_function(residual, m) for m in TABLE_SIZES]
+    verdict = rootfind.verdict_function(rk4_checker(model, BetaInput(), FAST_STEPS), n_p)
+    batch = [
+        roots[-1].map("beta_root_batch", "serial", CHUNK, [1, 2, 3], []),
+        verdict.map("beta_verdict_batch", "serial", CHUNK, [1, 3, 4], []),
+    ]
+    return [*scans, *roots, verdict, *batch]
+
+
+def source(model: PDFModel, residual: Bound | ca.Function) -> str:
+    """The C source of the fast path of a system, all of it generated by CasADi.
+
+    Parameters
+    ----------
+    model : PDFModel
+        Any model of the system. The generated functions take the parameter vector as an
+        input, so the source (and the library) is the same for every parameter set.
+    residual : pdfbench.models.Bound or casadi.Function
+        As for :func:`functions`.
 
     Returns
     -------
     str
         One translation unit.
     """
-    model = model.system.symbolic()
-    residual = getattr(residual, "fn", residual)
-    step1, tau = rk4_parts(model, BetaInput(), FAST_STEPS)
-    # One step and the input at its start node in one function: they share the trigonometry
-    # of the state at that node. The check's time is mostly libm's sincos, one call per RK4
-    # stage; the stages' angles do not depend on earlier sincos results, so the calls
-    # overlap and their throughput, not their latency, sets the time. (Inline fdlibm
-    # kernels instead of libm were slower here: 27.4 against 24.9 us on the cart-pole.)
-    x, s, p, T = (ca.SX.sym(n, k) for n, k in (("x", 4), ("s", 1), ("p", 2), ("T", 1)))
-    mp = ca.SX.sym("mp", model.pvec.numel())
-    # Common subexpressions merged (ca.cse): the same operations on the same values, done
-    # once, so the results do not change (the upright ballbot's generated step has 8 sin/cos
-    # calls instead of 35; gcc merged most of them itself, so this shrinks the source more
-    # than the time).
-    step = ca.Function(
-        "rk4_step", [x, s, p, T, mp], ca.cse([step1(x, s, p, T, mp), tau(x, s, p, mp)])
-    )
-    ins = residual.sx_in()
-    residual = ca.Function(
-        "beta_residual", ins, ca.cse(residual.call(ins)), residual.name_in(), residual.name_out()
-    )
     cg = ca.CodeGenerator("pdfbench_beta.c", {"with_header": False})
-    for fn in (residual, step, tau):
+    for fn in functions(model, residual):
         cg.add(fn)
-    grid = np.linspace(0.0, 1.0, FAST_STEPS + 1)
-    subs = {
-        "STEPS": str(FAST_STEPS),
-        "GRID": ", ".join(repr(float(v)) for v in grid),
-        "OUT": str(OUT_SIZE),
-        **_work(residual, "RES"),
-        **_work(step, "STEP"),
-        **_work(tau, "TAU"),
-    }
-    driver = _DRIVER
-    for k, v in subs.items():
-        driver = driver.replace(f"@{k}@", v)
-    return cg.dump() + driver
+    return cg.dump()
 
 
 def compiler() -> tuple[str | None, str]:
@@ -754,6 +443,62 @@ def _install(so: Path, digest: str, size: int, key: str, lib: Path, meta: Path) 
     os.replace(tmp_meta, meta)
 
 
+class Generated:
+    """One function of a library, called through CasADi's C calling convention.
+
+    Parameters
+    ----------
+    lib : ctypes.CDLL
+        The loaded library.
+    name : str
+        The function's name (see :func:`functions`).
+    """
+
+    def __init__(self, lib: ctypes.CDLL, name: str) -> None:
+        self.name = name
+        self.fn = getattr(lib, name)
+        self.fn.argtypes = [ctypes.c_void_p] * 4 + [ctypes.c_int]
+        self.fn.restype = ctypes.c_int
+        work = getattr(lib, f"{name}_work")
+        sizes = [ctypes.c_longlong() for _ in range(4)]
+        work.argtypes = [ctypes.POINTER(ctypes.c_longlong)] * 4
+        work(*sizes)
+        self.sz_arg, self.sz_res, self.sz_iw, self.sz_w = (max(int(v.value), 1) for v in sizes)
+
+    def bind(self, inputs: list[int], outputs: list[int]) -> Call:
+        """A call of the function on fixed buffers (addresses of doubles).
+
+        Parameters
+        ----------
+        inputs, outputs : list of int
+            The address of each input and output, 0 for an output not wanted.
+
+        Returns
+        -------
+        Call
+        """
+        return Call(self, inputs, outputs)
+
+
+class Call:
+    """A generated function bound to its buffers and its own work arrays; ``call()`` runs it
+    (0 on success). Not for two threads at once: each thread binds its own."""
+
+    def __init__(self, gen: Generated, inputs: list[int], outputs: list[int]) -> None:
+        self.arg = (ctypes.c_void_p * gen.sz_arg)(*inputs)
+        self.res = (ctypes.c_void_p * gen.sz_res)(*outputs)
+        self.iw = np.zeros(gen.sz_iw, dtype=np.int64)
+        self.w = np.zeros(gen.sz_w)
+        args = (ctypes.addressof(self.arg), ctypes.addressof(self.res))
+        self.call = functools.partial(gen.fn, *args, self.iw.ctypes.data, self.w.ctypes.data, 0)
+        self.call.buffers = self  # the call holds on to the buffers its addresses point into
+
+
+def _doubles(n: int) -> tuple[ctypes.Array, int]:
+    buf = (ctypes.c_double * n)()
+    return buf, ctypes.addressof(buf)
+
+
 @dataclass
 class Library:
     """The loaded library of one system (shared by every parameter set of it).
@@ -779,25 +524,11 @@ class Library:
     def __post_init__(self) -> None:
         lib = ctypes.CDLL(str(self.loaded_from or self.path))
         self._lib = lib
-        d, i, vp = ctypes.c_double, ctypes.c_int, ctypes.c_void_p
-        #: (shift, T, table, m, verify, check_tol, out, params) -> 0 done / 1 not.
-        self.cplan = lib.pdf_plan
-        self.cplan.argtypes = [d, d, vp, i, i, d, vp, vp]
-        self.cplan.restype = i
-        #: (shift, T, check_tol, ctx) and (shift, T, ctx): the same with a context
-        #: (see :meth:`FastBeta.context`).
-        self.cplan_v = lib.pdf_plan_v
-        self.cplan_v.argtypes = [d, d, d, vp]
-        self.cplan_v.restype = i
-        self.cplan_u = lib.pdf_plan_u
-        self.cplan_u.argtypes = [d, d, vp]
-        self.cplan_u.restype = i
-        self.cscan = lib.pdf_scan
-        self.cscan.argtypes = [i, vp, d, vp, vp, vp]
-        self.cscan.restype = None
-        self.cbatch = lib.pdf_batch
-        self.cbatch.argtypes = [i, vp, d, vp, i, i, d, vp, i, vp]
-        self.cbatch.restype = None
+        self.scan = {2 * m - 1: Generated(lib, f"beta_scan_{2 * m - 1}") for m in TABLE_SIZES}
+        self.root = {m: Generated(lib, f"beta_root_{m}") for m in TABLE_SIZES}
+        self.verdict = Generated(lib, "beta_verdict")
+        self.root_batch = Generated(lib, "beta_root_batch")
+        self.verdict_batch = Generated(lib, "beta_verdict_batch")
 
 
 class FastBeta:
@@ -809,17 +540,34 @@ class FastBeta:
         The system's loaded library.
     params : ndarray, shape (n_p,)
         The model's parameter vector (``model.pvec``).
+
+    Attributes
+    ----------
+    x : ctypes array of 4 doubles
+        The inputs ``shift, T, check_tol, q_max`` of the calls.
+    root_out : ctypes array of 5 doubles
+        ``flag, q_max, iterations, lo, hi`` of the last root call.
+    verdict_out : ctypes array of 7 doubles
+        ``good, residual (4), qb_peak, input_peak`` of the last verdict call.
+    verdict : Call
+        The check of ``q_max = x[3]``.
     """
 
     def __init__(self, lib: Library, params: np.ndarray) -> None:
         self.lib = lib
         self.params = np.ascontiguousarray(params, dtype=float).ravel()
         self.params_ptr = self.params.ctypes.data
-        self.cplan_v, self.cplan_u = lib.cplan_v, lib.cplan_u
-        self.out = np.zeros(OUT_SIZE)
-        #: Held around a call of the driver and the read of :attr:`out` (threads share it).
+        self.x, xp = _doubles(4)
+        self.root_out, rp = _doubles(5)
+        self.verdict_out, vp = _doubles(7)
+        self._xp, self._rp = xp, rp
+        d = ctypes.sizeof(ctypes.c_double)
+        self.verdict = lib.verdict.bind(
+            [xp + 3 * d, xp + d, xp, xp + 2 * d, self.params_ptr],
+            [vp, vp + d, vp + 5 * d, vp + 6 * d],
+        ).call
+        #: Held around a call and the read of its outputs (threads share the buffers).
         self.lock = threading.Lock()
-        self.out_ptr = self.out.ctypes.data
         self.tables: OrderedDict = OrderedDict()
         self.limit: tuple[float, str] | None = None  # the working limit without a bound
         self.templates: tuple[dict, dict] = ({}, {})  # the planner's shared Plan fields
@@ -828,30 +576,33 @@ class FastBeta:
     compiled_now = property(lambda self: self.lib.compiled_now, doc="Compiled by this process.")
     build_time_s = property(lambda self: self.lib.build_time_s, doc="Build or load time [s].")
 
-    def context(self, packed: np.ndarray) -> np.ndarray:
-        """The driver's context for a packed table: its address, size, output and parameters.
+    def root(self, packed: np.ndarray):
+        """The root search on a packed table (kept alive by the caller), as a call.
 
         Parameters
         ----------
-        packed : ndarray
-            A table from :func:`pack_table` (kept alive by the caller).
+        packed : ndarray, shape (9 m,)
+            A table from :func:`pdfbench.planning.rootfind.pack_table`, m in
+            :data:`TABLE_SIZES`.
 
         Returns
         -------
-        ndarray of int64, shape (4,)
-            Pass its ``ctypes.data`` to :attr:`cplan_v` or :attr:`cplan_u`.
+        callable
+            Runs ``beta_root_<m>`` on ``shift = x[0]``, ``T = x[1]`` into :attr:`root_out`.
         """
-        return np.array(
-            [packed.ctypes.data, packed.size // 9, self.out_ptr, self.params_ptr], dtype=np.int64
-        )
+        d, xp, rp = ctypes.sizeof(ctypes.c_double), self._xp, self._rp
+        gen = self.lib.root[packed.size // rootfind.ROWS]
+        return gen.bind(
+            [xp, xp + d, packed.ctypes.data, self.params_ptr], [rp + i * d for i in range(5)]
+        ).call
 
     def scan(self, qs: np.ndarray, T: float) -> tuple[np.ndarray, np.ndarray]:
-        """``q_f(T; q)`` and ``d q_f(T)/dq`` at every ``q`` of ``qs``, in one C loop.
+        """``q_f(T; q)`` and ``d q_f(T)/dq`` at every ``q`` of ``qs``, in one call.
 
         Parameters
         ----------
         qs : ndarray, shape (n,)
-            Amplitudes [rad].
+            Amplitudes [rad], n = 2 m - 1 for m in :data:`TABLE_SIZES`.
         T : float
             Duration [s].
 
@@ -860,82 +611,75 @@ class FastBeta:
         vals, ders : ndarray, shape (n,)
         """
         qs = np.ascontiguousarray(qs, dtype=float)
-        vals, ders = np.empty(qs.size), np.empty(qs.size)
-        self.lib.cscan(
-            qs.size, qs.ctypes.data, T, vals.ctypes.data, ders.ctypes.data, self.params_ptr
-        )
+        vals, ders, t = np.empty(qs.size), np.empty(qs.size), np.array([T], dtype=float)
+        ins = [qs.ctypes.data, t.ctypes.data, self.params_ptr]
+        self.lib.scan[qs.size].bind(ins, [vals.ctypes.data, 0, ders.ctypes.data]).call()
         return vals, ders
-
-    def plan(self, shift: float, T: float, tab_ptr: int, m: int, verify: bool, tol: float):
-        """One plan in C; the result is in :attr:`out`. Returns 0 done, 1 reference path.
-
-        Parameters
-        ----------
-        shift, T : float
-            The problem.
-        tab_ptr : int
-            Address of the packed response table (see :func:`pack_table`).
-        m : int
-            Its points per row.
-        verify : bool
-            Run the independent check.
-        tol : float
-            ``check_tol``.
-
-        Returns
-        -------
-        int
-            0 when the plan is complete in :attr:`out`, 1 when the reference path must run.
-        """
-        return self.lib.cplan(shift, T, tab_ptr, m, verify, tol, self.out_ptr, self.params_ptr)
 
     def batch(
         self, shifts: np.ndarray, T: float, packed: np.ndarray, verify: bool, tol: float
     ) -> np.ndarray:
-        """Every shift through the C driver, on two threads for large batches.
+        """Every shift through the generated batch functions, on two threads for large batches.
 
         Parameters
         ----------
         shifts : ndarray, shape (n,)
         T : float
         packed : ndarray
-            The packed response table.
+            The whole packed response table.
         verify : bool
         tol : float
 
         Returns
         -------
         ndarray, shape (n, OUT_SIZE)
-            One driver output row per shift (column 0: 0 done, 1 reference path).
+            Per shift: 0 done or 1 (the reference path decides), q_max, iterations, the
+            residual (4), qb_peak, input_peak, and the solve and check time per plan [s].
         """
         s = np.ascontiguousarray(shifts, dtype=float)
         out = np.zeros((s.size, OUT_SIZE))
+        chunks = [(i, min(i + CHUNK, s.size)) for i in range(0, s.size, CHUNK)]
         threads = min(2, os.cpu_count() or 1) if s.size >= 2000 else 1
-        m = packed.size // 9
-        self.lib.cbatch(
-            s.size, s.ctypes.data, T, packed.ctypes.data, m, verify, tol, out.ctypes.data,
-            threads, self.params_ptr,
-        )  # fmt: skip
+        parts = [chunks[k::threads] for k in range(threads)]
+        run = functools.partial(self._chunks, s, T, packed, verify, tol, out)
+        if threads == 1:
+            run(parts[0])
+        else:  # ctypes releases the GIL during each call: the threads run in parallel
+            with ThreadPoolExecutor(threads) as pool:
+                list(pool.map(run, parts))
         return out
 
-
-def pack_table(g, vpos, vneg, dpos, dneg, runmax) -> np.ndarray:
-    """The response table as the driver reads it: nine rows of ``g.size`` doubles.
-
-    Parameters
-    ----------
-    g, vpos, vneg, dpos, dneg : ndarray, shape (m,)
-        Grid of |q|, values and derivatives on both sides.
-    runmax : callable
-        ``runmax(side, shift_sign)``: the monotone running maximum the bracket searches.
-
-    Returns
-    -------
-    ndarray, shape (9 * m,)
-    """
-    rows = [g, vpos, vneg, dpos, dneg]
-    rows += [runmax(a, b) for a in (1.0, -1.0) for b in (1.0, -1.0)]
-    return np.ascontiguousarray(np.concatenate(rows), dtype=float)
+    def _chunks(self, s, T, packed, verify, tol, out, chunks) -> None:
+        """The batch functions on some chunks of ``s``, with this thread's own buffers."""
+        shift, q, its = np.zeros(CHUNK), np.zeros(CHUNK), np.zeros(CHUNK)
+        flag, res, qb, peak, good = (np.zeros(k * CHUNK) for k in (1, 4, 1, 1, 1))
+        scal = np.array([T, tol])
+        root = self.lib.root_batch.bind(
+            [shift.ctypes.data, scal.ctypes.data, packed.ctypes.data, self.params_ptr],
+            [flag.ctypes.data, q.ctypes.data, its.ctypes.data, 0, 0],
+        ).call
+        verdict = self.lib.verdict_batch.bind(
+            [q.ctypes.data, scal.ctypes.data, shift.ctypes.data, scal.ctypes.data + 8,
+             self.params_ptr],
+            [good.ctypes.data, res.ctypes.data, qb.ctypes.data, peak.ctypes.data],
+        ).call  # fmt: skip
+        for lo, hi in chunks:
+            n = hi - lo
+            shift[:n], shift[n:] = s[lo:hi], 0.0
+            t0 = time.perf_counter()
+            root()
+            t1 = time.perf_counter()
+            o = out[lo:hi]
+            o[:, 1], o[:, 2], o[:, 9] = q[:n], its[:n], (t1 - t0) / n
+            back = flag[:n] != 0.0
+            if verify:
+                q[:n][back] = 0.0  # no check of a plan handed back
+                verdict()
+                o[:, 10] = (time.perf_counter() - t1) / n
+                o[:, 3:7] = res.reshape(CHUNK, 4)[:n]
+                o[:, 7], o[:, 8] = qb[:n], peak[:n]
+                back |= good[:n] == 0.0
+            o[:, 0] = back
 
 
 #: system -> {(cache folder, compiler): its loaded library, or why there is none}: one per

@@ -230,7 +230,7 @@ def _time(seconds: float, unit: str) -> str:
 
 
 def _limit_why(b: pd.DataFrame) -> list[str]:
-    """The measured decomposition of the Beta plan's time: C driver, Python, the check."""
+    """The measured decomposition of the Beta plan's time: generated code, Python, the check."""
     med = b.groupby(["case", "system"])["median_s"].median()
 
     def get(case, system):
@@ -243,11 +243,12 @@ def _limit_why(b: pd.DataFrame) -> list[str]:
         bv = b[(b["case"] == "batch_verified") & (b["system"] == system)]
         per = float((bv["median_s"] / bv["n"]).median()) if len(bv) else float("nan")
         out.append(
-            f"- {system}: the compiled driver alone (one ctypes call, no Plan built) takes "
+            f"- {system}: the generated functions alone (the root search and the check, "
+            f"no Plan built) take "
             f"{us(drv, '.1f')} us with the check and {us(drv_u, '.1f')} us without (medians), "
             f"so the independent check (the RK4 simulation of the full model: mostly libm "
             f"sincos, one call per stage) costs about {us(drv - drv_u, '.1f')} us of "
-            f"arithmetic, and the Python around the driver (argument checks, building the "
+            f"arithmetic, and the Python around them (argument checks, building the "
             f"Plan) about {us(unv - drv_u, '.1f')} us (plan_beta unverified "
             f"{us(unv, '.1f')} us); plan_beta with the check takes {us(full, '.1f')} us in a "
             f"loop, {us(get('beta_after_numpy', system), '.1f')} us after a numpy operation "
