@@ -776,9 +776,9 @@ def _first_zero(system: System, p: ca.DM, span: float = math.pi, n: int = 4001) 
     scan, at = _coeff_functions(system, span, n)
     pv = np.ascontiguousarray(np.asarray(p, dtype=float).ravel())
     row, v = np.zeros(_REFINE), np.empty(_REFINE)
-    refine = _into(at, (row, pv), v)
+    refine = _Into(at, (row, pv), v)
     both = np.empty(2 * n)
-    _into(scan, (pv,), both)()
+    _Into(scan, (pv,), both)()
     grid = np.linspace(0.0, span, n)
     brackets = []  # (side, sign at 0, lo, hi) of |q_b|
     for side, vals in ((1.0, both[:n]), (-1.0, both[n:])):
@@ -806,19 +806,26 @@ def _first_zero(system: System, p: ca.DM, span: float = math.pi, n: int = 4001) 
     return min((b[3] for b in brackets), default=None)
 
 
-def _into(fn: ca.Function, args: tuple[np.ndarray, ...], out: np.ndarray) -> Callable[[], None]:
-    """A call of ``fn`` that reads ``args`` and writes ``out`` in place (arrays it keeps).
+class _Into:
+    """A call of ``fn`` that reads ``args`` and writes ``out`` in place.
 
     CasADi's buffer interface: no conversion of inputs or outputs, which for a few
     thousand points costs several times the evaluation. A new buffer per caller, so
-    threads never share one.
+    threads never share one. The call holds on to its buffer and to the arrays the buffer
+    points into: it would read freed memory once they were collected.
     """
-    buf, call = fn.buffer()
-    for i, a in enumerate(args):
-        buf.set_arg(i, memoryview(a))
-    buf.set_res(0, memoryview(out))
-    keep = (buf, args, out)  # the call reads freed memory once its buffer is collected
-    return lambda: call() if keep else None
+
+    __slots__ = ("_buf", "_call", "_arrays")
+
+    def __init__(self, fn: ca.Function, args: tuple[np.ndarray, ...], out: np.ndarray) -> None:
+        self._buf, self._call = fn.buffer()
+        for i, a in enumerate(args):
+            self._buf.set_arg(i, memoryview(a))
+        self._buf.set_res(0, memoryview(out))
+        self._arrays = (args, out)
+
+    def __call__(self) -> None:
+        self._call()
 
 
 def _coeff_functions(system: System, span: float, n: int) -> tuple[ca.Function, ca.Function]:

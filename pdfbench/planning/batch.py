@@ -16,15 +16,14 @@ from ..validation import InputError, boolean, integer, positive, vector
 from . import native
 from .beta import (
     _TABLE_POINTS,
-    BETA_INPUT,
     _scan_fn,
     _whole_table,
     fast_path,
     plan_beta,
     response_table,
     root_function,
+    verdict,
 )
-from .check import checker
 from .limits import MAX_SHIFT, validate_problem, working_limit
 from .shape import beta_cost
 
@@ -88,13 +87,12 @@ def _maps(model: PDFModel, what: str) -> OrderedDict:
     return OrderedDict()
 
 
-def _mapped(model: PDFModel, what: str, fn: ca.Function, n: int, shared_in=()) -> ca.Function:
-    """fn mapped over n columns, on two threads (the machines here have two cores); the
-    inputs ``shared_in`` are the same for every column."""
+def _mapped(model: PDFModel, what: str, fn: ca.Function, n: int) -> ca.Function:
+    """fn mapped over n columns, on two threads (the machines here have two cores)."""
     maps = compiled(model, _maps, what)
     f = maps.get(n)
     if f is None:
-        f = maps[n] = fn.map(n, "thread", 2, list(shared_in), [])
+        f = maps[n] = fn.map(n, "thread", 2)
         if len(maps) > 8:
             maps.popitem(last=False)
     return f
@@ -175,12 +173,11 @@ def plan_beta_batch(
                 check_tol=check_tol,
             )
             return _fast_batch(fast, model, s, T, qlim, opts)
-    root = root_function(model, nodes, _TABLE_POINTS + 1)
-    fmap = _mapped(model, f"root{nodes}", root.fn, s.size, (1, 2, 3))
+    root = root_function(model, nodes, _TABLE_POINTS + 1, s.size)  # every shift in one call
     _scan_fn(model, nodes, 2 * _TABLE_POINTS + 1)
     t0 = time.perf_counter()
     tab = response_table(model, nodes, T, qlim)
-    flag, q, _, _, _ = (v.full().ravel() for v in fmap(s.reshape(1, -1), T, tab.packed, root.p))
+    flag, q, _, _, _ = (v.full().ravel() for v in root(s.reshape(1, -1), T, tab.packed))
     ok = flag == 0.0
     msgs = ["converged"] * s.size
     for i in np.flatnonzero(~ok):  # the single planner's message (and Brent's method)
@@ -192,14 +189,18 @@ def plan_beta_batch(
     resid = np.full((s.size, 4), np.nan)
     check_time = 0.0
     if verify:
-        ok, resid, check_time = _verify(model, s, q, T, ok, msgs, check_steps, check_tol)
+        opts = dict(qb_bound=qb_bound, nodes=nodes, check_steps=check_steps, check_tol=check_tol)
+        ok, resid, check_time = _verify(model, s, q, T, ok, msgs, opts)
     else:
         msgs = [m if m != "converged" else "converged (unverified)" for m in msgs]
     return BetaBatch(ok, tuple(msgs), s, q, J, resid, T, solve_time, check_time)
 
 
-def _verify(model, s, q, T, ok, msgs, check_steps, check_tol):
-    """One mapped RK4 check of every plan; ``msgs`` of the plans that miss are rewritten.
+def _verify(model, s, q, T, ok, msgs, opts):
+    """The check of every plan: the verdict the compiled path runs, mapped over the shifts.
+
+    A plan that misses is planned again by plan_beta, whose failed checks are repeated with
+    finer steps and quadratures, so that every entry is the single plan's result.
 
     Returns
     -------
@@ -210,16 +211,14 @@ def _verify(model, s, q, T, ok, msgs, check_steps, check_tol):
     check_time : float
         Seconds of the check (compiling excluded).
     """
-    chk = checker(model, BETA_INPUT, "rk4", check_steps)
-    cm = _mapped(model, f"check{check_steps}", chk, s.size)
+    vm = verdict(model, opts["check_steps"]).map(s.size, "thread", 2)
     t1 = time.perf_counter()
-    xT = cm(np.vstack([np.nan_to_num(q), np.full(s.size, T)]), T)[0].full().T
+    good, resid, _, _ = vm(np.nan_to_num(q).reshape(1, -1), T, s.reshape(1, -1), opts["check_tol"])
     check_time = time.perf_counter() - t1
-    resid = xT - np.column_stack([s, np.zeros((s.size, 3))])
-    good = np.max(np.abs(resid), axis=1) <= check_tol * np.maximum(1.0, np.abs(s))
+    good, resid = good.full().ravel() == 1.0, resid.full().T
     for i in np.flatnonzero(ok & ~good):
-        msgs[i] = "independent simulation misses the target; use plan_beta for this shift"
-    ok = ok & good
+        p = plan_beta(model, float(s[i]), T, **opts)
+        ok[i], msgs[i], q[i], resid[i] = p.success, p.message, p.q_max, p.residual
     resid[np.isnan(q)] = np.nan
     return ok, resid, check_time
 

@@ -417,19 +417,19 @@ def _fast_plan(fast, model, shift, T, qlim, verify, check_tol) -> Plan | None:
             t0 = _clock()
             hit[0]()
             t_solve = _clock() - t0
-            if out[0] != 2.0 or hit[1] > _TABLE_POINTS:  # not beyond the reach of a part
+            flag, q, it = out[:3]
+            if flag != 2.0 or hit[1] > _TABLE_POINTS:  # not beyond the reach of a part
                 break
             hit = _fast_table(fast, T, qlim, past=hit[1])
-        if out[0] != 0.0:  # unreachable, no slope, or Brent's method: the reference path
+        if flag != 0.0:  # unreachable, no slope, or Brent's method: the reference path
             return None
-        q, it = out[1], out[2]
         t_check = 0.0
         if verify:
             x[2], x[3] = check_tol, q
             t1 = _clock()
             fast.verdict()
             t_check = _clock() - t1
-            good, r0, r1, r2, r3, qb_peak, in_peak = fast.verdict_out
+            good, r0, r1, r2, r3, qb_peak, in_peak = fast.verdict_out[:]
             if not good:  # the reference path's check repeats it with finer steps
                 return None
     if verify:
@@ -692,7 +692,7 @@ def _solve_q_max(model, nodes, res, shift, T, qlim, why):
     return _brent(res, shift, qlo, qhi, int(it))
 
 
-def root_function(model: PDFModel, nodes: int, m: int) -> Bound:
+def root_function(model: PDFModel, nodes: int, m: int, k: int = 1) -> Bound:
     """The root search of :func:`pdfbench.planning.rootfind.root_function`, for a system.
 
     Parameters
@@ -703,18 +703,44 @@ def root_function(model: PDFModel, nodes: int, m: int) -> Bound:
         Quadrature nodes of its residual.
     m : int
         Points per row of the response table.
+    k : int, default 1
+        Shifts per call (a row of them).
 
     Returns
     -------
     pdfbench.models.Bound
         ``(shift, T, packed table) -> (flag, q_max, iterations, lo, hi)``, built once per
-        (system, nodes, m), with this model's parameters bound.
+        (system, nodes, m, k), with this model's parameters bound.
     """
-    return shared(model, _build_root, nodes, m)
+    return shared(model, _build_root, nodes, m, k)
 
 
-def _build_root(model: PDFModel, nodes: int, m: int) -> ca.Function:
-    return rootfind.root_function(shared(model, _build_residual, nodes).fn, m)
+def verdict(model: PDFModel, steps: int) -> Bound:
+    """The independent check of a Beta plan with its pass rule, for a system.
+
+    Parameters
+    ----------
+    model : PDFModel
+        The system.
+    steps : int
+        RK4 steps of the check.
+
+    Returns
+    -------
+    pdfbench.models.Bound
+        :func:`pdfbench.planning.rootfind.verdict_function` on the RK4 checker:
+        ``(q_max, T, shift, check_tol) -> (good, residual, qb_peak, input_peak)``.
+    """
+    return shared(model, _build_verdict, steps)
+
+
+def _build_verdict(model: PDFModel, steps: int) -> ca.Function:
+    check = checker(model, BETA_INPUT, "rk4", steps).fn
+    return rootfind.verdict_function(check, model.pvec.numel())
+
+
+def _build_root(model: PDFModel, nodes: int, m: int, k: int) -> ca.Function:
+    return rootfind.root_function(shared(model, _build_residual, nodes).fn, m, k)
 
 
 def _chain_reach(model, nodes, T, qlim, side, shift_sign) -> float:

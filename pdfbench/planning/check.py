@@ -231,21 +231,30 @@ def rk4_fused(model: PDFModel, spec: InputSpec, steps: int) -> ca.Function:
 def rk4_checker(model: PDFModel, spec: InputSpec, steps: int) -> ca.Function:
     """The RK4 check: ``steps`` fused steps (:func:`rk4_fused`) from rest, and the peaks.
 
+    The steps are one ``fold`` of a stage whose state carries, besides ``x``, the running
+    peaks and the plan's constants (so a step copies nothing but its node's time): the
+    generated code is a short loop nest, not one call site per step.
+
     Returns
     -------
     casadi.Function
         ``(p, T[, mp]) -> (x(T), max |q_b|, max |input|)`` over the nodes of the grid.
     """
     fused, tau = rk4_fused(model, spec, steps), rk4_parts(model, spec, steps)[1]
-    p, T = ca.MX.sym("p", spec.n_par), ca.MX.sym("T")
-    mp = [ca.MX.sym("mp", m.numel()) for m in _model_inputs(model)]
+    n_mp = [m.numel() for m in _model_inputs(model)]
+    n = 6 + spec.n_par + 1 + sum(n_mp)
+    z, s = ca.SX.sym("z", n), ca.SX.sym("s")
+    p, T = z[6 : 6 + spec.n_par], z[6 + spec.n_par]
+    mp = [z[7 + spec.n_par :]] if n_mp else []
+    xn, tk = fused(z[:4], s, p, T, *mp)
+    peaks = ca.vertcat(ca.fmax(z[4], ca.fabs(xn[2])), ca.fmax(z[5], ca.fabs(tk)))
+    stage = ca.Function("rk4_stage", [z, s], [ca.vertcat(xn, peaks, z[6:])])
+    P, TT = ca.MX.sym("p", spec.n_par), ca.MX.sym("T")
+    MP = [ca.MX.sym("mp", k) for k in n_mp]
     grid = np.linspace(0.0, 1.0, steps + 1)
-    X, taus = fused.mapaccum("rk4_steps", steps, 1, {"base": -1})(
-        ca.DM.zeros(4), ca.DM(grid[:-1]).T, p, T, *mp
-    )
-    last = tau(X[:, -1], float(grid[-1]), p, *mp)
-    peaks = [ca.mmax(ca.fabs(X[2, :])), ca.mmax(ca.fabs(ca.horzcat(taus, last)))]
-    return ca.Function("checker", [p, T, *mp], [X[:, -1], *peaks])
+    zT = stage.fold(steps)(ca.vertcat(ca.DM.zeros(6), P, TT, *MP), ca.DM(grid[:-1]).T)
+    last = ca.fabs(tau(zT[:4], float(grid[-1]), P, *MP))
+    return ca.Function("checker", [P, TT, *MP], [zT[:4], zT[4], ca.fmax(zT[5], last)])
 
 
 def _model_inputs(model: PDFModel) -> list[ca.SX]:

@@ -46,7 +46,8 @@ show and empty the folder (:func:`cache_info`, :func:`clear_cache`).
 
 Whatever the generated functions do not finish (an unreachable shift, a failed check, a
 Newton iteration that needs Brent's method, options other than the defaults) the planner
-hands to its reference CasADi path, so every message and retry is the reference one. Where no compiler exists, or ``PDFBENCH_NO_COMPILE=1``, or compilation fails, the
+hands to its reference CasADi path, so every message and retry is the reference one.
+Where no compiler exists, or ``PDFBENCH_NO_COMPILE=1``, or compilation fails, the
 reference path runs for every plan; :func:`pdfbench.planning.beta.fast_backend` says
 which path a model gets and why.
 """
@@ -164,8 +165,8 @@ def functions(model: PDFModel, residual: Bound | ca.Function) -> list[ca.Functio
         ``beta_scan_<n>`` (the residual at n amplitudes), ``beta_root_<m>`` (the root
         search of :func:`pdfbench.planning.rootfind.root_function` on a table of m points
         per row), ``beta_verdict`` (:func:`~pdfbench.planning.rootfind.verdict_function`
-        on the RK4 checker of :func:`pdfbench.planning.check.checker`), and their maps over
-        :data:`CHUNK` shifts, ``beta_root_batch`` and ``beta_verdict_batch``.
+        on the RK4 checker of :func:`pdfbench.planning.check.checker`), and both for
+        :data:`CHUNK` shifts at once, ``beta_root_257x256`` and ``beta_verdict_batch``.
     """
     model = model.system.symbolic()
     residual = getattr(residual, "fn", residual)
@@ -180,7 +181,7 @@ def functions(model: PDFModel, residual: Bound | ca.Function) -> list[ca.Functio
     roots = [rootfind.root_function(residual, m) for m in TABLE_SIZES]
     verdict = rootfind.verdict_function(rk4_checker(model, BetaInput(), FAST_STEPS), n_p)
     batch = [
-        roots[-1].map("beta_root_batch", "serial", CHUNK, [1, 2, 3], []),
+        rootfind.root_function(residual, TABLE_SIZES[-1], CHUNK),
         verdict.map("beta_verdict_batch", "serial", CHUNK, [1, 3, 4], []),
     ]
     return [*scans, *roots, verdict, *batch]
@@ -457,7 +458,9 @@ class Generated:
     def __init__(self, lib: ctypes.CDLL, name: str) -> None:
         self.name = name
         self.fn = getattr(lib, name)
-        self.fn.argtypes = [ctypes.c_void_p] * 4 + [ctypes.c_int]
+        # no argtypes: the arguments are ready-made pointers, which ctypes then passes
+        # without a conversion (a fifth of a call's cost)
+        self.fn.argtypes = None
         self.fn.restype = ctypes.c_int
         work = getattr(lib, f"{name}_work")
         sizes = [ctypes.c_longlong() for _ in range(4)]
@@ -489,8 +492,9 @@ class Call:
         self.res = (ctypes.c_void_p * gen.sz_res)(*outputs)
         self.iw = np.zeros(gen.sz_iw, dtype=np.int64)
         self.w = np.zeros(gen.sz_w)
-        args = (ctypes.addressof(self.arg), ctypes.addressof(self.res))
-        self.call = functools.partial(gen.fn, *args, self.iw.ctypes.data, self.w.ctypes.data, 0)
+        ptrs = (ctypes.addressof(self.arg), ctypes.addressof(self.res))
+        ptrs += (self.iw.ctypes.data, self.w.ctypes.data)
+        self.call = functools.partial(gen.fn, *(ctypes.c_void_p(a) for a in ptrs), 0)
         self.call.buffers = self  # the call holds on to the buffers its addresses point into
 
 
@@ -527,7 +531,7 @@ class Library:
         self.scan = {2 * m - 1: Generated(lib, f"beta_scan_{2 * m - 1}") for m in TABLE_SIZES}
         self.root = {m: Generated(lib, f"beta_root_{m}") for m in TABLE_SIZES}
         self.verdict = Generated(lib, "beta_verdict")
-        self.root_batch = Generated(lib, "beta_root_batch")
+        self.root_batch = Generated(lib, f"beta_root_{TABLE_SIZES[-1]}x{CHUNK}")
         self.verdict_batch = Generated(lib, "beta_verdict_batch")
 
 

@@ -72,7 +72,7 @@ from .status import (
     SOLVE_SUCCEEDED,
     UNKNOWN,
 )
-from .verifier import BOUND_SLACK
+from .verifier import BOUND_SLACK, dense_qb_peak
 
 if TYPE_CHECKING:
     import pandas as pd
@@ -686,11 +686,11 @@ def plan_ocp(
 
 #: Re-solves with a bound moved inward where the plan exceeds ``qb_bound`` between nodes.
 _BOUND_RETRIES = 3
-_DENSE = 4001  # samples of the plan on which |q_b| <= qb_bound is checked
 
 
 def _held_between_nodes(plan: Plan, qb_bound: float, qlim: float, resolve) -> Plan:
-    """``plan`` if ``|q_b| <= qb_bound`` holds on a dense grid, not only at the nodes.
+    """``plan`` if ``|q_b| <= qb_bound`` holds on the verifier's dense grid, not only at the
+    nodes.
 
     The NLP bounds ``q_b`` at its nodes; the collocation polynomial (or the RK4 motion of a
     shooting interval) may bulge past it in between. Where it does, the bound the NLP sees
@@ -700,8 +700,7 @@ def _held_between_nodes(plan: Plan, qb_bound: float, qlim: float, resolve) -> Pl
     """
     spent = plan.solve_time_s
     for attempt in range(_BOUND_RETRIES + 1):
-        x, _ = plan.sample(np.linspace(0.0, plan.T, _DENSE))
-        peak = float(np.max(np.abs(x[:, 2])))
+        peak = dense_qb_peak(plan)
         if peak <= qb_bound * (1.0 + BOUND_SLACK):
             return dataclasses.replace(plan, qb_peak=peak, solve_time_s=spent)
         if attempt == _BOUND_RETRIES:

@@ -242,7 +242,10 @@ class MethodPlanner:
 
 def _check_protocol(name: str, fn: object) -> None:
     if not callable(fn):
-        raise InputError(f"planner {name!r} must be callable, got {type(fn).__name__}")
+        raise InputError(
+            f"planner {name!r} must be a Method (supports() and solve()) or a callable "
+            f"fn(model, shift, T, *, qb_bound, verbose), got {type(fn).__name__}"
+        )
     try:
         sig = inspect.signature(fn)
     except (TypeError, ValueError):

@@ -197,7 +197,7 @@ def _hermite(lo, hi, wl, wh, dl, dh, target):
 def _searchsorted(tab, start, m: int, x):
     """``numpy.searchsorted(tab[start:start + m], x)`` (side "left") by bisection, for a
     symbolic ``start``: the first index whose value is not below ``x``, or ``m``."""
-    lo, hi = ca.MX(0.0), ca.MX(float(m))
+    lo, hi = ca.MX.zeros(x.shape), ca.MX.ones(x.shape) * float(m)
     for _ in range(math.ceil(math.log2(m + 1))):
         mid = lo + ca.floor((hi - lo) / 2)
         live = lo < hi
@@ -225,10 +225,16 @@ def _bracket(tab, m: int, shift):
     return flag, sgn, _py_max(j, 1.0)
 
 
-def _head(residual: ca.Function, m: int, n_p: int) -> ca.Function:
+def _each(fn: ca.Function, k: int, shared_in: list[int]) -> ca.Function:
+    """``fn`` on each of ``k`` columns (itself for one), the inputs ``shared_in`` shared."""
+    return fn if k == 1 else fn.map(f"{fn.name()}_{k}", "serial", k, shared_in, [])
+
+
+def _head(residual: ca.Function, m: int, n_p: int, k: int) -> ca.Function:
     """Bracket, Hermite start and one accepted Newton step: ``(shift, T, tab, p) -> (flag,
-    q, lo, hi, sgn, tol)``, flag 0 done, 1 and 2 as FLAGS, 4 Newton must go on from q."""
-    shift, T = ca.MX.sym("shift"), ca.MX.sym("T")
+    q, lo, hi, sgn, tol)``, flag 0 done, 1 and 2 as FLAGS, 4 Newton must go on from q; for
+    a row of ``k`` shifts, column by column."""
+    shift, T = ca.MX.sym("shift", 1, k), ca.MX.sym("T")
     tab, p = ca.MX.sym("tab", ROWS * m), ca.MX.sym("p", n_p)
     flag, sgn, j = _bracket(tab, m, shift)
     j = ca.fmin(j, m - 1.0)  # inside the table when flag says it is beyond its reach
@@ -242,7 +248,7 @@ def _head(residual: ca.Function, m: int, n_p: int) -> ca.Function:
     )
     a = _hermite(lo, hi, wl, wh, dl, dh, shift)
     tol = 1e-11 * _py_max(1.0, ca.fabs(shift))
-    qfT, _, dr = _call(residual, sgn * a, T, p)
+    qfT, _, dr = _call(_each(residual, k, [1, 2]), sgn * a, T, p)
     r = qfT - shift
     # One Newton step from an O(h^4) start; its residual is at most 1/2 |q_f''| dq^2, and the
     # table bounds q_f'' on the bracket, so it is accepted without another call when that
@@ -256,7 +262,7 @@ def _head(residual: ca.Function, m: int, n_p: int) -> ca.Function:
     q = ca.if_else(ca.fabs(r) <= tol, sgn * a, ca.if_else(inside, q1, sgn * a))
     flag = ca.if_else(flag != 0.0, flag, ca.if_else(done, 0.0, 4.0))
     return ca.Function(
-        f"beta_head_{m}", [shift, T, tab, p], [flag, q, sgn * lo, sgn * hi, sgn, tol]
+        f"beta_head_{m}_{k}", [shift, T, tab, p], [flag, q, sgn * lo, sgn * hi, sgn, tol]
     )
 
 
@@ -292,7 +298,7 @@ def _newton_step(residual: ca.Function, n_p: int) -> ca.Function:
     qn = ca.if_else(bisect, 0.5 * (a + b), qn)
     converged = ca.fabs(r) <= tol
     stop = ca.logic_or(converged, ca.logic_or(collapsed, qn == q))
-    out = ca.vertcat(
+    new = ca.vertcat(
         ca.if_else(stop, q, qn),
         lo_new,
         hi_new,
@@ -301,28 +307,32 @@ def _newton_step(residual: ca.Function, n_p: int) -> ca.Function:
         ca.if_else(ca.logic_and(stop, fin), 1.0, 0.0),
         it,
     )
+    # a finished iteration passes its state through (a batch iterates while any column goes on)
+    out = ca.if_else(state[4] == 1.0, state, new)
     return ca.Function("beta_newton_step", [state, shift, T, tol, p], [out])
 
 
-def _newton(residual: ca.Function, n_p: int) -> ca.Function:
-    """:data:`MAX_ITER` guarded iterations: a finished iteration passes its state through.
+def _newton(residual: ca.Function, n_p: int, k: int) -> ca.Function:
+    """:data:`MAX_ITER` guarded iterations: once every column has finished, an iteration
+    passes the state through without evaluating anything.
 
     The first :data:`_FIRST` iterations run unconditionally guarded; the rest only if those
     did not finish, so that the usual plan (one or two iterations) pays for a few no-ops.
     """
-    step = _newton_step(residual, n_p)
-    s = [ca.MX.sym(n, step.size1_in(i)) for i, n in enumerate(("state", "shift", "T", "tol", "p"))]
+    step = _each(_newton_step(residual, n_p), k, [2, 4])
+    s = [ca.MX.sym(n, *step.size_in(i)) for i, n in enumerate(("state", "shift", "T", "tol", "p"))]
     keep = ca.Function("beta_newton_keep", s, [s[0]])
     guarded = ca.Function.if_else("beta_newton_guard", keep, step)
-    body = ca.Function("beta_newton_body", s, [guarded(s[0][4], *s)])
+    body = ca.Function("beta_newton_body", s, [guarded(ca.mmin(s[0][4, :]), *s)])
 
     def block(n: int) -> ca.Function:
         loop = body.mapaccum(f"beta_newton_{n}", n, 1, {"base": -1})
-        return ca.Function(f"beta_newton_block_{n}", s, [loop(*s)[:, -1]])
+        return ca.Function(f"beta_newton_block_{n}", s, [loop(*s)[:, -k:]])
 
     first, rest = block(_FIRST), block(MAX_ITER - _FIRST)
     state = first(*s)
-    state = ca.Function.if_else("beta_newton_more", keep, rest)(state[4], state, *s[1:])
+    more = ca.Function.if_else("beta_newton_more", keep, rest)
+    state = more(ca.mmin(state[4, :]), state, *s[1:])
     return ca.Function("beta_newton", s, [state])
 
 
@@ -330,7 +340,7 @@ def _newton(residual: ca.Function, n_p: int) -> ca.Function:
 _FIRST = 4
 
 
-def root_function(residual: ca.Function, m: int) -> ca.Function:
+def root_function(residual: ca.Function, m: int, k: int = 1) -> ca.Function:
     """The whole root search on q_max as one CasADi Function.
 
     Parameters
@@ -340,37 +350,44 @@ def root_function(residual: ca.Function, m: int) -> ca.Function:
         parameter vector.
     m : int
         Points per row of the packed response table (:func:`pack_table`) it reads.
+    k : int, default 1
+        Shifts per call: with more than one, ``shift`` and every output are rows of ``k``,
+        each column searched exactly as one shift alone (the same operations).
 
     Returns
     -------
     casadi.Function
-        ``beta_root_<m>``: ``(shift, T, tab, p) -> (flag, q_max, iterations, lo, hi)``.
+        ``beta_root_<m>`` (``beta_root_<m>x<k>``): ``(shift, T, tab, p) -> (flag, q_max,
+        iterations, lo, hi)``.
         ``flag`` is a key of :data:`FLAGS`; with flag 3, ``[lo, hi]`` (signed, q_max units)
         brackets a sign change of ``q_f(T; q) - shift``. A zero shift gives q_max = 0 with
         no iteration.
     """
     n_p = residual.size1_in(2)
-    head, newton = _head(residual, m, n_p), _newton(residual, n_p)
-    shift, T = ca.MX.sym("shift"), ca.MX.sym("T")
+    head, newton = _head(residual, m, n_p, k), _newton(residual, n_p, k)
+    shift, T = ca.MX.sym("shift", 1, k), ca.MX.sym("T")
     tab, p = ca.MX.sym("tab", ROWS * m), ca.MX.sym("p", n_p)
     head_flag, q, lo, hi, _, tol = head(shift, T, tab, p)
-    start = ca.vertcat(q, lo, hi, ca.fabs(hi - lo), 0.0, 0.0, 0.0)
-    x = ca.MX.sym("state", _STATE)
-    skip = ca.Function("beta_newton_skip", [x, *newton.mx_in()[1:]], [x])
     iterating = head_flag == 4.0
-    state = ca.Function.if_else("beta_newton_if", newton, skip)(iterating, start, shift, T, tol, p)
-    flag = ca.if_else(iterating, ca.if_else(state[5] == 1.0, 0.0, 3.0), head_flag)
+    idle = ca.if_else(iterating, 0.0, 1.0)
+    zeros = ca.MX.zeros(1, k)
+    start = ca.vertcat(q, lo, hi, ca.fabs(hi - lo), idle, zeros, zeros)
+    x = ca.MX.sym("state", _STATE, k)
+    skip = ca.Function("beta_newton_skip", [x, *newton.mx_in()[1:]], [x])
+    iterate = ca.Function.if_else("beta_newton_if", newton, skip)
+    state = iterate(ca.mmax(iterating), start, shift, T, tol, p)
+    flag = ca.if_else(iterating, ca.if_else(state[5, :] == 1.0, 0.0, 3.0), head_flag)
     searched = ca.logic_or(head_flag == 0.0, iterating)
     zero = shift == 0.0
     outs = [
         ca.if_else(zero, 0.0, flag),
-        ca.if_else(zero, 0.0, ca.if_else(iterating, state[0], q)),
-        ca.if_else(ca.logic_or(zero, ca.logic_not(searched)), 0.0, 1.0 + state[6]),
+        ca.if_else(zero, 0.0, ca.if_else(iterating, state[0, :], q)),
+        ca.if_else(ca.logic_or(zero, ca.logic_not(searched)), 0.0, 1.0 + state[6, :]),
         lo,
         hi,
     ]
     return ca.Function(
-        f"beta_root_{m}",
+        f"beta_root_{m}" + (f"x{k}" if k > 1 else ""),
         [shift, T, tab, p],
         outs,
         ["shift", "T", "tab", "p"],

@@ -59,7 +59,7 @@ from .ocp import SolverOptions, _ipopt_stats, ipopt_options, options_note
 from .plan import Plan
 from .problem import Problem
 from .status import INFEASIBLE_BOUNDARY, IPOPT_STATUS, NON_IPOPT_EXCEPTION, SOLVE_SUCCEEDED
-from .verifier import check_plan
+from .verifier import check_plan, judged
 
 if TYPE_CHECKING:
     import pandas as pd
@@ -476,8 +476,9 @@ def _segment_verified(plan: Plan, model, x0, xf, T, cost, ib, pb, check_tol) -> 
     On an open-loop-unstable system the replay of the input from ``x0`` diverges from any
     plan, however fine the mesh. The verifier replays the full dynamics segment by segment
     from the plan's own states and checks its ends, its cost and every bound on a dense
-    grid (:func:`~pdfbench.planning.verifier.check_plan`); a plan that passes succeeds, with
-    the open-loop miss reported in its message, and one that fails keeps its message.
+    grid (:func:`~pdfbench.planning.verifier.check_plan`); a plan that passes succeeds with
+    the verifier's verdict (:func:`~pdfbench.planning.verifier.judged`: its message names
+    the open-loop miss), and one that fails keeps its message.
     """
     problem = Problem(
         model, T, x0=x0, xf=xf, cost=cost, input_bounds=ib, position_bounds=pb or None
@@ -485,22 +486,8 @@ def _segment_verified(plan: Plan, model, x0, xf, T, cost, ib, pb, check_tol) -> 
     found = check_plan(problem, plan, tol=check_tol)
     if not found.ok:
         return plan
-    miss = max(found.defect, float(np.max(np.abs(found.residual))))
-    open_loop = float(np.max(np.abs(plan.residual)))  # tau(t) replayed from x0
-    text = IPOPT_STATUS.get(plan.status, plan.status)
-    return dataclasses.replace(
-        plan,
-        success=True,
-        message=(
-            f"{text}; verified segment-wise on the full dynamics (largest miss {miss:.2g}, "
-            f"N = {plan.n_grid}); the open-loop replay of its {model.input_name} from x0 "
-            f"misses xf by {open_loop:.3g}, as on an open-loop-unstable system"
-        ),
-        residual=found.residual,
-        check_time_s=plan.check_time_s + found.seconds,
-        qb_peak=found.qb_peak,
-        input_peak=found.input_peak,
-    )
+    converged = IPOPT_STATUS.get(plan.status, plan.status)
+    return judged(dataclasses.replace(plan, success=True, message=converged), found)
 
 
 def transfer_planner(
