@@ -59,6 +59,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from ..validation import InputError, InputTypeError
+from .plan import breakpoints
 
 if TYPE_CHECKING:
     from ..models import PDFModel
@@ -70,7 +71,6 @@ __all__ = [
     "POINTS_PER_SEGMENT",
     "MIN_SEGMENTS",
     "SampledTrajectory",
-    "breakpoints",
     "PLAN_FIELDS",
     "plan_fields",
     "save_plan",
@@ -411,7 +411,8 @@ class SampledTrajectory:
     each segment (barycentric form), for the state and the input alike.
 
     Where the saved motion is smooth inside each segment, which holds for every built-in
-    planner because the segments end at its breakpoints (see :func:`breakpoints`), this
+    planner because the segments end at its breakpoints (see
+    :func:`pdfbench.planning.plan.breakpoints`), this
     reproduces the original ``sample()`` to rounding: measured on a 300001-point grid, at
     most 1e-14 relative to the state's magnitude (4e-13 for a 20 pi cart-pole shift). A
     trajectory whose kinks are unknown is reproduced to the error of polynomial
@@ -475,48 +476,6 @@ class SampledTrajectory:
             x[lo : lo + 65536] = np.einsum("nj,nja->na", c, self.x[k])
             u[lo : lo + 65536] = np.einsum("nj,nj->n", c, self.u[k])
         return x, u
-
-
-def breakpoints(trajectory: object, T: float) -> np.ndarray:
-    """Where a planner's motion may be non-smooth: the ends of its intervals.
-
-    A trajectory may say so itself through a ``breakpoints`` attribute (times [s]); the
-    built-in representations (collocation, multiple shooting, Hermite-Simpson meshes,
-    chained segments) are recognised; any other is taken as smooth on ``[0, T]``.
-
-    Parameters
-    ----------
-    trajectory : Trajectory
-        A plan's trajectory.
-    T : float
-        Its duration [s].
-
-    Returns
-    -------
-    ndarray, shape (k,)
-        Sorted unique times in ``[0, T]``, ``0`` and ``T`` included [s].
-    """
-    from .ocp import _CollocationTrajectory, _OCPTrajectory
-    from .remedies import _SegmentTrajectory
-    from .transfer import TransferTrajectory
-
-    own = getattr(trajectory, "breakpoints", None)
-    if own is not None:
-        inner = np.asarray(own, dtype=float).ravel()
-    elif isinstance(trajectory, TransferTrajectory):
-        inner = np.asarray(trajectory.t, dtype=float)
-    elif isinstance(trajectory, _CollocationTrajectory):
-        inner = np.linspace(0.0, T, trajectory.xs.shape[0])
-    elif isinstance(trajectory, _OCPTrajectory):
-        inner = np.linspace(0.0, T, trajectory.us.size)
-    elif isinstance(trajectory, _SegmentTrajectory):
-        seg = trajectory.segment
-        one = breakpoints(seg.trajectory, seg.T)
-        inner = np.concatenate([one + i * seg.T for i in range(trajectory.k)])
-    else:
-        inner = np.empty(0)
-    inner = inner[np.isfinite(inner) & (inner > 0.0) & (inner < T)]
-    return np.unique(np.concatenate([[0.0], inner, [float(T)]]))
 
 
 def _segments(trajectory: object, T: float) -> np.ndarray:

@@ -71,6 +71,7 @@ from .status import (
     RESTORATION_FAILED,
     SOLVE_SUCCEEDED,
     UNKNOWN,
+    USER_REQUESTED_STOP,
 )
 from .verifier import BOUND_SLACK, dense_qb_peak
 
@@ -448,6 +449,11 @@ class _CollocationTrajectory:
     uc: np.ndarray  # (N, d) inputs at the collocation points
     error_estimate: float  # a-posteriori estimate of J's relative error (see plan_ocp)
 
+    @property
+    def breakpoints(self) -> np.ndarray:
+        """The mesh's interval ends [s], shape (N + 1,): where the input's polynomials join."""
+        return np.linspace(0.0, self.T, self.xs.shape[0])
+
     def sample(self, t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         N, d = self.uc.shape
         tb = collocation_tables(d)
@@ -768,7 +774,7 @@ def _ipopt_stats(solver: ca.Function) -> tuple[str, int, bool]:
     status = str(stats.get("return_status", UNKNOWN))
     iters = int(stats.get("iter_count", -1))
     converged = bool(stats.get("success", False))
-    if status == "User_Requested_Stop":  # IPOPT swallows Ctrl-C; hand it back
+    if status == USER_REQUESTED_STOP:  # IPOPT swallows Ctrl-C; hand it back
         raise KeyboardInterrupt
     return status, iters, converged
 
@@ -1037,6 +1043,11 @@ class _OCPTrajectory:
     xs: np.ndarray  # (N+1, 4) node states
     us: np.ndarray  # (N+1,) node inputs
     substeps: int
+
+    @property
+    def breakpoints(self) -> np.ndarray:
+        """The shooting nodes [s], shape (N + 1,): where the piecewise-linear input kinks."""
+        return np.linspace(0.0, self.T, self.us.size)
 
     def sample(self, t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         N = self.us.size - 1

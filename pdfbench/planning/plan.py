@@ -16,7 +16,15 @@ from ..models import PDFModel
 from ..validation import InputError, instance, integer, vector
 from .status import known_status
 
-__all__ = ["Plan", "Trajectory", "STATE_NAMES", "successful_plan", "rest_target", "ZERO_STATE"]
+__all__ = [
+    "Plan",
+    "Trajectory",
+    "STATE_NAMES",
+    "breakpoints",
+    "successful_plan",
+    "rest_target",
+    "ZERO_STATE",
+]
 
 #: Column names of the state x = (q_f, q_f', q_b, q_b').
 STATE_NAMES = ("q_f", "dq_f", "q_b", "dq_b")
@@ -421,6 +429,31 @@ class Plan:
 #: The rest state x = 0 (read-only, shared by every rest-to-rest plan).
 ZERO_STATE = np.zeros(4)
 ZERO_STATE.flags.writeable = False
+
+
+def breakpoints(trajectory: object, T: float) -> np.ndarray:
+    """Where a planner's motion may be non-smooth: the ends of its intervals.
+
+    A trajectory says so itself through a ``breakpoints`` attribute (times [s]), as every
+    built-in representation with intervals does (collocation, multiple shooting,
+    Hermite-Simpson meshes, chained segments); one without is taken as smooth on ``[0, T]``.
+
+    Parameters
+    ----------
+    trajectory : Trajectory
+        A plan's trajectory.
+    T : float
+        Its duration [s].
+
+    Returns
+    -------
+    ndarray, shape (k,)
+        Sorted unique times in ``[0, T]``, ``0`` and ``T`` included [s].
+    """
+    own = getattr(trajectory, "breakpoints", None)
+    inner = np.empty(0) if own is None else np.asarray(own, dtype=float).ravel()
+    inner = inner[np.isfinite(inner) & (inner > 0.0) & (inner < T)]
+    return np.unique(np.concatenate([[0.0], inner, [float(T)]]))
 
 
 def rest_target(shift: float) -> np.ndarray:

@@ -23,7 +23,7 @@ from ..validation import bounded, integer
 from .beta import plan_beta
 from .limits import T_RANGE, validate_problem, working_limit
 from .ocp import plan_ocp
-from .plan import Plan
+from .plan import Plan, breakpoints
 from .status import NO_ROOT
 
 if TYPE_CHECKING:
@@ -101,6 +101,12 @@ class _SegmentTrajectory:
     @property
     def model(self):
         return self.segment.trajectory.model
+
+    @property
+    def breakpoints(self) -> np.ndarray:
+        """Every segment's breakpoints, shifted to its start [s]."""
+        one = breakpoints(self.segment.trajectory, self.segment.T)
+        return np.concatenate([one + i * self.segment.T for i in range(self.k)])
 
     def sample(self, t):
         Ts = self.segment.T

@@ -72,7 +72,13 @@ from .ocp import SolverOptions, ipopt_options, options_note
 from .plan import Plan
 from .problem import Problem, candidate
 from .shape import beta_base
-from .status import INFEASIBLE_PROBLEM, IPOPT_STATUS, RESTORATION_FAILED, UNKNOWN
+from .status import (
+    INFEASIBLE_PROBLEM,
+    IPOPT_STATUS,
+    RESTORATION_FAILED,
+    UNKNOWN,
+    USER_REQUESTED_STOP,
+)
 
 __all__ = ["plan_shooting", "shooting_tables", "ShootingTrajectory", "DENSE", "TIGHTEN"]
 
@@ -604,7 +610,7 @@ def _run(st: _Setup, kind: str, opts: tuple, w0, qlim: float, ib, lam=None):
         return w0, "NonIpopt_Exception_Thrown: " + str(e).splitlines()[0], 0, False, None
     stats = solver.stats()
     status = str(stats.get("return_status", UNKNOWN))
-    if status == "User_Requested_Stop":  # IPOPT swallows Ctrl-C; hand it back
+    if status == USER_REQUESTED_STOP:  # IPOPT swallows Ctrl-C; hand it back
         raise KeyboardInterrupt
     lam = (sol["lam_x"].full().ravel(), sol["lam_g"].full().ravel())
     iters, ok = int(stats.get("iter_count", -1)), bool(stats.get("success", False))

@@ -32,6 +32,7 @@ __all__ = [
     "INFEASIBLE_PROBLEM",
     "RESTORATION_FAILED",
     "NON_IPOPT_EXCEPTION",
+    "USER_REQUESTED_STOP",
     "known_status",
 ]
 
@@ -60,6 +61,8 @@ SOLVE_SUCCEEDED = "Solve_Succeeded"
 INFEASIBLE_PROBLEM = "Infeasible_Problem_Detected"
 #: IPOPT's feasibility restoration failed.
 RESTORATION_FAILED = "Restoration_Failed"
+#: The solve was interrupted (IPOPT swallows Ctrl-C and returns this).
+USER_REQUESTED_STOP = "User_Requested_Stop"
 #: The model evaluation (or anything else outside IPOPT) raised during the solve.
 NON_IPOPT_EXCEPTION = "NonIpopt_Exception_Thrown"
 
@@ -72,7 +75,7 @@ IPOPT_STATUS = MappingProxyType(
         "cannot be reached within the bound on |q_b| in this T",
         "Search_Direction_Becomes_Too_Small": "IPOPT's search direction became too small",
         "Diverging_Iterates": "IPOPT's iterates diverged",
-        "User_Requested_Stop": "the solve was interrupted",
+        USER_REQUESTED_STOP: "the solve was interrupted",
         "Feasible_Point_Found": "IPOPT found a feasible point (square problem)",
         "Maximum_Iterations_Exceeded": "IPOPT hit its iteration limit",
         RESTORATION_FAILED: "IPOPT's feasibility restoration failed",

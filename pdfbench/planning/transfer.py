@@ -58,7 +58,14 @@ from .limits import T_RANGE, bound_pair, validate_problem
 from .ocp import SolverOptions, _ipopt_stats, ipopt_options, options_note
 from .plan import Plan
 from .problem import Problem
-from .status import INFEASIBLE_BOUNDARY, IPOPT_STATUS, NON_IPOPT_EXCEPTION, SOLVE_SUCCEEDED
+from .status import (
+    INFEASIBLE_BOUNDARY,
+    INFEASIBLE_PROBLEM,
+    IPOPT_STATUS,
+    NON_IPOPT_EXCEPTION,
+    RESTORATION_FAILED,
+    SOLVE_SUCCEEDED,
+)
 from .verifier import check_plan, judged
 
 if TYPE_CHECKING:
@@ -175,6 +182,11 @@ class TransferTrajectory:
     x0: np.ndarray
     xf: np.ndarray
     cost: str
+
+    @property
+    def breakpoints(self) -> np.ndarray:
+        """The mesh nodes [s], shape (N + 1,): where the input's quadratics join."""
+        return self.t
 
     def _locate(self, t: np.ndarray):
         N = self.t.size - 1
@@ -779,7 +791,7 @@ def _verified_message(
 
 def _failed_message(text: str, status: str, iters: int, T: float, limits: list[str]) -> str:
     """The message of a solve IPOPT did not converge (infeasible limits named)."""
-    if "Infeasible" in status or status == "Restoration_Failed":
+    if status in (INFEASIBLE_PROBLEM, RESTORATION_FAILED):
         return (
             f"infeasible ({status} after {iters} iterations): no motion from x0 to xf "
             f"in T = {T:g} s satisfies the "

@@ -33,7 +33,7 @@ import numpy as np
 from ..cache import compiled, shared
 from ..models import PDFModel, System
 from ..numerics import rk4_step
-from .plan import Plan
+from .plan import Plan, breakpoints
 from .problem import Problem
 from .status import CHECK_FAILED
 
@@ -113,16 +113,42 @@ def _build_chain(system: System, n: int) -> ca.Function:
     return shared(system.symbolic(), _build_step).fn.mapaccum(n)
 
 
+def _step_edges(plan: Plan, n: int) -> np.ndarray:
+    """The ends of ``n`` RK4 steps on ``[0, T]``, the plan's breakpoints among them.
+
+    RK4 keeps its order only where the input is smooth inside each step: a kink or a jump of
+    ``u`` inside a step costs an O(h^2) local error, which on a fine mesh is the whole error.
+    Each interval between breakpoints (:func:`~pdfbench.planning.plan.breakpoints`) gets
+    steps in proportion to its length, at least one; a plan with more intervals than ``n``
+    steps gets ``n`` equal steps.
+    """
+    T = plan.T
+    b = breakpoints(plan.trajectory, T)
+    if b.size == 2 or b.size - 1 > n:
+        return np.linspace(0.0, T, n + 1)
+    share = n * np.diff(b) / T
+    k = np.maximum(np.floor(share).astype(int), 1)
+    if k.sum() > n:
+        return np.linspace(0.0, T, n + 1)
+    k[np.argsort(k - share)[: n - k.sum()]] += 1  # the largest remainders
+    parts = [np.linspace(lo, hi, j + 1)[:-1] for lo, hi, j in zip(b[:-1], b[1:], k, strict=True)]
+    return np.concatenate([*parts, [T]])
+
+
 def _replay(model, plan, segments, steps):
     """Segment-wise and open-loop replays: (defects (K, 4), last end (4,), open-loop end)."""
     n = segments * steps
-    t = np.linspace(0.0, plan.T, 2 * n + 1)
+    edges = _step_edges(plan, n)
+    t = np.empty(2 * n + 1)
+    t[0::2], t[1::2] = edges, 0.5 * (edges[:-1] + edges[1:])
     x, u = plan.sample(t)
     u = np.asarray(u, dtype=float).ravel()
+    if breakpoints(plan.trajectory, plan.T).size > 2:  # u may jump: a step ends on its left
+        u[2::2] = np.asarray(plan.sample(np.nextafter(edges[1:], -np.inf))[1]).ravel()
     if u.shape != t.shape or not (np.all(np.isfinite(u)) and np.all(np.isfinite(x))):
         nan = np.full(4, math.nan)
         return np.full((segments, 4), math.nan), nan, nan
-    h = np.full(n, plan.T / n)
+    h = np.diff(edges)
     args = tuple(a.reshape(1, -1) for a in (u[0:-1:2], u[1::2], u[2::2], h))
     starts = x[0 : 2 * n : 2 * steps].T
     p = np.asarray(model.pvec, dtype=float).reshape(-1, 1)
