@@ -25,6 +25,7 @@ import math
 import time
 import weakref
 from collections import OrderedDict
+from types import MappingProxyType
 
 import casadi as ca
 import numpy as np
@@ -35,7 +36,7 @@ from ..validation import boolean, integer, positive
 from . import native, rootfind
 from .check import check_final_state, checker
 from .limits import MAX_SHIFT, T_RANGE, validate_problem, working_limit
-from .plan import ZERO_STATE, Plan, rest_target
+from .plan import NO_BOUNDS, ZERO_STATE, Plan, rest_target, with_bounds
 from .rootfind import Table as _Table
 from .rootfind import brent as _brent
 from .rootfind import finite_side as _finite_side
@@ -255,6 +256,8 @@ def plan_beta(
             qlim = fast.limit[0] if qb_bound is None else working_limit(model, qb_bound)[0]
             plan = _fast_plan(fast, model, shift, T, qlim, verify, check_tol)
             if plan is not None:
+                if qb_bound is not None:  # set in place: the plan is new and not shared yet
+                    plan.__dict__["bounds"] = MappingProxyType({"qb_bound": float(qb_bound)})
                 return plan
     pdf_model(model)
     shift, T = validate_problem(shift, T)
@@ -275,7 +278,7 @@ def plan_beta(
         )
         elapsed = plan.solve_time_s + plan.check_time_s
         plan = dataclasses.replace(finer, solve_time_s=finer.solve_time_s + elapsed)
-    return plan
+    return with_bounds(plan, qb_bound=None if qb_bound is None else float(qb_bound))
 
 
 _T_LO, _T_HI = T_RANGE
@@ -403,6 +406,7 @@ def _templates(model: PDFModel, nodes: int) -> tuple[dict, dict]:
         "params": model.params,
         "x0": ZERO_STATE,
         "cost": "effort",
+        "bounds": NO_BOUNDS,
     }
     return {**common, "message": _VERIFIED}, {**common, "message": _UNVERIFIED}
 

@@ -314,6 +314,33 @@ def _params(v: object) -> MappingProxyType:
     return MappingProxyType({str(k): _real(a, True) for k, a in v.items()})
 
 
+def _pair(v: object) -> tuple[float, float]:
+    if not (isinstance(v, list) and len(v) == 2):
+        raise ValueError("a bound is not a pair [lo, hi]")
+    lo, hi = (_real(a, False) for a in v)
+    if not lo < hi:
+        raise ValueError(f"a bound [{lo}, {hi}] does not have lo < hi")
+    return lo, hi
+
+
+def _bounds(v: object) -> MappingProxyType:
+    """A plan's bounds: ``qb_bound`` a number, ``input_bounds`` a pair, ``position_bounds``
+    an object of pairs (each key optional)."""
+    if not isinstance(v, dict) or not set(v) <= {"qb_bound", "input_bounds", "position_bounds"}:
+        raise ValueError("not an object of qb_bound, input_bounds, position_bounds")
+    out: dict[str, object] = {}
+    if "qb_bound" in v:
+        out["qb_bound"] = _real(v["qb_bound"], True)
+    if "input_bounds" in v:
+        out["input_bounds"] = _pair(v["input_bounds"])
+    if "position_bounds" in v:
+        pb = v["position_bounds"]
+        if not isinstance(pb, dict):
+            raise ValueError("position_bounds is not an object of pairs")
+        out["position_bounds"] = {str(k): _pair(p) for k, p in pb.items()}
+    return MappingProxyType(out)
+
+
 def _typed(kind: type) -> Callable[[object], object]:
     def check(v: object) -> object:
         if type(v) is not kind:
@@ -334,6 +361,7 @@ _KINDS: dict[str, Callable[[object], object]] = {
     "vec4": lambda v: _vector(v, False),
     "finite4": lambda v: _vector(v, True),
     "params": _params,
+    "bounds": _bounds,
 }
 
 
@@ -349,7 +377,8 @@ def decode_field(fields: dict, name: str, kind: str, p: object) -> object:
     kind : str
         ``"bool"``, ``"str"``, ``"int"``, ``"real"`` (NaN and infinities allowed),
         ``"finite"``, ``"real?"`` (a real or None), ``"vec4"``, ``"finite4"`` (lists of 4
-        reals, as ndarray shape (4,)) or ``"params"`` (an object of finite reals).
+        reals, as ndarray shape (4,)), ``"params"`` (an object of finite reals) or
+        ``"bounds"`` (a plan's bounds: ``qb_bound``, ``input_bounds``, ``position_bounds``).
     p : object
         The file, for the message.
 
@@ -396,6 +425,7 @@ PLAN_FIELDS = {
     "x0": "finite4",
     "xf": "finite4",
     "cost": "str",
+    "bounds": "bounds",
 }
 
 
@@ -516,6 +546,8 @@ def plan_fields(plan: Plan) -> dict:
             v = [encode_real(a) for a in np.asarray(v, dtype=float).ravel()]
         elif kind == "params":
             v = {str(k): encode_real(a) for k, a in v.items()}
+        elif kind == "bounds":
+            v = _encode_bounds(v)
         elif kind in ("real", "finite", "real?"):
             v = encode_real(v)
         elif kind == "int":
@@ -523,6 +555,18 @@ def plan_fields(plan: Plan) -> dict:
         elif kind == "bool":
             v = bool(v)
         out[name] = v
+    return out
+
+
+def _encode_bounds(bounds) -> dict:
+    out: dict[str, object] = {}
+    for key, v in bounds.items():
+        if key == "qb_bound":
+            out[key] = encode_real(v)
+        elif key == "input_bounds":
+            out[key] = [encode_real(a) for a in v]
+        else:
+            out[key] = {str(n): [encode_real(a) for a in p] for n, p in v.items()}
     return out
 
 
@@ -590,7 +634,8 @@ def load_plan(path: object, cls: type[Plan] | None = None) -> Plan:
     from .plan import Plan
 
     meta, arrays = read_archive(path, PLAN_FORMAT, _PLAN_ARRAYS)
-    fields = {n: decode_field(meta["fields"], n, k, path) for n, k in PLAN_FIELDS.items()}
+    saved = {"bounds": {}, **meta["fields"]}  # files written before plans kept their bounds
+    fields = {n: decode_field(saved, n, k, path) for n, k in PLAN_FIELDS.items()}
     if not fields["T"] > 0.0:
         raise InputError(f"{str(path)!r} is damaged: field 'T' is not positive")
     traj = meta.get("trajectory")

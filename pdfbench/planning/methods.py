@@ -166,7 +166,9 @@ def _attempt(problem: Problem, target: Problem, method: Method) -> Plan:
         )
     if not math.isfinite(plan.solve_time_s):
         plan = dataclasses.replace(plan, solve_time_s=time.perf_counter() - t0)
-    return dataclasses.replace(plan, x0=problem.x0, xf=problem.xf, cost=problem.cost)
+    return dataclasses.replace(
+        plan, x0=problem.x0, xf=problem.xf, cost=problem.cost, bounds=problem.bounds
+    )
 
 
 def _failed(problem: Problem, planner: str, status: str, message: str) -> Plan:
@@ -185,6 +187,7 @@ def _failed(problem: Problem, planner: str, status: str, message: str) -> Plan:
         x0=problem.x0,
         xf=problem.xf,
         cost=problem.cost,
+        bounds=problem.bounds,
     )
 
 

@@ -62,7 +62,7 @@ from ..validation import (
 from .beta import plan_beta
 from .check import PiecewiseLinearInput, check_final_state, checker
 from .limits import bound_pair, validate_problem, working_limit
-from .plan import Plan
+from .plan import Plan, with_bounds
 from .status import (
     CHECK_FAILED,
     INFEASIBLE_PROBLEM,
@@ -687,7 +687,7 @@ def plan_ocp(
             plan.n_grid, *args[:9], q, why, *opts, extra=extra))  # fmt: skip
     if extra:
         plan = dataclasses.replace(plan, message=plan.message + options_note(extra))
-    return plan
+    return with_bounds(plan, qb_bound=qb_bound, input_bounds=ib)
 
 
 #: Re-solves with a bound moved inward where the plan exceeds ``qb_bound`` between nodes.

@@ -2,21 +2,26 @@
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import os
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from types import MappingProxyType
-from typing import Protocol
+from typing import TYPE_CHECKING, Protocol
 
 import numpy as np
 
 from ..models import PDFModel
+
+if TYPE_CHECKING:
+    from .problem import Problem
 from ..validation import InputError, instance, integer, vector
 from .status import known_status
 
 __all__ = [
+    "NO_BOUNDS",
     "Plan",
     "Trajectory",
     "STATE_NAMES",
@@ -24,10 +29,15 @@ __all__ = [
     "successful_plan",
     "rest_target",
     "ZERO_STATE",
+    "with_bounds",
 ]
 
 #: Column names of the state x = (q_f, q_f', q_b, q_b').
 STATE_NAMES = ("q_f", "dq_f", "q_b", "dq_b")
+
+
+#: The bounds of a plan that states none.
+NO_BOUNDS: Mapping[str, object] = MappingProxyType({})
 
 
 class Trajectory(Protocol):
@@ -106,6 +116,10 @@ class Plan:
     cost : str, default "effort"
         What ``J`` integrates: ``"effort"`` ``1/2 int u^2 dt`` with ``u = q_b''``, or
         ``"input"`` ``1/2 int tau^2 dt`` on the physical input.
+    bounds : Mapping[str, object], default empty
+        The bounds of the problem the plan solves, as :class:`~pdfbench.planning.Problem`
+        takes them (``qb_bound``, ``input_bounds``, ``position_bounds``; those given only).
+        With the fields above they make :attr:`problem`.
 
     Plans pickle (the model is rebuilt by its factory from its parameters on loading), and
     :meth:`save` / :meth:`load` write and read them as one ``.npz`` file without pickle.
@@ -133,6 +147,7 @@ class Plan:
     x0: np.ndarray | None = field(repr=False, default=None)
     xf: np.ndarray | None = field(repr=False, default=None)
     cost: str = "effort"
+    bounds: Mapping[str, object] = field(repr=False, default_factory=lambda: NO_BOUNDS)
 
     def __post_init__(self) -> None:
         known_status(self.status)
@@ -144,12 +159,37 @@ class Plan:
     def __getstate__(self) -> dict:
         state = dict(self.__dict__)
         state["params"] = dict(self.params)
+        state["bounds"] = dict(self.bounds)
         return state
 
     def __setstate__(self, state: dict) -> None:
         state = dict(state)
         state["params"] = MappingProxyType(dict(state["params"]))
+        state["bounds"] = MappingProxyType(dict(state.get("bounds", {})))
         self.__dict__.update(state)
+
+    @property
+    def problem(self) -> Problem:
+        """The problem the plan solves (or failed to): its model, T, x0, xf, cost and bounds.
+
+        Built on first use from the plan's own fields. The model is the trajectory's; a plan
+        without a trajectory rebuilds it, ``pdfbench.models.make(system, **params)``.
+
+        Raises
+        ------
+        InputError
+            A plan without a trajectory of a system :func:`pdfbench.models.make` does not
+            know.
+        """
+        hit = self.__dict__.get("_problem")
+        if hit is None:
+            from ..models import make
+            from .problem import Problem
+
+            model = getattr(self.trajectory, "model", None) or make(self.system, **self.params)
+            hit = Problem(model, self.T, x0=self.x0, xf=self.xf, cost=self.cost, **self.bounds)
+            self.__dict__["_problem"] = hit
+        return hit
 
     @classmethod
     def failed(
@@ -169,6 +209,7 @@ class Plan:
         x0: np.ndarray | None = None,
         xf: np.ndarray | None = None,
         cost: str = "effort",
+        bounds: Mapping[str, object] = NO_BOUNDS,
     ) -> Plan:
         """A plan that produced no trajectory: every computed field NaN, no trajectory."""
         return cls(
@@ -194,6 +235,7 @@ class Plan:
             x0=x0,
             xf=xf,
             cost=cost,
+            bounds=bounds,
         )
 
     @property
@@ -429,6 +471,29 @@ class Plan:
 #: The rest state x = 0 (read-only, shared by every rest-to-rest plan).
 ZERO_STATE = np.zeros(4)
 ZERO_STATE.flags.writeable = False
+
+
+def with_bounds(plan: Plan, **bounds: object) -> Plan:
+    """``plan`` with the bounds of its problem (the keywords of :class:`Problem` not None).
+
+    Parameters
+    ----------
+    plan : Plan
+        A planner's result.
+    **bounds : object
+        ``qb_bound``, ``input_bounds`` and ``position_bounds`` as validated (None or empty:
+        not given).
+
+    Returns
+    -------
+    Plan
+    """
+    given = {
+        k: v for k, v in bounds.items() if v is not None and not (isinstance(v, dict) and not v)
+    }
+    if not given and not plan.bounds:
+        return plan
+    return dataclasses.replace(plan, bounds=MappingProxyType(given) if given else NO_BOUNDS)
 
 
 def breakpoints(trajectory: object, T: float) -> np.ndarray:

@@ -109,7 +109,8 @@ class Problem:
 
     def __repr__(self) -> str:
         what = f"shift={self.shift:g}" if self.rest_to_rest else f"x0={self.x0}, xf={self.xf}"
-        return f"Problem({self.model.name}, T={self.T:g}, {what}, cost={self.cost!r})"
+        bounds = "".join(f", {k}={v!r}" for k, v in self.bounds.items())
+        return f"Problem({self.model.name}, T={self.T:g}, {what}, cost={self.cost!r}{bounds})"
 
     @property
     def shift(self) -> float:
@@ -130,6 +131,13 @@ class Problem:
     def scale(self) -> float:
         """``max(1, max|xf - x0|)``: the scale of relative tolerances on the states."""
         return max(1.0, float(np.max(np.abs(self.xf - self.x0))))
+
+    @property
+    def bounds(self) -> Mapping[str, object]:
+        """The bounds given, as keyword arguments of :class:`Problem` (for ``Plan.bounds``)."""
+        given = {"qb_bound": self.qb_bound, "input_bounds": self.input_bounds}
+        given["position_bounds"] = dict(self.position_bounds) or None
+        return MappingProxyType({k: v for k, v in given.items() if v is not None})
 
     def options(self) -> dict:
         """The cost and bounds as keyword arguments of :class:`Problem`.
@@ -251,5 +259,6 @@ def candidate(problem: Problem, planner: str, trajectory, J: float, **fields) ->
         "x0": problem.x0,
         "xf": problem.xf,
         "cost": problem.cost,
+        "bounds": problem.bounds,
     }
     return Plan(**{**base, **fields})

@@ -51,7 +51,7 @@ from ..validation import InputError, InputTypeError, boolean, lookup, positive, 
 from .beta import plan_beta
 from .methods import Method, solve
 from .ocp import plan_ocp
-from .plan import Plan
+from .plan import Plan, with_bounds
 from .problem import Problem
 from .status import NOT_A_PLAN
 from .transfer import transfer_planner
@@ -566,7 +566,8 @@ def run_planner(
             iterations=0,
             n_grid=0,
             discretisation="",
+            bounds={} if qb_bound is None else {"qb_bound": float(qb_bound)},
         )
     if entry.self_checked:
         return plan
-    return verify(problem, plan)
+    return with_bounds(verify(problem, plan), **problem.bounds)

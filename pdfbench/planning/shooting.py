@@ -510,7 +510,7 @@ def _plan(st: _Setup, out: tuple, t0: float) -> Plan:
         return Plan.failed(
             message=msg, status=status, planner="ocp", model=st.model, shift=st.problem.shift,
             T=st.problem.T, q_max=None, solve_time_s=time.perf_counter() - t0,
-            iterations=iters, n_grid=st.N, discretisation=disc,
+            iterations=iters, n_grid=st.N, discretisation=disc, bounds=st.problem.bounds,
         )  # fmt: skip
     tb = shooting_tables(st.d, st.n)
     J = 0.5 * (st.problem.T / st.N) * float(np.sum(traj.cs**2 * tb.gram[None, :]))

@@ -56,7 +56,7 @@ from ..validation import (
 from .check import forced_checker, forward_dynamics
 from .limits import T_RANGE, bound_pair, validate_problem
 from .ocp import SolverOptions, _ipopt_stats, ipopt_options, options_note
-from .plan import Plan
+from .plan import Plan, with_bounds
 from .problem import Problem
 from .status import (
     INFEASIBLE_BOUNDARY,
@@ -479,7 +479,7 @@ def plan_transfer(
         plan = _segment_verified(plan, model, x0, xf, T, cost, ib, pb, check_tol)
     if extra:
         plan = dataclasses.replace(plan, message=plan.message + options_note(extra))
-    return plan
+    return with_bounds(plan, input_bounds=ib, position_bounds=pb)
 
 
 def _segment_verified(plan: Plan, model, x0, xf, T, cost, ib, pb, check_tol) -> Plan:
