@@ -567,8 +567,42 @@ def _rest_effort_only(problem: Problem, what: str) -> str | None:
     return None
 
 
+class _RestToRestOCP:
+    """What the rest-to-rest OCP methods share: their options, support and refinement."""
+
+    _what = "the OCP"
+
+    def __post_init__(self) -> None:
+        _set_options(self)
+
+    def supports(self, problem: Problem) -> str | None:
+        """None for a rest-to-rest effort problem (qb and input bounds allowed).
+
+        Parameters
+        ----------
+        problem : Problem
+            The problem.
+
+        Returns
+        -------
+        str or None
+            None, or one line saying why not.
+        """
+        return _rest_effort_only(problem, self._what)
+
+    def refined(self):
+        """Twice the intervals.
+
+        Returns
+        -------
+        Collocation or MultipleShooting
+            A new method of the same class; this one is unchanged.
+        """
+        return dataclasses.replace(self, N=2 * (self.N or 8))
+
+
 @dataclasses.dataclass(frozen=True)
-class Collocation:
+class Collocation(_RestToRestOCP):
     """Minimum-effort OCP by Gauss-Legendre collocation and IPOPT (the default OCP).
 
     Parameters
@@ -588,24 +622,7 @@ class Collocation:
     degree: int = 7
     name: str = "ocp"
     solver_options: Mapping[str, object] | SolverOptions | None = None
-
-    def __post_init__(self) -> None:
-        _set_options(self)
-
-    def supports(self, problem: Problem) -> str | None:
-        """None for a rest-to-rest effort problem (qb and input bounds allowed).
-
-        Parameters
-        ----------
-        problem : Problem
-            The problem.
-
-        Returns
-        -------
-        str or None
-            None, or one line saying why not.
-        """
-        return _rest_effort_only(problem, "collocation")
+    _what = "collocation"
 
     def solve(self, problem: Problem) -> Plan:
         """The OCP plan on this grid.
@@ -626,19 +643,9 @@ class Collocation:
             solver_options=_options(self),
         )  # fmt: skip
 
-    def refined(self) -> Collocation:
-        """Twice the intervals.
-
-        Returns
-        -------
-        Collocation
-            A new method; this one is unchanged.
-        """
-        return dataclasses.replace(self, N=2 * (self.N or 8))
-
 
 @dataclasses.dataclass(frozen=True)
-class MultipleShooting:
+class MultipleShooting(_RestToRestOCP):
     """Minimum-effort OCP by multiple shooting and IPOPT (``planning.shooting.plan_shooting``).
 
     The control is a Legendre polynomial of ``degree`` on each of ``N`` intervals; each
@@ -663,24 +670,7 @@ class MultipleShooting:
     degree: int = 7
     name: str = "ocp"
     solver_options: Mapping[str, object] | SolverOptions | None = None
-
-    def __post_init__(self) -> None:
-        _set_options(self)
-
-    def supports(self, problem: Problem) -> str | None:
-        """None for a rest-to-rest effort problem (qb and input bounds allowed).
-
-        Parameters
-        ----------
-        problem : Problem
-            The problem.
-
-        Returns
-        -------
-        str or None
-            None, or one line saying why not.
-        """
-        return _rest_effort_only(problem, "multiple shooting")
+    _what = "multiple shooting"
 
     def solve(self, problem: Problem) -> Plan:
         """The OCP plan on this grid.
@@ -700,16 +690,6 @@ class MultipleShooting:
             qb_bound=problem.qb_bound, input_bounds=problem.input_bounds,
             solver_options=_options(self),
         )  # fmt: skip
-
-    def refined(self) -> MultipleShooting:
-        """Twice the intervals.
-
-        Returns
-        -------
-        MultipleShooting
-            A new method; this one is unchanged.
-        """
-        return dataclasses.replace(self, N=2 * self.N)
 
 
 @dataclasses.dataclass(frozen=True)
