@@ -90,7 +90,7 @@ def _copy(built: dict[str, Path], folder: Path) -> None:
 
 def _names(model, folder: Path) -> tuple[Path, Path]:
     """The library and sidecar ``model``'s fast path uses in ``folder``."""
-    src = native.source(model, beta.residual_function(model, native.FAST_NODES))
+    src = native.identity(model, beta.residual_function(model, native.FAST_NODES))
     key = native.cache_key(src, native.compiler()[0])
     return folder / f"beta-{key}.so", folder / f"beta-{key}.json"
 

@@ -95,6 +95,7 @@ def test_native_source_is_the_same_for_every_parameter_set():
     rb = beta.residual_function(b, native.FAST_NODES)
     assert ra.fn is rb.fn
     assert native.source(a, ra) == native.source(b, rb)
+    assert native.identity(a, ra) == native.identity(b, rb)
 
 
 def test_parameter_values_are_inputs_not_constants():

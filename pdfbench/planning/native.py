@@ -91,7 +91,7 @@ import numpy as np
 from ..cache import UntrustedCacheError, cache_dir, owner_only, private_cache_dir, shortcut
 from ..models import Bound, PDFModel, System
 from . import rootfind
-from .check import rk4_checker
+from .check import rk4_checker, rk4_fused, rk4_parts
 from .shape import BetaInput
 
 __all__ = [
@@ -113,6 +113,7 @@ __all__ = [
     "Generated",
     "TABLE_SIZES",
     "functions",
+    "identity",
     "source",
 ]
 
@@ -132,7 +133,7 @@ CFLAGS = ("-O2", "-fPIC", "-shared", "-fno-math-errno", "-ffp-contract=off")
 LIBS = ("-lm",)
 #: Layout of the cache (library plus sidecar), part of the key: libraries of an older
 #: layout, which have no sidecar, are never looked at.
-CACHE_FORMAT = "pdfbench-beta-3"
+CACHE_FORMAT = "pdfbench-beta-4"
 #: Default bound on the libraries in the cache [MB of 2**20 bytes]; ``$PDFBENCH_CACHE_MAX_MB``
 #: sets another.
 CACHE_MAX_MB = 256.0
@@ -209,6 +210,41 @@ def source(model: PDFModel, residual: Bound | ca.Function) -> str:
     return cg.dump()
 
 
+def identity(model: PDFModel, residual: Bound | ca.Function) -> str:
+    """What determines the library's source, and costs a few milliseconds to tell.
+
+    Generating the source takes a fifth of a second (CasADi builds and writes every
+    function), so the cache names a library by this instead: the code of the modules that
+    generate it (this one, :mod:`~pdfbench.planning.rootfind`, :mod:`~pdfbench.planning.check`
+    and :mod:`~pdfbench.planning.shape`), and the system's residual, RK4 step and input as
+    CasADi serialises them. The same identity generates the same source; only a build
+    generates it.
+
+    Parameters
+    ----------
+    model : PDFModel
+        Any model of the system.
+    residual : pdfbench.models.Bound or casadi.Function
+        As for :func:`functions`.
+
+    Returns
+    -------
+    str
+    """
+    model = model.system.symbolic()
+    step, tau = rk4_fused(model, BetaInput(), FAST_STEPS), rk4_parts(model, BetaInput(), 1)[1]
+    fns = (getattr(residual, "fn", residual), step, tau)
+    return "\0".join([_generator_code(), *(fn.serialize() for fn in fns)])
+
+
+@functools.cache
+def _generator_code() -> str:
+    from . import check, shape
+
+    mods = (sys.modules[__name__], rootfind, check, shape)
+    return "\0".join(Path(m.__file__).read_text(encoding="utf-8") for m in mods)
+
+
 def compiler() -> tuple[str | None, str]:
     """The C compiler the fast path uses, or None and the reason there is none.
 
@@ -239,19 +275,19 @@ def _compiler(no_compile, pdfbench_cc, cc, path_env) -> tuple[str | None, str]:
 
 
 def cache_key(src: str, cc: str) -> str:
-    """The name key of the library compiled from ``src`` by ``cc``.
+    """The name key of the library built from what ``src`` names, by ``cc``.
 
     Parameters
     ----------
     src : str
-        The C source (:func:`source`).
+        What determines the C source (:func:`identity`).
     cc : str
         The compiler executable (:func:`compiler`).
 
     Returns
     -------
     str
-        24 hex digits of the SHA-256 of the cache layout, the source, the CasADi version,
+        24 hex digits of the SHA-256 of the cache layout, ``src``, the CasADi version,
         the compiler (its path, the file it resolves to with its size and mtime, so an
         upgraded compiler builds afresh), the flags and libraries, and the platform.
     """
@@ -725,8 +761,7 @@ def _library(system: System, residual: ca.Function, cc: str) -> Library | str:
     t0 = time.perf_counter()
     try:
         folder = private_cache_dir()
-        src = source(system.symbolic(), residual)
-        key = cache_key(src, cc)
+        key = cache_key(identity(system.symbolic(), residual), cc)
         lib, meta = folder / f"beta-{key}.so", folder / f"beta-{key}.json"
         fast = _cached(lib, meta, key)
         if fast is None:
@@ -735,6 +770,7 @@ def _library(system: System, residual: ca.Function, cc: str) -> Library | str:
             with _flock(folder / f".lock-{key}", BUILD_WAIT_S):
                 fast = _cached(lib, meta, key)
                 if fast is None:
+                    src = source(system.symbolic(), residual)
                     fast = _build_and_install(src, cc, folder, key, lib, meta)
             if fast.compiled_now:
                 _evict_after_install(folder, key)
