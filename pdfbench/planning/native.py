@@ -179,7 +179,8 @@ def functions(model: PDFModel, residual: Bound | ca.Function) -> list[ca.Functio
     scans = [
         residual.map(f"beta_scan_{2 * m - 1}", "serial", 2 * m - 1, [1, 2], []) for m in TABLE_SIZES
     ]
-    roots = [rootfind.root_function(residual, m) for m in TABLE_SIZES]
+    newton = rootfind.newton_function(residual)
+    roots = [rootfind.root_function(residual, m, newton=newton) for m in TABLE_SIZES]
     verdict = rootfind.verdict_function(rk4_checker(model, BetaInput(), FAST_STEPS), n_p)
     batch = [
         rootfind.root_function(residual, TABLE_SIZES[-1], CHUNK),

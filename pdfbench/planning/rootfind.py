@@ -29,6 +29,7 @@ __all__ = [
     "Table",
     "brent",
     "finite_side",
+    "newton_function",
     "pack_table",
     "root_function",
     "table_of",
@@ -312,6 +313,24 @@ def _newton_step(residual: ca.Function, n_p: int) -> ca.Function:
     return ca.Function("beta_newton_step", [state, shift, T, tol, p], [out])
 
 
+def newton_function(residual: ca.Function, k: int = 1) -> ca.Function:
+    """The safeguarded Newton iteration of :func:`root_function`, to share among several.
+
+    Parameters
+    ----------
+    residual : casadi.Function
+        As for :func:`root_function`.
+    k : int, default 1
+        Columns (shifts) per call.
+
+    Returns
+    -------
+    casadi.Function
+        ``beta_newton``: ``(state (7, k), shift (1, k), T, tol (1, k), p) -> state``.
+    """
+    return _newton(residual, residual.size1_in(2), k)
+
+
 def _newton(residual: ca.Function, n_p: int, k: int) -> ca.Function:
     """:data:`MAX_ITER` guarded iterations: once every column has finished, an iteration
     passes the state through without evaluating anything.
@@ -325,11 +344,12 @@ def _newton(residual: ca.Function, n_p: int, k: int) -> ca.Function:
     guarded = ca.Function.if_else("beta_newton_guard", keep, step)
     body = ca.Function("beta_newton_body", s, [guarded(ca.mmin(s[0][4, :]), *s)])
 
-    def block(n: int) -> ca.Function:
-        loop = body.mapaccum(f"beta_newton_{n}", n, 1, {"base": -1})
+    def block(n: int, base: int) -> ca.Function:
+        loop = body.mapaccum(f"beta_newton_{n}", n, 1, {"base": base})
         return ca.Function(f"beta_newton_block_{n}", s, [loop(*s)[:, -k:]])
 
-    first, rest = block(_FIRST), block(MAX_ITER - _FIRST)
+    # the first iterations unrolled (one runs in most plans), the rare rest as loops of ten
+    first, rest = block(_FIRST, -1), block(MAX_ITER - _FIRST, 10)
     state = first(*s)
     more = ca.Function.if_else("beta_newton_more", keep, rest)
     state = more(ca.mmin(state[4, :]), state, *s[1:])
@@ -340,7 +360,9 @@ def _newton(residual: ca.Function, n_p: int, k: int) -> ca.Function:
 _FIRST = 4
 
 
-def root_function(residual: ca.Function, m: int, k: int = 1) -> ca.Function:
+def root_function(
+    residual: ca.Function, m: int, k: int = 1, newton: ca.Function | None = None
+) -> ca.Function:
     """The whole root search on q_max as one CasADi Function.
 
     Parameters
@@ -353,6 +375,9 @@ def root_function(residual: ca.Function, m: int, k: int = 1) -> ca.Function:
     k : int, default 1
         Shifts per call: with more than one, ``shift`` and every output are rows of ``k``,
         each column searched exactly as one shift alone (the same operations).
+    newton : casadi.Function, optional
+        :func:`newton_function` of ``residual`` and ``k``, shared by the root functions of
+        several table sizes (their generated code then holds it once).
 
     Returns
     -------
@@ -364,7 +389,8 @@ def root_function(residual: ca.Function, m: int, k: int = 1) -> ca.Function:
         no iteration.
     """
     n_p = residual.size1_in(2)
-    head, newton = _head(residual, m, n_p, k), _newton(residual, n_p, k)
+    head = _head(residual, m, n_p, k)
+    newton = _newton(residual, n_p, k) if newton is None else newton
     shift, T = ca.MX.sym("shift", 1, k), ca.MX.sym("T")
     tab, p = ca.MX.sym("tab", ROWS * m), ca.MX.sym("p", n_p)
     head_flag, q, lo, hi, _, tol = head(shift, T, tab, p)
