@@ -121,13 +121,7 @@ def ballbot_geometry(model: PDFModel, x: ArrayLike) -> dict[str, np.ndarray]:
         ``wheel`` (the hoop), ``spoke`` (centre to the rim point that touched the floor at
         phi = 0), ``contact``, ``body`` (centre to end), ``body_centre``, ``ground``.
     """
-    R, l = float(model.params["R"]), float(model.params["l"])
-    th = float(x[2])
-    c, parts = _rolling(float(x[0]), R)
-    d = np.array([-math.sin(th), -math.cos(th)])
-    parts["body"] = _pts(c, c + 2.0 * l * d)
-    parts["body_centre"] = _pts(c + l * d)
-    return parts
+    return _wheel_and_body(model, x, -1.0)
 
 
 def segway_geometry(model: PDFModel, x: ArrayLike) -> dict[str, np.ndarray]:
@@ -149,10 +143,16 @@ def segway_geometry(model: PDFModel, x: ArrayLike) -> dict[str, np.ndarray]:
     dict of str to ndarray
         ``wheel``, ``spoke``, ``contact``, ``body``, ``body_centre``, ``ground``.
     """
+    return _wheel_and_body(model, x, 1.0)
+
+
+def _wheel_and_body(model: PDFModel, x: ArrayLike, up: float) -> dict[str, np.ndarray]:
+    """A rolling wheel and a uniform rod of length ``2l`` from its centre, pitched by
+    ``x[2]`` from straight up (``up = 1``) or straight down (``up = -1``)."""
     R, l = float(model.params["R"]), float(model.params["l"])
     th = float(x[2])
     c, parts = _rolling(float(x[0]), R)
-    d = np.array([math.sin(th), math.cos(th)])
+    d = np.array([up * math.sin(th), up * math.cos(th)])
     parts["body"] = _pts(c, c + 2.0 * l * d)
     parts["body_centre"] = _pts(c + l * d)
     return parts
