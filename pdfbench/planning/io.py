@@ -442,7 +442,7 @@ class SampledTrajectory:
 
     Where the saved motion is smooth inside each segment, which holds for every built-in
     planner because the segments end at its breakpoints (see
-    :func:`pdfbench.planning.plan.breakpoints`), this
+    ``pdfbench.planning.plan.breakpoints``), this
     reproduces the original ``sample()`` to rounding: measured on a 300001-point grid, at
     most 1e-14 relative to the state's magnitude (4e-13 for a 20 pi cart-pole shift). A
     trajectory whose kinks are unknown is reproduced to the error of polynomial

@@ -2,11 +2,11 @@
 
 :func:`root_function` builds, from a system's residual ``(q_max, T, p) -> (q_f(T), q_f'(T),
 d q_f(T)/d q_max)``, one CasADi Function that runs the whole search on a response table:
-the first crossing of the table on either side of 0 (the smaller |q_max| wins, the slope's
+the first crossing of the table on either side of 0 (the smaller ``|q_max|`` wins, the slope's
 side on a tie), a cubic Hermite start inside that bracket, one Newton step accepted when the
 table's curvature bounds its error below tolerance, and otherwise Newton safeguarded by
 bisection, at most :data:`MAX_ITER` iterations. The reference path evaluates that Function
-through CasADi; the compiled fast path (:mod:`pdfbench.planning.native`) is C that CasADi
+through CasADi; the compiled fast path (``pdfbench.planning.native``) is C that CasADi
 generates from the same Function. Neither path has an implementation of its own.
 
 What the Function cannot finish it reports with a flag (:data:`FLAGS`), and the planner
@@ -56,8 +56,8 @@ def pack_table(g, vpos, vneg, dpos, dneg, runmax) -> np.ndarray:
     Parameters
     ----------
     g, vpos, vneg, dpos, dneg : ndarray, shape (m,)
-        Grid of |q_max| [rad] from 0, q_f(T; +g), q_f(T; -g) and their derivatives along
-        |q_max|.
+        Grid of ``|q_max|`` [rad] from 0, ``q_f(T; +g)``, ``q_f(T; -g)`` and their
+        derivatives along ``|q_max|``.
     runmax : callable
         ``runmax(side, shift_sign)``: the running maximum of ``shift_sign * q_f(T; side g)``
         (non-finite values as -inf), monotone, which the bracket search counts.
@@ -75,7 +75,7 @@ def pack_table(g, vpos, vneg, dpos, dneg, runmax) -> np.ndarray:
 
 @dataclass(frozen=True)
 class Table:
-    """A response table: q_f(T; q) and its derivative along |q| on both sides of 0."""
+    """A response table: ``q_f(T; q)`` and its derivative along ``|q|`` on both sides of 0."""
 
     g: np.ndarray  # |q| grid, shape (m,)
     vpos: np.ndarray  # q_f(T; +g)
