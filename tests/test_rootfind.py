@@ -64,3 +64,16 @@ def test_the_flags_say_what_the_planner_does(name):
     assert flag == 0.0 and it >= 1
     qf = float(beta.residual_function(model, 32)(q, 10.0)[0])
     assert abs(qf - 3.0) <= 1e-11 * 3.0
+
+
+def test_numpy_scalars_take_the_compiled_path(monkeypatch):
+    model, _ = _fast("cartpole")
+    want = beta.plan_beta(model, 3.0, 10.0)
+
+    def reference(*args, **kwargs):
+        raise AssertionError("the reference path ran")
+
+    monkeypatch.setattr(beta, "_attempt", reference)
+    got = beta.plan_beta(model, np.float64(3.0), np.float64(10.0), check_tol=np.float64(1e-6))
+    assert got.success and got.q_max == want.q_max and type(got.shift) is float
+    np.testing.assert_array_equal(got.residual, want.residual)

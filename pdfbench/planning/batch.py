@@ -177,7 +177,7 @@ def plan_beta_batch(
     _scan_fn(model, nodes, 2 * _TABLE_POINTS + 1)
     t0 = time.perf_counter()
     tab = response_table(model, nodes, T, qlim)
-    flag, q, _, _, _ = (v.full().ravel() for v in root(s.reshape(1, -1), T, tab.packed))
+    flag, q, _, _, _ = (v.full().ravel() for v in root(s.reshape(1, -1), T, tab.packed_dm))
     ok = flag == 0.0
     msgs = ["converged"] * s.size
     for i in np.flatnonzero(~ok):  # the single planner's message (and Brent's method)

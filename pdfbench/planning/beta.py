@@ -251,14 +251,12 @@ def plan_beta(
         and _T_LO <= T <= _T_HI
         and 0.0 < check_tol < math.inf
     ):  # the common call, validated without the general checks (which it would pass)
-        fast = _FAST.get(model) or fast_path(model)
-        if type(fast) is not str:
-            qlim = fast.limit[0] if qb_bound is None else working_limit(model, qb_bound)[0]
-            plan = _fast_plan(fast, model, shift, T, qlim, verify, check_tol)
-            if plan is not None:
-                if qb_bound is not None:  # set in place: the plan is new and not shared yet
-                    plan.__dict__["bounds"] = MappingProxyType({"qb_bound": float(qb_bound)})
-                return plan
+        plan = _fast_call(model, shift, T, qb_bound, verify, check_tol)
+        if plan is not None:
+            return plan
+        tried = True
+    else:
+        tried = False
     pdf_model(model)
     shift, T = validate_problem(shift, T)
     qlim, why = working_limit(model, qb_bound)
@@ -267,6 +265,10 @@ def plan_beta(
     nodes = integer(nodes, "nodes", 8, 1024)
     check_steps = integer(check_steps, "check_steps", 10, 4000)
     check_tol = positive(check_tol, "check_tol")
+    if not tried and nodes == native.FAST_NODES and check_steps == native.FAST_STEPS:
+        plan = _fast_call(model, shift, T, qb_bound, verify, check_tol)  # numpy floats, ...
+        if plan is not None:
+            return plan
 
     plan = _attempt(model, shift, T, qlim, why, nodes, verify, check_steps, check_tol)
     # The quadrature converges exponentially while 1/cos-type singular terms stay far away;
@@ -279,6 +281,18 @@ def plan_beta(
         elapsed = plan.solve_time_s + plan.check_time_s
         plan = dataclasses.replace(finer, solve_time_s=finer.solve_time_s + elapsed)
     return with_bounds(plan, qb_bound=None if qb_bound is None else float(qb_bound))
+
+
+def _fast_call(model, shift, T, qb_bound, verify, check_tol) -> Plan | None:
+    """The plan from the compiled path, or None where it does not decide (or there is none)."""
+    fast = _FAST.get(model) or fast_path(model)
+    if type(fast) is str:
+        return None
+    qlim = fast.limit[0] if qb_bound is None else working_limit(model, qb_bound)[0]
+    plan = _fast_plan(fast, model, shift, T, qlim, verify, check_tol)
+    if plan is not None and qb_bound is not None:  # set in place: the plan is new, not shared
+        plan.__dict__["bounds"] = MappingProxyType({"qb_bound": float(qb_bound)})
+    return plan
 
 
 _T_LO, _T_HI = T_RANGE
@@ -686,7 +700,7 @@ def _solve_q_max(model, nodes, res, shift, T, qlim, why):
     if not math.isfinite(tab.vpos[1]):
         return math.nan, 0, False, _out_of_range(model, T, tab)
     root = root_function(model, nodes, g.size)
-    flag, q, it, qlo, qhi = (float(v) for v in root(shift, T, tab.packed))
+    flag, q, it, qlo, qhi = (float(v) for v in root(shift, T, tab.packed_dm))
     if flag == 1.0:
         return math.nan, 0, False, "the model gives no fiber motion (d q_f(T)/d q_max = 0)"
     if flag == 2.0:

@@ -494,7 +494,7 @@ def _scan(cache: OrderedDict, res, T: float, amax: float, n: int) -> rootfind.Ta
 
 def _smallest_root(res, root, T: float, shift: float, table) -> tuple[float | None, int]:
     """The smallest-|a| root of ``res(a, T) = shift`` on the table's range, or None."""
-    flag, a, it, lo, hi = (float(v) for v in root(shift, T, table.packed))
+    flag, a, it, lo, hi = (float(v) for v in root(shift, T, table.packed_dm))
     if flag == 0.0:
         return a, int(it)
     if flag == 3.0:

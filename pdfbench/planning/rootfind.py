@@ -96,6 +96,15 @@ class Table:
             )
         return cache["packed"]
 
+    @property
+    def packed_dm(self) -> ca.DM:
+        """:attr:`packed` as a CasADi matrix: what CasADi itself evaluates the root function
+        on (converting the table at every call would cost twice the search)."""
+        cache = self.__dict__.setdefault("_runmax", {})
+        if "packed_dm" not in cache:
+            cache["packed_dm"] = ca.DM(self.packed)
+        return cache["packed_dm"]
+
     def runmax(self, side: float, shift_sign: float) -> np.ndarray:
         """Running max of shift_sign * q_f(T; side * a) along a: monotone, for searchsorted."""
         key = (side, shift_sign)
