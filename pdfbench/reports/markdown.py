@@ -55,7 +55,7 @@ def num(value: object, spec: str = ".6g") -> str:
     return str(value)
 
 
-def ms(seconds: float, spec: str = ".2f") -> str:
+def ms(seconds: float, spec: str = ".2f", unit: bool = False) -> str:
     """A time in seconds written in milliseconds.
 
     Parameters
@@ -64,16 +64,22 @@ def ms(seconds: float, spec: str = ".2f") -> str:
         Time [s].
     spec : str, default ".2f"
         Format of the millisecond value.
+    unit : bool, default False
+        Append `` ms`` to a number (a missing value stays :data:`MISSING` alone).
 
     Returns
     -------
     str
         The text.
     """
-    return num(_MS * seconds, spec)
+    return _timed(num(_MS * seconds, spec), " ms" if unit else "")
 
 
-def us(seconds: float, spec: str = ".1f") -> str:
+def _timed(text: str, unit: str) -> str:
+    return text if text == MISSING else text + unit
+
+
+def us(seconds: float, spec: str = ".1f", unit: bool = False) -> str:
     """A time in seconds written in microseconds.
 
     Parameters
@@ -82,13 +88,15 @@ def us(seconds: float, spec: str = ".1f") -> str:
         Time [s].
     spec : str, default ".1f"
         Format of the microsecond value.
+    unit : bool, default False
+        Append `` us`` to a number (a missing value stays :data:`MISSING` alone).
 
     Returns
     -------
     str
         The text.
     """
-    return num(_US * seconds, spec)
+    return _timed(num(_US * seconds, spec), " us" if unit else "")
 
 
 def in_ms(spec: str) -> Formatter:

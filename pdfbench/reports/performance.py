@@ -244,16 +244,18 @@ def _limit_why(b: pd.DataFrame) -> list[str]:
         per = float((bv["median_s"] / bv["n"]).median()) if len(bv) else float("nan")
         out.append(
             f"- {system}: the generated functions alone (the root search and the check, "
-            f"no Plan built) take "
-            f"{us(drv, '.1f')} us with the check and {us(drv_u, '.1f')} us without (medians), "
-            f"so the independent check (the RK4 simulation of the full model: mostly libm "
-            f"sincos, one call per stage) costs about {us(drv - drv_u, '.1f')} us of "
-            f"arithmetic, and the Python around them (argument checks, building the "
-            f"Plan) about {us(unv - drv_u, '.1f')} us (plan_beta unverified "
-            f"{us(unv, '.1f')} us); plan_beta with the check takes {us(full, '.1f')} us in a "
-            f"loop, {us(get('beta_after_numpy', system), '.1f')} us after a numpy operation "
-            f"and {us(get('beta_after_ocp', system), '.1f')} us after an OCP solve (caches "
-            f"refilled). The batch with the check costs {us(per, '.2f')} us per plan on the "
+            f"no Plan built) take {us(drv, '.1f', unit=True)} with the check and "
+            f"{us(drv_u, '.1f', unit=True)} without (medians), so the independent check (the "
+            f"RK4 simulation of the full model: mostly libm sincos, one call per stage) costs "
+            f"about {us(drv - drv_u, '.1f', unit=True)} of arithmetic, and the Python around "
+            f"them (argument checks, building the Plan) about "
+            f"{us(unv - drv_u, '.1f', unit=True)} (plan_beta unverified "
+            f"{us(unv, '.1f', unit=True)}); plan_beta with the check takes "
+            f"{us(full, '.1f', unit=True)} in a loop, "
+            f"{us(get('beta_after_numpy', system), '.1f', unit=True)} after a numpy operation "
+            f"and {us(get('beta_after_ocp', system), '.1f', unit=True)} after an OCP solve "
+            f"(caches refilled). The batch with the check costs {us(per, '.2f', unit=True)} "
+            "per plan on the "
             "cores it has."
         )
     return out
@@ -267,13 +269,14 @@ def _why(b: pd.DataFrame, wide: pd.DataFrame) -> list[str]:
         check = r.get("beta", float("nan")) - r.get("beta_unverified", float("nan"))
         ipopt = ocp.loc[(system, k), "solve_time_s"] if (system, k) in ocp.index else float("nan")
         out.append(
-            f"- {system} {num(k, '.0f')}pi: plan_beta {us(r.get('beta'), '.0f')} us end to end, "
-            f"of which its independent check {us(check, '.0f')} us; unverified "
-            f"{us(r.get('beta_unverified'), '.0f')} us, where one call of the residual as a "
-            f"CasADi Function (the reference path) costs {us(r.get('residual_eval'), '.1f')} "
-            "us; "
-            f"plan_ocp {ms(r.get('ocp'), '.1f')} ms end to end (median), IPOPT's own solve "
-            f"time {ms(ipopt, '.1f')} ms in its last timed call (the rest is its independent "
+            f"- {system} {num(k, '.0f')}pi: plan_beta {us(r.get('beta'), '.0f', unit=True)} "
+            f"end to end, of which its independent check {us(check, '.0f', unit=True)}; "
+            f"unverified {us(r.get('beta_unverified'), '.0f', unit=True)}, where one call of "
+            f"the residual as a CasADi Function (the reference path) costs "
+            f"{us(r.get('residual_eval'), '.1f', unit=True)}; "
+            f"plan_ocp {ms(r.get('ocp'), '.1f', unit=True)} end to end (median), IPOPT's own "
+            f"solve time {ms(ipopt, '.1f', unit=True)} in its last timed call (the rest is its "
+            "independent "
             "check and set-up)."
         )
     return out

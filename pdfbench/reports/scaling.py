@@ -210,10 +210,10 @@ def _params_section(records: RecordSet) -> list[str]:
         verdict(
             bool((beta["new_s"] <= goal["beta_new_s"]).all()),
             "The first verified Beta plan on a new set takes at most "
-            f"{ms(goal['beta_new_s'], 'g')} ms.",
-            f"The first verified Beta plan on a new set takes {ms(beta['new_s'].max(), '.3g')} ms"
-            f" at most (median per system), more than the {ms(goal['beta_new_s'], 'g')} ms "
-            "target.",
+            f"{ms(goal['beta_new_s'], 'g', unit=True)}.",
+            "The first verified Beta plan on a new set takes "
+            f"{ms(beta['new_s'].max(), '.3g', unit=True)} at most (median per system), more "
+            f"than the {ms(goal['beta_new_s'], 'g', unit=True)} target.",
         ),
         "",
         "Memory each extra parameter set adds to a process that keeps its models, after a "
