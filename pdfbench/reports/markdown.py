@@ -60,8 +60,8 @@ def ms(seconds: float, spec: str = ".2f", unit: bool = False) -> str:
 
     Parameters
     ----------
-    seconds : float
-        Time [s].
+    seconds : float or None
+        Time [s]; None (a missing value) is written as :data:`MISSING`.
     spec : str, default ".2f"
         Format of the millisecond value.
     unit : bool, default False
@@ -72,7 +72,7 @@ def ms(seconds: float, spec: str = ".2f", unit: bool = False) -> str:
     str
         The text.
     """
-    return _timed(num(_MS * seconds, spec), " ms" if unit else "")
+    return _timed(num(None if seconds is None else _MS * seconds, spec), " ms" if unit else "")
 
 
 def _timed(text: str, unit: str) -> str:
@@ -84,8 +84,8 @@ def us(seconds: float, spec: str = ".1f", unit: bool = False) -> str:
 
     Parameters
     ----------
-    seconds : float
-        Time [s].
+    seconds : float or None
+        Time [s]; None (a missing value) is written as :data:`MISSING`.
     spec : str, default ".1f"
         Format of the microsecond value.
     unit : bool, default False
@@ -96,7 +96,7 @@ def us(seconds: float, spec: str = ".1f", unit: bool = False) -> str:
     str
         The text.
     """
-    return _timed(num(_US * seconds, spec), " us" if unit else "")
+    return _timed(num(None if seconds is None else _US * seconds, spec), " us" if unit else "")
 
 
 def in_ms(spec: str) -> Formatter:
