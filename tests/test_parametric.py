@@ -129,3 +129,28 @@ def test_bad_values_are_refused_in_one_line(bad, match):
     with pytest.raises(ValueError, match=match):
         rename = {"mp": "m", "g": "J"}  # the same kind of value on the other system
         _lagrangian_system().with_params(**{rename.get(k, k): v for k, v in bad.items()})
+
+
+def test_a_dropped_parameter_set_is_freed_without_the_cyclic_collector():
+    # A study worker drops the models it no longer keeps; their compiled-call work
+    # arrays must go with them by reference counting, or memory grows until a full
+    # collection (the space_random workers grew 172 -> 206 MB before this held).
+    import gc
+    import weakref
+
+    base = models.make("ballbot")
+    pdfbench.plan_beta(base, 1.0, 5.0)  # the system's library loaded
+    gc.collect()
+    gc.disable()
+    try:
+        model = base.with_params(l=0.31)
+        plan = pdfbench.plan_beta(model, 1.0, 5.0)
+        assert plan.success
+        fast = beta.fast_path(model)
+        assert not isinstance(fast, str)
+        gone = [weakref.ref(model), weakref.ref(fast)]
+        gone += [weakref.ref(c) for c in (fast.verdict,)]
+        del model, plan, fast
+        assert [r() for r in gone] == [None] * len(gone)
+    finally:
+        gc.enable()

@@ -532,7 +532,9 @@ class Call:
         ptrs = (ctypes.addressof(self.arg), ctypes.addressof(self.res))
         ptrs += (self.iw.ctypes.data, self.w.ctypes.data)
         self.call = functools.partial(gen.fn, *(ctypes.c_void_p(a) for a in ptrs), 0)
-        self.call.buffers = self  # the call holds on to the buffers its addresses point into
+        # the call holds on to the buffers its addresses point into, not to this Call: a
+        # cycle would leave a dropped model's work arrays to the cyclic collector
+        self.call.buffers = (self.arg, self.res, self.iw, self.w)
 
 
 def _doubles(n: int) -> tuple[ctypes.Array, int]:
