@@ -554,7 +554,7 @@ def run_planner(
     problem = None if entry.self_checked else Problem(model, T, shift=shift, qb_bound=qb_bound)
     plan = entry.fn(model, shift, T, qb_bound=qb_bound, verbose=verbose)
     if not isinstance(plan, Plan):
-        return Plan.failed(
+        failed = Plan.failed(
             message=f"planner {name!r} returned {type(plan).__name__}, not a pdfbench Plan",
             status=NOT_A_PLAN,
             planner=name,
@@ -566,8 +566,8 @@ def run_planner(
             iterations=0,
             n_grid=0,
             discretisation="",
-            bounds={} if qb_bound is None else {"qb_bound": float(qb_bound)},
         )
+        return with_bounds(failed, qb_bound=None if qb_bound is None else float(qb_bound))
     if entry.self_checked:
         return plan
     return with_bounds(verify(problem, plan), **problem.bounds)

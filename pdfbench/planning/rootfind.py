@@ -89,7 +89,7 @@ class Table:
     @property
     def packed(self) -> np.ndarray:
         """The table as :func:`pdfbench.planning.rootfind.root_function` reads it."""
-        cache = self.__dict__.setdefault("_runmax", {})
+        cache = self.__dict__.setdefault("_derived", {})
         if "packed" not in cache:
             cache["packed"] = pack_table(
                 self.g, self.vpos, self.vneg, self.dpos, self.dneg, self.runmax
@@ -100,7 +100,7 @@ class Table:
     def packed_dm(self) -> ca.DM:
         """:attr:`packed` as a CasADi matrix: what CasADi itself evaluates the root function
         on (converting the table at every call would cost twice the search)."""
-        cache = self.__dict__.setdefault("_runmax", {})
+        cache = self.__dict__.setdefault("_derived", {})
         if "packed_dm" not in cache:
             cache["packed_dm"] = ca.DM(self.packed)
         return cache["packed_dm"]
@@ -108,7 +108,7 @@ class Table:
     def runmax(self, side: float, shift_sign: float) -> np.ndarray:
         """Running max of shift_sign * q_f(T; side * a) along a: monotone, for searchsorted."""
         key = (side, shift_sign)
-        cache = self.__dict__.setdefault("_runmax", {})
+        cache = self.__dict__.setdefault("_derived", {})
         if key not in cache:
             vals = self.vpos if side > 0 else self.vneg
             cache[key] = np.maximum.accumulate(finite_side(vals, shift_sign))

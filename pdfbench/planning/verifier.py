@@ -113,17 +113,15 @@ def _build_chain(system: System, n: int) -> ca.Function:
     return shared(system.symbolic(), _build_step).fn.mapaccum(n)
 
 
-def _step_edges(plan: Plan, n: int) -> np.ndarray:
+def _step_edges(T: float, b: np.ndarray, n: int) -> np.ndarray:
     """The ends of ``n`` RK4 steps on ``[0, T]``, the plan's breakpoints among them.
 
     RK4 keeps its order only where the input is smooth inside each step: a kink or a jump of
     ``u`` inside a step costs an O(h^2) local error, which on a fine mesh is the whole error.
     Each interval between breakpoints (:func:`~pdfbench.planning.plan.breakpoints`) gets
     steps in proportion to its length, at least one; a plan with more intervals than ``n``
-    steps gets ``n`` equal steps.
+    steps gets ``n`` equal steps. ``b`` holds the breakpoints, 0 and ``T`` included.
     """
-    T = plan.T
-    b = breakpoints(plan.trajectory, T)
     if b.size == 2 or b.size - 1 > n:
         return np.linspace(0.0, T, n + 1)
     share = n * np.diff(b) / T
@@ -135,15 +133,16 @@ def _step_edges(plan: Plan, n: int) -> np.ndarray:
     return np.concatenate([*parts, [T]])
 
 
-def _replay(model, plan, segments, steps):
-    """Segment-wise and open-loop replays: (defects (K, 4), last end (4,), open-loop end)."""
+def _replay(model, plan, b, segments, steps):
+    """Segment-wise and open-loop replays: (defects (K, 4), last end (4,), open-loop end);
+    ``b`` holds the plan's breakpoints."""
     n = segments * steps
-    edges = _step_edges(plan, n)
+    edges = _step_edges(plan.T, b, n)
     t = np.empty(2 * n + 1)
     t[0::2], t[1::2] = edges, 0.5 * (edges[:-1] + edges[1:])
     x, u = plan.sample(t)
     u = np.asarray(u, dtype=float).ravel()
-    if breakpoints(plan.trajectory, plan.T).size > 2:  # u may jump: a step ends on its left
+    if b.size > 2:  # u may jump: a step ends on its left
         u[2::2] = np.asarray(plan.sample(np.nextafter(edges[1:], -np.inf))[1]).ravel()
     if u.shape != t.shape or not (np.all(np.isfinite(u)) and np.all(np.isfinite(x))):
         nan = np.full(4, math.nan)
@@ -246,8 +245,9 @@ def check_plan(problem: Problem, plan: Plan, *, segments: int = 20, tol: float =
     J, err = _cost(problem, plan, x, u, t) if finite else (math.nan, math.nan)
     cost_error = abs(J - plan.J) / max(abs(J), 1e-12)
     ends = max(float(np.max(np.abs(x[0] - problem.x0))), float(np.max(np.abs(x[-1] - problem.xf))))
+    b = breakpoints(plan.trajectory, plan.T)
     for steps in _STEPS:
-        defects, last, chain = _replay(model, plan, segments, steps)
+        defects, last, chain = _replay(model, plan, b, segments, steps)
         residual = last - problem.xf
         defect = float(np.max(np.abs(defects)))
         miss = max(defect, float(np.max(np.abs(residual))))
