@@ -56,7 +56,8 @@ def test_report_states_agreement_and_flips(records):
     def off(rs):
         frames = dict(rs.frames)
         df = frames["known_answers"].copy()
-        df["plan_vs_published"] = 10 * df["compare_rtol"]
+        # the report recomputes the comparison from the costs: move the plan's cost
+        df["plan_cost"] = df["published"] * (1 + 10 * df["compare_rtol"])
         df["plan_success"] = False
         frames["known_answers"] = df
         return dataclasses.replace(rs, frames=frames)

@@ -14,6 +14,7 @@ from pdfbench.planning import (
     with_input_limit,
 )
 from pdfbench.planning.transfer import TransferTrajectory
+from pdfbench.planning.verifier import BOUND_SLACK
 from pdfbench.studies.known_answers import kelly_cartpole, slider_on_cart
 from pdfbench.validation import InputError, InputTypeError
 
@@ -44,7 +45,7 @@ def test_swingup_is_verified_and_matches_the_published_cost(swingup):
     assert swingup.planner == "transfer" and swingup.shift == pytest.approx(1.0)
     assert swingup.residual_norm <= 1e-6 * math.pi
     assert 2 * swingup.J == pytest.approx(PUBLISHED, rel=PUBLISHED_RTOL)
-    assert "verified by independent simulation" in swingup.message
+    assert "verified segment-wise on the full dynamics" in swingup.message
 
 
 def test_swingup_agrees_with_its_refined_estimate(swingup, refined):
@@ -75,11 +76,14 @@ def test_swingup_crosses_the_pfl_singularity(kelly, swingup):
 def test_active_input_bound(kelly, swingup):
     p = plan_transfer(kelly, X0, XF, 2.0, **{**LIMITS, "input_bounds": (-12.0, 12.0)})
     assert p.success, p.message
-    assert "active: f lower bound -12" in p.message
+    assert "active: f lower bound -11.9" in p.message  # the limit, moved inward:
+    assert "bounds moved inward by twice their excess between nodes" in p.message
     assert p.J > swingup.J  # a tighter limit cannot cost less
-    assert p.input_peak <= 12.0 * (1 + 1e-2)  # at collocation points exactly; between, nearly
+    # the piecewise-quadratic input bulges past a limit it touches at a corner; the plan
+    # holds it on the verifier's dense grid, between the collocation points too
+    assert p.input_peak <= 12.0 * (1 + BOUND_SLACK)
     tr = p.trajectory
-    assert np.min(np.concatenate([tr.tau, tr.tau_m])) >= -12.0 - 1e-9
+    assert np.min(np.concatenate([tr.tau, tr.tau_m])) >= -12.0
 
 
 def test_infeasible_input_limit_names_the_bound(kelly):
@@ -88,10 +92,16 @@ def test_infeasible_input_limit_names_the_bound(kelly):
     assert "infeasible" in p.message and "input bound f in [-3, 3] N" in p.message
 
 
-def test_boundary_state_outside_a_position_bound_is_infeasible(kelly):
-    p = plan_transfer(kelly, X0, [2.5, 0, math.pi, 0], 2.0, **LIMITS)
+def test_boundary_state_outside_a_position_bound_is_refused(kelly):
+    # the Problem's own rule: a boundary state outside a bound is a bad problem, not a plan
+    with pytest.raises(InputError, match=r"^xf has s = 2.5, outside position_bounds\['s'\]"):
+        plan_transfer(kelly, X0, [2.5, 0, math.pi, 0], 2.0, **LIMITS)
+
+
+def test_input_at_ends_outside_the_input_bound_is_infeasible(kelly):
+    p = plan_transfer(kelly, X0, XF, 2.0, input_bounds=(-20.0, 20.0), input_at_ends=(25.0, None))
     assert not p.success and p.status == "Infeasible_Boundary"
-    assert "position bound s in [-2, 2] m (xf has 2.5)" in p.message
+    assert "input bound f in [-20, 20] N (input_at_ends asks 25)" in p.message
     assert math.isnan(p.J) and p.trajectory is None
 
 

@@ -22,4 +22,5 @@ def test_a_transfer_on_the_inverted_cartpole_is_verified_by_the_one_verifier():
 def test_a_transfer_the_verifier_refuses_keeps_its_failure():
     m = make("inverted_cartpole")
     p = plan_transfer(m, np.zeros(4), (1.0, 0.0, 0.0, 0.0), 10.0, check_tol=1e-15, refine=0)
-    assert not p.success and "misses xf" in p.message
+    assert not p.success and p.status == "check failed"
+    assert "the segment-wise simulation of the full model misses the plan's states" in p.message

@@ -1,9 +1,10 @@
 """Planning: the one :class:`Plan` result, the independent check, the planners and remedies.
 
 - ``problem``: the :class:`Problem` every method solves (rest-to-rest or a transfer);
-- ``methods``: the :class:`Method` protocol, :func:`solve` (validate, solve, verify,
-  retry) and the built-in methods :class:`ShapeBasis`, :class:`Collocation`,
-  :class:`MultipleShooting`, :class:`HermiteSimpson`;
+- ``core``: the :class:`Method` protocol and :func:`solve` (validate, solve, verify,
+  retry, build the plan), which every planner goes through;
+- ``methods``: the built-in rest-to-rest methods :class:`ShapeBasis`, :class:`Collocation`,
+  :class:`MultipleShooting` (:class:`HermiteSimpson` is ``transfer``'s);
 - ``verifier``: the one independent check of any plan against its problem;
 - :mod:`.plan`: the frozen :class:`Plan` every planner returns;
 - :mod:`.limits`: shared argument checks and the working range of |q_b|;
@@ -13,7 +14,8 @@
 - :mod:`.ocp`: the minimum-effort optimal control planner;
 - :mod:`.remedies`: the paper's Section 6 remedies;
 - ``native``: the Beta planner and its check compiled to C (the fast path);
-- ``transfer``: optimal transfer between any states on the full dynamics, with limits;
+- ``transfer``: optimal transfer between any states on the full dynamics, with limits
+  (the :class:`HermiteSimpson` method and its wrapper ``plan_transfer``);
 - ``feasibility``: a plan's peak physical input against an actuator limit;
 - :mod:`.registry`: planners by name, the planner protocol and the check of plugin plans.
 """
@@ -21,17 +23,10 @@
 from .batch import BetaBatch, plan_beta_batch
 from .beta import fast_backend, largest_reachable_shift, plan_beta
 from .check import check_final_state
+from .core import RETRIES, Method, solve
 from .feasibility import InputFit, input_fit, input_fit_table, with_input_limit
 from .limits import SINGULAR_MARGIN, validate_problem, working_limit
-from .methods import (
-    RETRIES,
-    Collocation,
-    HermiteSimpson,
-    Method,
-    MultipleShooting,
-    ShapeBasis,
-    solve,
-)
+from .methods import Collocation, MultipleShooting, ShapeBasis
 from .ocp import GUESSES, converged_cost, plan_ocp, refinement_study
 from .plan import STATE_NAMES, Plan, Trajectory
 from .problem import COSTS, Problem, candidate
@@ -41,6 +36,7 @@ from .shape import BETA_SHAPE, beta_base, beta_cost
 from .status import IPOPT_STATUS, STATUSES
 from .transfer import (
     TRANSFER_COSTS,
+    HermiteSimpson,
     plan_transfer,
     switch_mesh,
     transfer_planner,

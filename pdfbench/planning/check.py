@@ -1,8 +1,7 @@
-"""The independent check every planner's plan must pass: a forward simulation of the full
-nonlinear model (6) under the planned input, compiled once per (model, input, method); and,
-for plans given as a physical input (:func:`~pdfbench.planning.plan_transfer`), the same
-simulation of the full dynamics ``M(q) q'' + h = B tau``, valid through the singularity of
-form (6)."""
+"""The forward simulations of the rest-to-rest planners' own checks: the full nonlinear
+model (6) under the planned input, compiled once per (model, input, method); and the full
+dynamics ``M(q) q'' + h = B tau`` (:func:`forward_dynamics`, valid through the singularity
+of form (6)), which the transfer's NLP and the one verifier integrate."""
 
 from __future__ import annotations
 
@@ -25,7 +24,6 @@ __all__ = [
     "checker",
     "rk4_parts",
     "forward_dynamics",
-    "forced_checker",
     "CHECK_METHODS",
 ]
 
@@ -339,43 +337,3 @@ def _build_forward_dynamics(model: PDFModel) -> ca.Function:
     ddq = model.forward(q, dq, tau, ca.DM.zeros(2))
     out = ca.vertcat(dq[0], ddq[0], dq[1], ddq[1])
     return ca.Function("fwd", [x, tau, model.pvec], [out])
-
-
-def forced_checker(model: PDFModel, N: int) -> ca.Function:
-    """The independent check of a plan given as a physical input: CVODES on the full model.
-
-    Parameters
-    ----------
-    model : PDFModel
-        The system.
-    N : int
-        Intervals of the plan's input, each a quadratic in time.
-
-    Returns
-    -------
-    casadi.Function
-        ``(x0, P) -> X``: ``P`` (shape (4, N)) holds per interval ``[a; b; c; h]``, the
-        input at its start, middle and end and its length [s]; ``X`` (shape (4, N + 1))
-        the simulated states at every node. Each interval is integrated afresh (tau has a
-        kink at the nodes), on normalised time, with tolerances 1e-12.
-    """
-    return compiled(model, _build_forced_checker, N)
-
-
-def _build_forced_checker(model: PDFModel, N: int) -> ca.Function:
-    f = forward_dynamics(model)
-    x, s, p = ca.SX.sym("x", 4), ca.SX.sym("s"), ca.SX.sym("p", 4)
-    a, b, c, h = p[0], p[1], p[2], p[3]
-    tau = a * (1 - s) * (1 - 2 * s) + b * 4 * s * (1 - s) + c * s * (2 * s - 1)
-    sim = ca.integrator(
-        "forced_check",
-        "cvodes",
-        {"x": x, "p": p, "t": s, "ode": h * f(x, tau)},
-        0.0,
-        1.0,
-        {"abstol": 1e-12, "reltol": 1e-12, "max_num_steps": 200000},
-    )
-    xx, pp = ca.MX.sym("x", 4), ca.MX.sym("p", 4)
-    seg = ca.Function("seg", [xx, pp], [sim(x0=xx, p=pp)["xf"]])
-    x0, P = ca.MX.sym("x0", 4), ca.MX.sym("P", 4, N)
-    return ca.Function("forced_checker", [x0, P], [ca.horzcat(x0, seg.mapaccum(N)(x0, P))])

@@ -1,45 +1,32 @@
-"""Planning methods: the protocol, the built-ins, and :func:`solve`, which owns what they share.
-
-A method is any object with
-
-- ``name`` (str): the planner name its plans carry;
-- ``supports(problem) -> str | None``: None, or one line saying why it cannot solve that
-  problem (a transfer, an input cost, a bound it does not model);
-- ``solve(problem) -> Plan``: a *candidate* plan. ``success=True`` means only that the
-  method converged; :func:`solve` decides whether the plan is verified;
-- optionally ``refined() -> method``: the same method on a finer discretisation, which
-  :func:`solve` tries when a candidate fails the check.
-
-:func:`solve` validates, times, runs the one independent check
-(:func:`~pdfbench.planning.verifier.verify`), retries within a fixed budget (a finer
-discretisation, or the problem's bounds tightened by the excess the check measured between
-nodes) and returns one :class:`~pdfbench.planning.Plan`.
+"""The built-in rest-to-rest methods: :class:`ShapeBasis`, :class:`Collocation`,
+:class:`MultipleShooting` (and :class:`~pdfbench.planning.transfer.HermiteSimpson`, which
+lives with its transcription). Each is a :class:`~pdfbench.planning.core.Method`;
+:func:`~pdfbench.planning.core.solve` verifies, retries and returns their plans.
 """
 
 from __future__ import annotations
 
 import dataclasses
-import math
 import time
 from collections import OrderedDict
 from collections.abc import Mapping
-from typing import Protocol, runtime_checkable
 
 import casadi as ca
 import numpy as np
 
 from ..cache import compiled, shared
 from ..models import PDFModel
-from ..validation import InputError, InputTypeError, instance, integer
+from ..validation import InputError, InputTypeError, integer
 from . import rootfind
+from .core import Method, failed_plan, options_of, set_options, solve
 from .limits import working_limit
-from .ocp import SolverOptions, ipopt_options, plan_ocp
+from .ocp import SolverOptions, plan_ocp
 from .plan import Plan
 from .problem import Problem, candidate
 from .shooting import plan_shooting
-from .status import IPOPT_STATUS, METHOD_ERROR, NO_ROOT, NOT_A_PLAN, SOLVE_SUCCEEDED, UNSUPPORTED
-from .transfer import plan_transfer
-from .verifier import CHECK_STATUS, check_plan, judged
+from .status import NO_ROOT
+from .transfer import HermiteSimpson
+from .verifier import Check
 
 __all__ = [
     "Method",
@@ -48,167 +35,7 @@ __all__ = [
     "Collocation",
     "MultipleShooting",
     "HermiteSimpson",
-    "UNSUPPORTED",
-    "RETRIES",
 ]
-
-
-#: Further attempts :func:`solve` makes after a failed check (finer grid or tighter bounds).
-RETRIES = 3
-
-
-@runtime_checkable
-class Method(Protocol):
-    """What :func:`solve` needs of a planning method (see the module docstring)."""
-
-    name: str
-
-    def supports(self, problem: Problem) -> str | None:
-        """None if the method can solve ``problem``, else one line saying why not.
-
-        Parameters
-        ----------
-        problem : Problem
-            The problem.
-
-        Returns
-        -------
-        str or None
-            None, or one line saying why not.
-        """
-        ...
-
-    def solve(self, problem: Problem) -> Plan:
-        """A candidate plan of ``problem`` (verified by :func:`solve`, not here).
-
-        Parameters
-        ----------
-        problem : Problem
-            The problem.
-
-        Returns
-        -------
-        Plan
-            A candidate plan (``success`` means converged; :func:`solve` verifies it).
-        """
-        ...
-
-
-def solve(problem: Problem, method: Method, *, verify: bool = True, tol: float = 1e-6) -> Plan:
-    """Solve ``problem`` with ``method`` and verify the plan independently.
-
-    Parameters
-    ----------
-    problem : Problem
-        The motion to plan.
-    method : Method
-        A built-in (:class:`ShapeBasis`, :class:`Collocation`, :class:`MultipleShooting`,
-        :class:`HermiteSimpson`) or any object with the protocol of the module docstring.
-    verify : bool, default True
-        Run the independent check; with False a converged candidate is returned as it is.
-    tol : float, default 1e-6
-        Tolerance of the check (states relative to ``problem.scale``, cost relative).
-
-    Returns
-    -------
-    Plan
-        ``success`` only if the method converged and the check passed, within at most
-        ``RETRIES`` further attempts. A method that raises (other than for bad input),
-        returns something that is not a Plan, or does not support the problem gives a
-        failed Plan saying so.
-
-    Raises
-    ------
-    InputTypeError
-        ``problem`` is not a Problem or ``method`` lacks the protocol.
-    """
-    instance(problem, "problem", Problem, "a pdfbench Problem")
-    if not isinstance(method, Method):
-        raise InputTypeError(
-            f"method must have name, supports(problem) and solve(problem), got "
-            f"{type(method).__name__}"
-        )
-    why = method.supports(problem)
-    if why:
-        return _failed(problem, str(method.name), UNSUPPORTED, f"{method.name}: {why}")
-    spent, target = 0.0, problem
-    for _ in range(RETRIES + 1):
-        plan = _attempt(problem, target, method)
-        spent += plan.solve_time_s if math.isfinite(plan.solve_time_s) else 0.0
-        if not (verify and plan.success):
-            break
-        found = check_plan(problem, plan, tol=tol)
-        plan = judged(plan, found)
-        if plan.success or plan.status != CHECK_STATUS:
-            break
-        if found.excess and target.bounded:
-            target = _tightened(problem, target, found.excess)
-        elif hasattr(method, "refined"):
-            method = method.refined()
-        else:
-            break
-    return dataclasses.replace(plan, solve_time_s=spent)
-
-
-def _attempt(problem: Problem, target: Problem, method: Method) -> Plan:
-    t0 = time.perf_counter()
-    try:
-        plan = method.solve(target)
-    except InputError:
-        raise
-    except Exception as e:  # a method's crash is a failed plan, not the caller's crash
-        msg = str(e).strip().splitlines()
-        text = f"{type(e).__name__}: {msg[0]}" if msg else type(e).__name__
-        return _failed(problem, method.name, METHOD_ERROR, f"{method.name} raised {text}")
-    if not isinstance(plan, Plan):
-        return _failed(
-            problem, method.name, NOT_A_PLAN, f"{method.name} returned {type(plan).__name__}"
-        )
-    if not math.isfinite(plan.solve_time_s):
-        plan = dataclasses.replace(plan, solve_time_s=time.perf_counter() - t0)
-    return dataclasses.replace(
-        plan, x0=problem.x0, xf=problem.xf, cost=problem.cost, bounds=problem.bounds
-    )
-
-
-def _failed(problem: Problem, planner: str, status: str, message: str) -> Plan:
-    return Plan.failed(
-        message=message,
-        status=status,
-        planner=planner,
-        model=problem.model,
-        shift=problem.shift,
-        T=problem.T,
-        q_max=None,
-        solve_time_s=0.0,
-        iterations=0,
-        n_grid=0,
-        discretisation="",
-        x0=problem.x0,
-        xf=problem.xf,
-        cost=problem.cost,
-        bounds=problem.bounds,
-    )
-
-
-def _tightened(problem: Problem, target: Problem, excess: dict) -> Problem:
-    """``target`` with each exceeded bound moved inward by twice the excess measured."""
-    opts = target.options()
-
-    def inward(lo, hi, over):
-        scale = max(1.0, *(abs(b) for b in (lo, hi) if math.isfinite(b)))
-        d = 2.0 * over * scale
-        return (lo + d if math.isfinite(lo) else lo, hi - d if math.isfinite(hi) else hi)
-
-    if "qb_bound" in excess:
-        opts["qb_bound"] = inward(-target.qb_bound, target.qb_bound, excess["qb_bound"])[1]
-    if "input_bounds" in excess:
-        opts["input_bounds"] = inward(*target.input_bounds, excess["input_bounds"])
-    for name, pair in target.position_bounds.items():
-        key = f"position_bounds[{name!r}]"
-        if key in excess:
-            opts["position_bounds"][name] = inward(*pair, excess[key])
-    return Problem(problem.model, problem.T, x0=problem.x0, xf=problem.xf, **opts)
 
 
 # -- ShapeBasis: q_b(t) = sum_j c_j shape_j(t / T) -----------------------------------------
@@ -329,7 +156,7 @@ class ShapeBasis:
                 f"shift {shift:g} is not reachable with q_b = a * {self.name}(t/T) in "
                 f"T = {T:g} s within |q_b| <= {qlim:.6g} rad ({why})"
             )
-            return dataclasses.replace(_failed(problem, self.name, NO_ROOT, text), **fail)
+            return dataclasses.replace(failed_plan(problem, self.name, NO_ROOT, text), **fail)
         c = np.zeros(self.k)
         c[0] = a
         if self.k > 1:
@@ -337,12 +164,12 @@ class ShapeBasis:
             iters += more
             if not ok:
                 text = f"Newton on the KKT system did not converge in {more} iterations"
-                return dataclasses.replace(_failed(problem, self.name, NO_ROOT, text), **fail)
+                return dataclasses.replace(failed_plan(problem, self.name, NO_ROOT, text), **fail)
         traj = _ShapeTrajectory(model, self, c, T)
         peak = float(np.max(np.abs(self._B @ c)))
         if peak > qlim * (1.0 + 1e-12):
             text = f"the optimal coefficients reach |q_b| = {peak:.6g} rad, past {why}"
-            return dataclasses.replace(_failed(problem, self.name, NO_ROOT, text), **fail)
+            return dataclasses.replace(failed_plan(problem, self.name, NO_ROOT, text), **fail)
         J = 0.5 * float(c @ self._G @ c) / T**3
         return candidate(
             problem, self.name, traj, J, q_max=float(c[0]), iterations=iters,
@@ -350,8 +177,15 @@ class ShapeBasis:
             qb_peak=peak,
         )  # fmt: skip
 
-    def refined(self) -> ShapeBasis:
+    def refined(self, plan: Plan | None = None, check: Check | None = None) -> ShapeBasis:
         """The same shapes with 4x the quadrature nodes (at most 1024).
+
+        Parameters
+        ----------
+        plan : Plan, optional
+            The candidate that failed the check (not needed: a root is its own start).
+        check : Check, optional
+            What the check found (the quadrature is the only error a shape plan has).
 
         Returns
         -------
@@ -538,25 +372,6 @@ class _ShapeTrajectory:
 # -- the optimal-control methods, on the existing transcriptions ----------------------------
 
 
-class _Options(tuple):
-    """IPOPT options already checked by ``pdfbench.planning.ocp.ipopt_options``:
-    sorted ``(name, value)`` pairs, hashable, as the methods store them."""
-
-    __slots__ = ()
-
-
-def _set_options(method: object) -> None:
-    """Check a method's ``solver_options`` once and store them as :class:`_Options`."""
-    value = method.solver_options
-    if not isinstance(value, _Options):
-        object.__setattr__(method, "solver_options", _Options(ipopt_options(value)))
-
-
-def _options(method: object) -> dict | None:
-    """A method's IPOPT options as the planners take them (None for none)."""
-    return dict(method.solver_options) or None
-
-
 def _rest_effort_only(problem: Problem, what: str) -> str | None:
     if not problem.rest_to_rest:
         return f"{what} plans rest-to-rest motions only (use HermiteSimpson for a transfer)"
@@ -573,7 +388,7 @@ class _RestToRestOCP:
     _what = "the OCP"
 
     def __post_init__(self) -> None:
-        _set_options(self)
+        set_options(self)
 
     def supports(self, problem: Problem) -> str | None:
         """None for a rest-to-rest effort problem (qb and input bounds allowed).
@@ -590,14 +405,24 @@ class _RestToRestOCP:
         """
         return _rest_effort_only(problem, self._what)
 
-    def refined(self):
-        """Twice the intervals.
+    def refined(self, plan: Plan | None = None, check: Check | None = None):
+        """Twice the intervals; None when a bound between the nodes is all that fails.
+
+        Parameters
+        ----------
+        plan : Plan, optional
+            The candidate that failed the check (the OCP starts from its Beta guess).
+        check : Check, optional
+            What the check found: with ``bounds_only``, ``solve`` moves the bound inward
+            instead (a bulge of the polynomial past an active bound stays on any grid).
 
         Returns
         -------
-        Collocation or MultipleShooting
+        Collocation or MultipleShooting or None
             A new method of the same class; this one is unchanged.
         """
+        if check is not None and check.bounds_only:
+            return None
         return dataclasses.replace(self, N=2 * (self.N or 8))
 
 
@@ -640,7 +465,7 @@ class Collocation(_RestToRestOCP):
         return plan_ocp(
             problem.model, problem.shift, problem.T, method="collocation", N=self.N,
             degree=self.degree, qb_bound=problem.qb_bound, input_bounds=problem.input_bounds,
-            solver_options=_options(self),
+            solver_options=options_of(self),
         )  # fmt: skip
 
 
@@ -688,81 +513,5 @@ class MultipleShooting(_RestToRestOCP):
         return plan_shooting(
             problem.model, problem.shift, problem.T, N=self.N, degree=self.degree,
             qb_bound=problem.qb_bound, input_bounds=problem.input_bounds,
-            solver_options=_options(self),
+            solver_options=options_of(self),
         )  # fmt: skip
-
-
-@dataclasses.dataclass(frozen=True)
-class HermiteSimpson:
-    """Optimal transfer between any two states on the full dynamics (Hermite-Simpson + IPOPT).
-
-    Parameters
-    ----------
-    N : int, default 100
-        Collocation intervals.
-    name : str, default "transfer"
-        Planner name of its plans.
-    solver_options : Mapping[str, str | int | float | bool], optional
-        Further IPOPT options (see :func:`~pdfbench.planning.plan_transfer`),
-        checked by IPOPT when the method is made and stored as sorted pairs.
-    """
-
-    N: int = 100
-    name: str = "transfer"
-    solver_options: Mapping[str, object] | SolverOptions | None = None
-
-    def __post_init__(self) -> None:
-        _set_options(self)
-
-    def supports(self, problem: Problem) -> str | None:
-        """None: every problem (any states, either cost, every bound).
-
-        Parameters
-        ----------
-        problem : Problem
-            The problem.
-
-        Returns
-        -------
-        str or None
-            None, or one line saying why not.
-        """
-        return None
-
-    def solve(self, problem: Problem) -> Plan:
-        """The transfer on this mesh; converged means IPOPT converged.
-
-        Parameters
-        ----------
-        problem : Problem
-            The problem.
-
-        Returns
-        -------
-        Plan
-            A candidate plan (``success`` means converged; :func:`solve` verifies it).
-        """
-        pb = dict(problem.position_bounds)
-        if problem.qb_bound is not None:
-            qb = problem.model.coords[1]
-            lo, hi = pb.get(qb, (-math.inf, math.inf))
-            pb[qb] = (max(lo, -problem.qb_bound), min(hi, problem.qb_bound))
-        plan = plan_transfer(
-            problem.model, problem.x0, problem.xf, problem.T, cost=problem.cost,
-            input_bounds=problem.input_bounds, position_bounds=pb or None, N=self.N, refine=0,
-            solver_options=_options(self),
-        )  # fmt: skip
-        if plan.status == SOLVE_SUCCEEDED and not plan.success:
-            text = IPOPT_STATUS.get(plan.status, plan.status)
-            plan = dataclasses.replace(plan, success=True, message=text)
-        return plan
-
-    def refined(self) -> HermiteSimpson:
-        """Twice the intervals (at most 20000).
-
-        Returns
-        -------
-        HermiteSimpson
-            A new method; this one is unchanged.
-        """
-        return dataclasses.replace(self, N=min(2 * self.N, 20000))

@@ -234,7 +234,7 @@ def candidate(problem: Problem, planner: str, trajectory, J: float, **fields) ->
     -------
     Plan
         ``success=True``, the check's fields NaN until
-        :func:`~pdfbench.planning.methods.solve` runs it.
+        :func:`~pdfbench.planning.core.solve` runs it.
     """
     base = {
         "success": True,

@@ -2,8 +2,8 @@
 
 The planner protocol
 --------------------
-A planner is a :class:`~pdfbench.planning.methods.Method` (registered as a
-:class:`MethodPlanner`: its plans are those of :func:`~pdfbench.planning.methods.solve`) or
+A planner is a :class:`~pdfbench.planning.core.Method` (registered as a
+:class:`MethodPlanner`: its plans are those of :func:`~pdfbench.planning.core.solve`) or
 a callable ``fn(model, shift, T, *, qb_bound, verbose) -> Plan``:
 
 - ``model`` (:class:`~pdfbench.models.PDFModel`), ``shift`` (desired fiber displacement)
@@ -19,7 +19,7 @@ a callable ``fn(model, shift, T, *, qb_bound, verbose) -> Plan``:
 Every plan that :func:`~pdfbench.planning.run_planner` returns has passed the independent
 check. The built-in planners run their own and are registered with ``self_checked=True``;
 every other planner's plan is checked by :func:`pdfbench.planning.verifier.verify`, the
-one verifier of :func:`~pdfbench.planning.methods.solve`: the full nonlinear model (6)
+one verifier of :func:`~pdfbench.planning.core.solve`: the full nonlinear model (6)
 replayed segment by segment under the plan's ``u(t)``, its ends, its cost, and the
 ``qb_bound`` it was given on a dense grid. A plan that fails is reported with
 ``success=False`` and the reason in its message.
@@ -49,7 +49,7 @@ from ..fingerprint import code_fingerprint
 from ..models import PDFModel, pdf_model
 from ..validation import InputError, InputTypeError, boolean, lookup, positive, real
 from .beta import plan_beta
-from .methods import Method, solve
+from .core import Method, solve
 from .ocp import plan_ocp
 from .plan import Plan, with_bounds
 from .problem import Problem
@@ -198,7 +198,7 @@ def _name(name: object, what: str) -> str:
 
 
 class MethodPlanner:
-    """A :class:`~pdfbench.planning.methods.Method` as a registered planner function.
+    """A :class:`~pdfbench.planning.core.Method` as a registered planner function.
 
     ``planner(model, shift, T, qb_bound=..., verbose=...)`` is
     ``solve(Problem(model, T, shift=shift, qb_bound=qb_bound), method)``: the method's plan,
@@ -274,7 +274,7 @@ def register_planner(
         Planner name: lower-case letters, digits, ``_`` and ``-``.
     fn : callable or Method
         ``fn(model, shift, T, *, qb_bound, verbose) -> Plan``, or a
-        :class:`~pdfbench.planning.methods.Method` (such as a
+        :class:`~pdfbench.planning.core.Method` (such as a
         :class:`~pdfbench.planning.methods.ShapeBasis`): its rest-to-rest plans are
         ``solve(Problem(model, T, shift=shift, qb_bound=qb_bound), fn)``, verified there
         (:class:`~pdfbench.planning.registry.MethodPlanner`).

@@ -431,7 +431,7 @@ def plan_shooting(
 
     See the module docstring for the discretisation and where the bounds are enforced.
     The plan is a *candidate*: ``success=True`` means IPOPT converged (and the bounds hold
-    between the nodes); :func:`~pdfbench.planning.methods.solve` runs the independent check.
+    between the nodes); :func:`~pdfbench.planning.core.solve` runs the independent check.
 
     Parameters
     ----------

@@ -20,9 +20,11 @@ Discretisation: Hermite-Simpson collocation (separated form) on ``N`` intervals,
 integral of the piecewise quadratic ``tau^2``; the effort cost is Simpson's rule. For a
 smooth solution J converges as O(h^4); :func:`transfer_refinement` measures the order.
 
-Verification: the plan's own ``tau(t)`` drives an independent CVODES simulation of the
-model's ``forward`` dynamics (restarted at each node, where ``tau`` has a kink), and the plan
-succeeds only if it ends within ``check_tol`` of ``xf``.
+Verification is the one verifier's (:func:`~pdfbench.planning.verifier.check_plan`, run by
+:func:`~pdfbench.planning.core.solve`): the full dynamics replayed segment by segment from the
+plan's own states under its input, its ends, its cost and every bound on a dense grid. The
+open-loop replay from ``x0`` is reported, not judged: it diverges from any plan of an
+open-loop-unstable motion.
 """
 
 from __future__ import annotations
@@ -32,7 +34,7 @@ import functools
 import math
 import time
 from collections.abc import Mapping
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from types import MappingProxyType
 from typing import TYPE_CHECKING
 
@@ -42,31 +44,21 @@ import numpy as np
 from ..cache import compiled
 from ..models import PDFModel, pdf_model
 from ..numerics import observed_order, richardson
-from ..validation import (
-    InputError,
-    InputTypeError,
-    boolean,
-    bounded,
-    integer,
-    lookup,
-    positive,
-    real,
-    vector,
-)
-from .check import forced_checker, forward_dynamics
-from .limits import T_RANGE, bound_pair, validate_problem
-from .ocp import SolverOptions, _ipopt_stats, ipopt_options, options_note
-from .plan import Plan, with_bounds
-from .problem import Problem
+from ..validation import InputError, InputTypeError, boolean, integer, positive, real, vector
+from .check import forward_dynamics
+from .core import failed_plan, set_options, solve
+from .limits import bound_pair, validate_problem
+from .ocp import SolverOptions, _ipopt_stats, options_note
+from .plan import Plan
+from .problem import Problem, candidate
 from .status import (
     INFEASIBLE_BOUNDARY,
     INFEASIBLE_PROBLEM,
     IPOPT_STATUS,
     NON_IPOPT_EXCEPTION,
     RESTORATION_FAILED,
-    SOLVE_SUCCEEDED,
 )
-from .verifier import check_plan, judged
+from .verifier import Check, check_plan
 
 if TYPE_CHECKING:
     import pandas as pd
@@ -94,6 +86,12 @@ TRANSFER_ORDER = 4.0
 
 #: Largest number of collocation intervals.
 MAX_INTERVALS = 20_000
+
+#: IPOPT's default convergence tolerance for a transfer: at 1e-10 the cubic between nodes
+#: bulged 3e-9 past a state bound it touches on an arc (Bryson-Denham), which the
+#: verifier's bound check (to rounding) refuses; at 1e-12 the bulge is gone, for about
+#: one more iteration.
+_TOL = 1e-12
 
 # Input slack accepted by the bound report: IPOPT honours bounds to its tolerance.
 _BOUND_SLACK = 1e-7
@@ -340,7 +338,7 @@ def plan_transfer(
     N: int = 100,
     mesh=None,
     guess: Plan | None = None,
-    tol: float = 1e-10,
+    tol: float = _TOL,
     max_iter: int = 3000,
     check_tol: float = 1e-6,
     refine: int = 3,
@@ -375,18 +373,19 @@ def plan_transfer(
     guess : Plan, optional
         Warm start from a plan of the same system (sampled on the new mesh); default a
         straight line between the boundary states with zero input.
-    tol : float, default 1e-10
-        IPOPT's convergence tolerance.
+    tol : float, default 1e-12
+        IPOPT's convergence tolerance (tight: a state or input bound touched along an arc
+        is exceeded between the nodes by about IPOPT's tolerance, which the verifier sees).
     max_iter : int, default 3000
         IPOPT's iteration limit.
     check_tol : float, default 1e-6
-        Tolerance of the independent simulation on ``|x_sim(T) - xf|``, relative to
-        ``max(1, |xf - x0|)``.
+        Tolerance of the one verifier (:func:`~pdfbench.planning.verifier.check_plan`) on
+        the states, relative to ``max(1, |xf - x0|)``, and on the cost (relative).
     refine : int, default 3
-        If IPOPT converges but the independent simulation misses ``xf`` (an open-loop
-        unstable motion such as a swing-up amplifies the discretisation error), bisect every
-        interval and solve again, warm-started, at most this many times and never beyond
-        20000 intervals; ``n_grid`` reports the mesh used. 0 never refines.
+        Retries of :func:`~pdfbench.planning.core.solve` when the check fails: a bound
+        exceeded between the nodes is moved inward, otherwise every interval is bisected
+        and the problem solved again, warm-started; never beyond 20000 intervals, and
+        ``n_grid`` reports the mesh used. 0 never retries.
     verbose : bool, default False
         Show IPOPT's log.
     solver_options : Mapping[str, str | int | float | bool], optional
@@ -399,107 +398,183 @@ def plan_transfer(
     -------
     Plan
         ``planner="transfer"``, ``shift`` the fiber displacement ``xf[0] - x0[0]``,
-        ``J`` the cost minimised, ``residual = x_sim(T) - xf``, ``input_peak`` the largest
-        ``|tau|`` of the plan; ``success`` only if IPOPT converged and the simulation of the
-        full model under the plan's ``tau(t)`` reaches ``xf``, or, where that open-loop
-        replay still misses after the refinements (it diverges from any plan of an
-        open-loop-unstable motion), the one verifier passes
-        (:func:`~pdfbench.planning.verifier.check_plan`: segment-wise replay from the
-        plan's own states, ends, cost, bounds on a dense grid; ``residual`` is then its).
-        Infeasible bounds give ``success=False`` with a message naming them. The trajectory is a
+        ``J`` the cost minimised, ``input_peak`` the largest ``|tau|`` on the verifier's
+        dense grid; ``success`` only if IPOPT converged and the one verifier passed
+        (:func:`~pdfbench.planning.verifier.check_plan`: the full dynamics replayed segment
+        by segment from the plan's own states, its ends, cost and every bound on a dense
+        grid; ``residual`` is its miss at T, and the message gives the open-loop replay's
+        distance from ``xf`` as a number, not a verdict). Infeasible bounds give
+        ``success=False`` with a message naming them. The trajectory is a
         ``TransferTrajectory`` (``input(t)``, ``defect()``).
 
     Raises
     ------
     InputError
         Bad arguments (a ValueError): wrong lengths, an unknown coordinate name, lo >= hi,
-        an IPOPT option IPOPT refuses.
+        a boundary state outside a position bound, an IPOPT option IPOPT refuses.
     InputTypeError
         An argument of the wrong type (a TypeError and a ValueError).
     """
-    pdf_model(model)
-    x0 = vector(x0, "x0", 4, max_abs=1e9)
-    xf = vector(xf, "xf", 4, max_abs=1e9)
-    T = bounded(T, "T", *T_RANGE)
-    lookup(TRANSFER_COSTS, cost, "cost")
-    ib = None if input_bounds is None else _pair(input_bounds, "input_bounds")
-    if ib is not None and ib == (-math.inf, math.inf):
-        ib = None
-    pb: dict[str, tuple[float, float]] = {}
-    if position_bounds is not None:
-        if not isinstance(position_bounds, Mapping):
-            raise InputTypeError(
-                "position_bounds must be a mapping {coordinate name: (lo, hi)}, got "
-                f"{type(position_bounds).__name__}"
-            )
-        for name, pair in position_bounds.items():
-            if name not in model.coords:
-                raise InputError(
-                    f"position_bounds: {name!r} is not a coordinate of the {model.name} "
-                    f"(coordinates: {', '.join(model.coords)})"
-                )
-            pb[name] = _pair(pair, f"position_bounds[{name!r}]")
-    ends = _ends(input_at_ends)
-    if mesh is None:
-        N = integer(N, "N", 2, MAX_INTERVALS)
-        frac = np.full(N, 1.0 / N)
-    else:
-        nodes = vector(mesh, "mesh")
-        if nodes.size < 3 or nodes.size > MAX_INTERVALS + 1:
-            raise InputError(f"mesh must hold 3 .. {MAX_INTERVALS + 1} nodes, got {nodes.size}")
-        if nodes[0] != 0.0 or nodes[-1] != 1.0 or np.any(np.diff(nodes) <= 0.0):
-            raise InputError("mesh must increase strictly from 0 to 1 (units of T)")
-        frac = np.diff(nodes)
-        N = frac.size
-    if guess is not None:
-        _guess_plan(guess, model)
-    tol, check_tol = float(positive(tol, "tol")), positive(check_tol, "check_tol")
-    max_iter = integer(max_iter, "max_iter", 1, 1_000_000)
-    refine = integer(refine, "refine", 0, 8)
-    verbose = boolean(verbose, "verbose")
-    extra = ipopt_options(solver_options)
-    args = (model, x0, xf, T, cost, ib, pb, ends)
-    plan = _solve(*args, frac, guess, tol, max_iter, check_tol, verbose, extra)
-    spent = plan.solve_time_s
-    for _ in range(refine):
-        if plan.success or plan.status != SOLVE_SUCCEEDED:
-            break
-        if 2 * frac.size > MAX_INTERVALS:
-            plan = dataclasses.replace(
-                plan, message=plan.message + f" (not refined beyond {MAX_INTERVALS} intervals)"
-            )
-            break
-        frac = np.repeat(frac / 2, 2)
-        plan = _solve(*args, frac, plan, tol, max_iter, check_tol, verbose, extra)
-        spent += plan.solve_time_s
-        plan = dataclasses.replace(
-            plan, solve_time_s=spent, message=plan.message + f" (mesh refined to N = {frac.size})"
-        )
-    if not plan.success and plan.status == SOLVE_SUCCEEDED:
-        plan = _segment_verified(plan, model, x0, xf, T, cost, ib, pb, check_tol)
-    if extra:
-        plan = dataclasses.replace(plan, message=plan.message + options_note(extra))
-    return with_bounds(plan, input_bounds=ib, position_bounds=pb)
-
-
-def _segment_verified(plan: Plan, model, x0, xf, T, cost, ib, pb, check_tol) -> Plan:
-    """A converged transfer whose open-loop replay misses ``xf``, judged by the one verifier.
-
-    On an open-loop-unstable system the replay of the input from ``x0`` diverges from any
-    plan, however fine the mesh. The verifier replays the full dynamics segment by segment
-    from the plan's own states and checks its ends, its cost and every bound on a dense
-    grid (:func:`~pdfbench.planning.verifier.check_plan`); a plan that passes succeeds with
-    the verifier's verdict (:func:`~pdfbench.planning.verifier.judged`: its message names
-    the open-loop miss), and one that fails keeps its message.
-    """
+    method = HermiteSimpson(
+        N=N, mesh=mesh, guess=guess, input_at_ends=input_at_ends, tol=tol, max_iter=max_iter,
+        verbose=verbose, solver_options=solver_options,
+    )  # fmt: skip
+    ib = None if input_bounds is None else bound_pair(input_bounds, "input_bounds")
     problem = Problem(
-        model, T, x0=x0, xf=xf, cost=cost, input_bounds=ib, position_bounds=pb or None
-    )
-    found = check_plan(problem, plan, tol=check_tol)
-    if not found.ok:
-        return plan
-    converged = IPOPT_STATUS.get(plan.status, plan.status)
-    return judged(dataclasses.replace(plan, success=True, message=converged), found)
+        pdf_model(model), T, x0=x0, xf=xf, cost=cost,
+        input_bounds=None if ib == (-math.inf, math.inf) else ib, position_bounds=position_bounds,
+    )  # fmt: skip
+    if guess is not None:
+        _guess_plan(guess, problem.model)
+    check_tol = positive(check_tol, "check_tol")
+    plan = solve(problem, method, tol=check_tol, retries=integer(refine, "refine", 0, 8))
+    if method.solver_options:
+        plan = dataclasses.replace(plan, message=plan.message + options_note(method.solver_options))
+    return plan
+
+
+@dataclass(frozen=True)
+class HermiteSimpson:
+    """Optimal transfer between any two states on the full dynamics (Hermite-Simpson + IPOPT).
+
+    Its candidate is IPOPT's solution on the mesh (``success`` means IPOPT converged);
+    :func:`~pdfbench.planning.core.solve` verifies it and refines the mesh (bisecting every
+    interval, warm-started from the candidate) while the check fails.
+
+    Parameters
+    ----------
+    N : int, default 100
+        Collocation intervals (2 .. 20000), used when ``mesh`` is not given.
+    name : str, default "transfer"
+        Planner name of its plans.
+    solver_options : Mapping[str, str | int | float | bool], optional
+        Further IPOPT options (see :func:`plan_transfer`), checked by IPOPT when the method
+        is made and stored as sorted pairs.
+    mesh : sequence of floats, optional
+        Increasing mesh nodes from 0 to 1 in units of T; overrides ``N``.
+    guess : Plan, optional
+        Warm start from a plan of the same system; default a straight line.
+    input_at_ends : (tau_0, tau_T), optional
+        Fix the input at ``t = 0`` and/or ``t = T`` (None leaves an end free).
+    tol : float, default 1e-12
+        IPOPT's convergence tolerance (tight: a state or input bound touched along an arc
+        is exceeded between the nodes by about IPOPT's tolerance, which the verifier sees).
+    max_iter : int, default 3000
+        IPOPT's iteration limit.
+    verbose : bool, default False
+        Show IPOPT's log.
+    excess_before : float, optional
+        Set by :meth:`refined`: the bound excess that made the refinement.
+    """
+
+    N: int = 100
+    name: str = "transfer"
+    solver_options: Mapping[str, object] | SolverOptions | None = None
+    mesh: tuple[float, ...] | None = None
+    guess: Plan | None = field(default=None, compare=False, repr=False)
+    input_at_ends: tuple[float | None, float | None] | None = None
+    tol: float = _TOL
+    max_iter: int = 3000
+    verbose: bool = False
+    excess_before: float | None = field(default=None, compare=False, repr=False)
+
+    def __post_init__(self) -> None:
+        set_options(self)
+        put = functools.partial(object.__setattr__, self)
+        if self.mesh is None:
+            put("N", integer(self.N, "N", 2, MAX_INTERVALS))
+        else:
+            nodes = vector(self.mesh, "mesh")
+            if nodes.size < 3 or nodes.size > MAX_INTERVALS + 1:
+                raise InputError(f"mesh must hold 3 .. {MAX_INTERVALS + 1} nodes, got {nodes.size}")
+            if nodes[0] != 0.0 or nodes[-1] != 1.0 or np.any(np.diff(nodes) <= 0.0):
+                raise InputError("mesh must increase strictly from 0 to 1 (units of T)")
+            put("mesh", tuple(float(v) for v in nodes))
+            put("N", nodes.size - 1)
+        if self.guess is not None and not isinstance(self.guess, Plan):
+            raise InputTypeError(f"guess must be a Plan or None, got {type(self.guess).__name__}")
+        put("input_at_ends", None if self.input_at_ends is None else _ends(self.input_at_ends))
+        put("tol", float(positive(self.tol, "tol")))
+        put("max_iter", integer(self.max_iter, "max_iter", 1, 1_000_000))
+        put("verbose", boolean(self.verbose, "verbose"))
+
+    def supports(self, problem: Problem) -> str | None:
+        """None: every problem (any states, either cost, every bound).
+
+        Parameters
+        ----------
+        problem : Problem
+            The problem.
+
+        Returns
+        -------
+        str or None
+            None, or one line saying why not.
+        """
+        return None
+
+    def solve(self, problem: Problem) -> Plan:
+        """The transfer on this mesh; converged means IPOPT converged.
+
+        Parameters
+        ----------
+        problem : Problem
+            The problem.
+
+        Returns
+        -------
+        Plan
+            A candidate plan (``success`` means converged; ``solve`` verifies it).
+        """
+        model = problem.model
+        if self.guess is not None:
+            _guess_plan(self.guess, model)
+        pb = dict(problem.position_bounds)
+        if problem.qb_bound is not None:
+            qb = model.coords[1]
+            lo, hi = pb.get(qb, (-math.inf, math.inf))
+            pb[qb] = (max(lo, -problem.qb_bound), min(hi, problem.qb_bound))
+        frac = np.full(self.N, 1.0 / self.N) if self.mesh is None else np.diff(self.mesh)
+        ends = self.input_at_ends or (None, None)
+        return _candidate(
+            problem, pb, ends, frac, self.guess, self.tol, self.max_iter, self.verbose,
+            self.solver_options,
+        )  # fmt: skip
+
+    def refined(self, plan: Plan | None = None, check: Check | None = None):
+        """Every interval bisected, warm-started from ``plan``; or None.
+
+        Where a bound exceeded between the nodes is all that fails, bisecting helps only if
+        the excess shrinks with the mesh (a discretisation's bulge, as where a state bound's
+        junction falls inside an interval); where it did not shrink to half over the last
+        bisection (the quadratic input past a limit it meets at a corner), None leaves
+        ``solve`` to move the bound inward. None past 20000 intervals too.
+
+        Parameters
+        ----------
+        plan : Plan, optional
+            The candidate that failed the check.
+        check : Check, optional
+            What the check found.
+
+        Returns
+        -------
+        HermiteSimpson or None
+            A new method; this one is unchanged.
+        """
+        excess = max(check.excess.values()) if check is not None and check.bounds_only else None
+        if excess is not None and self.excess_before is not None:
+            if excess > 0.5 * self.excess_before:
+                return None
+        if 2 * self.N > MAX_INTERVALS:
+            return None
+        warm = plan if plan is not None and plan.trajectory is not None else None
+        if self.mesh is None:
+            return dataclasses.replace(self, N=2 * self.N, guess=warm, excess_before=excess)
+        nodes = np.asarray(self.mesh)
+        finer = np.empty(2 * nodes.size - 1)
+        finer[0::2], finer[1::2] = nodes, 0.5 * (nodes[:-1] + nodes[1:])
+        return dataclasses.replace(self, mesh=tuple(finer), guess=warm, excess_before=excess)
 
 
 def transfer_planner(
@@ -580,27 +655,26 @@ def _guess_plan(value, model) -> Plan:
     return value
 
 
-def _solve(
-    model, x0, xf, T, cost, ib, pb, ends, frac, guess, tol, max_iter, check_tol, verbose, extra=()
-):
-    """One collocation solve on the mesh ``frac`` (fractions of T), checked by simulation.
+def _candidate(problem: Problem, pb, ends, frac, guess, tol, max_iter, verbose, extra) -> Plan:
+    """One collocation solve on the mesh ``frac`` (fractions of T): a candidate plan.
 
     Returns
     -------
     Plan
-        The plan, or a failed one (infeasible boundary data, an exception in the solve).
+        ``success`` if IPOPT converged (the verifier is :func:`~pdfbench.planning.core.solve`'s),
+        or a failed plan (infeasible input at the ends, an exception in the solve).
     """
+    model, x0, xf, T, cost = problem.model, problem.x0, problem.xf, problem.T, problem.cost
+    ib = problem.input_bounds
     N = frac.size
     h, tn, tm = _mesh_times(T, frac)
     disc = f"Hermite-Simpson collocation, {N} intervals, piecewise-quadratic {model.input_name}"
     limits = _bounds_text(model, ib, pb)
     lo, hi, bad = _variable_bounds(model, x0, xf, ib, pb, ends, limits, N)
-    # Every early return is a failed plan of this problem, differing in status and message.
-    fail = functools.partial(_failed, model, x0, xf, cost, T, N, disc)
+    fail = functools.partial(failed_plan, problem, "transfer", n_grid=N, discretisation=disc)
     if bad:
-        return fail(
-            INFEASIBLE_BOUNDARY, "infeasible: the boundary conditions violate the " + bad[0]
-        )
+        text = "infeasible: the boundary conditions violate the " + bad[0]
+        return fail(INFEASIBLE_BOUNDARY, text)
     z0 = _plan_guess(guess, tm) if guess is not None else _linear_guess(x0, xf, tm)
     z0 = np.clip(z0, np.where(np.isfinite(lo), lo, -np.inf), np.where(np.isfinite(hi), hi, np.inf))
     solver = _solver(model, N, cost, tol, max_iter, verbose, extra)
@@ -609,53 +683,24 @@ def _solve(
         P = np.r_[np.ravel(h), np.asarray(model.pvec, dtype=float).ravel()]
         sol = solver(x0=z0.ravel(), p=P, lbx=lo.ravel(), ubx=hi.ravel(), lbg=0.0, ubg=0.0)
     except RuntimeError as e:
-        return fail(NON_IPOPT_EXCEPTION, str(e).splitlines()[0], time.perf_counter() - t0)
+        text = str(e).splitlines()[0]
+        return fail(NON_IPOPT_EXCEPTION, text, solve_time_s=time.perf_counter() - t0)
     solve_time = time.perf_counter() - t0
     status, iters, converged = _ipopt_stats(solver)
     Z = sol["x"].full().reshape(2 * N + 1, 5)
-    J = float(sol["f"])
     traj = _trajectory(model, Z, tn, x0, xf, cost)
-    xs, check_time = _simulate_plan(model, traj, Z, h, x0)
-    residual = xs[-1] - xf
-    ctol = check_tol * max(1.0, float(np.max(np.abs(xf - x0))))
-    checked = bool(np.all(np.isfinite(residual)) and np.max(np.abs(residual)) <= ctol)
-    tau_dense = traj.input(np.linspace(0.0, T, 8 * N + 1))
-    in_peak = float(np.max(np.abs(tau_dense))) if np.all(np.isfinite(Z)) else math.nan
-    qb_peak = float(np.nanmax(np.abs(xs[:, 2]))) if np.any(np.isfinite(xs)) else math.nan
     text = IPOPT_STATUS.get(status, status)
-    if converged and checked:
-        message = _verified_message(text, traj, residual, tau_dense, ib, pb, model, cost)
-    elif converged:
-        message = (
-            f"{text}, but the independent simulation misses xf by "
-            f"{np.max(np.abs(residual)):.3g} > {ctol:.3g}: refine N"
-        )
+    if converged:
+        message = _converged_message(text, traj, ib, pb, model, cost)
     else:
         message = _failed_message(text, status, iters, T, limits)
-    return Plan(
-        success=converged and checked,
-        message=message,
-        planner="transfer",
-        system=model.name,
-        shift=float(xf[0] - x0[0]),
-        T=T,
-        J=J,
-        q_max=None,
-        solve_time_s=solve_time,
-        check_time_s=check_time,
-        residual=residual,
-        status=status,
-        iterations=iters,
-        n_grid=N,
-        discretisation=disc,
-        qb_peak=qb_peak,
-        input_peak=in_peak,
-        params=model.params,
-        trajectory=traj,
-        x0=np.array(x0, dtype=float),
-        xf=np.array(xf, dtype=float),
-        cost=cost,
-    )
+    finite = bool(np.all(np.isfinite(Z)))
+    tau = traj.input(np.linspace(0.0, T, 8 * N + 1)) if finite else np.full(1, math.nan)
+    return candidate(
+        problem, "transfer", traj, float(sol["f"]), success=converged, message=message,
+        status=status, iterations=iters, n_grid=N, discretisation=disc, solve_time_s=solve_time,
+        qb_peak=float(np.max(np.abs(Z[:, 2]))), input_peak=float(np.max(np.abs(tau))),
+    )  # fmt: skip
 
 
 def _mesh_times(T: float, frac: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -746,46 +791,13 @@ def _trajectory(model, Z: np.ndarray, tn: np.ndarray, x0, xf, cost: str) -> Tran
     )
 
 
-def _simulate_plan(
-    model, traj: TransferTrajectory, Z: np.ndarray, h: np.ndarray, x0
-) -> tuple[np.ndarray, float]:
-    """The independent CVODES simulation under the plan's tau: states at the nodes, seconds.
-
-    All NaN if the solution is not finite or CVODES gives up (a failed check, not a crash).
-    """
-    N = h.size
-    t1 = time.perf_counter()
-    xs = np.full((N + 1, 4), math.nan)
-    if np.all(np.isfinite(Z)):
-        P = np.vstack([traj.tau[:-1], traj.tau_m, traj.tau[1:], h])
-        try:
-            xs = forced_checker(model, N)(x0, P).full().T
-        except RuntimeError:  # CVODES gives up: a failed check, not a crash
-            pass
-    return xs, time.perf_counter() - t1
-
-
-def _verified_message(
-    text: str, traj: TransferTrajectory, residual, tau_dense, ib, pb, model, cost: str
-) -> str:
-    """The message of a verified plan: the miss, the error estimate, active bounds."""
+def _converged_message(text: str, traj: TransferTrajectory, ib, pb, model, cost: str) -> str:
+    """The message of a converged solve: the cost, the error estimate, the active bounds."""
     est = float(np.max(np.sum(traj.defect(), axis=0)))
-    message = (
-        f"{text}; transfer verified by independent simulation of the full dynamics "
-        f"(|x_sim(T) - xf| = {np.max(np.abs(residual)):.2g}); J = {TRANSFER_COSTS[cost]}; "
-        f"collocation error estimate {est:.2g}"
-    )
+    message = f"{text}; J = {TRANSFER_COSTS[cost]}; collocation error estimate {est:.2g}"
     active = _active(traj, ib, pb, model)
     if active:
         message += "; active: " + ", ".join(active)
-    if ib is not None:
-        over = max(float(np.max(tau_dense)) - ib[1], ib[0] - float(np.min(tau_dense)))
-        if over > _BOUND_SLACK * max(1.0, *(abs(v) for v in ib if math.isfinite(v))):
-            message += (
-                f"; between collocation points the piecewise-quadratic "
-                f"{model.input_name} exceeds its bound by {over:.2g} {model.input_unit} "
-                "(bounds hold at nodes and midpoints; refine N to shrink it)"
-            )
     return message
 
 
@@ -814,26 +826,6 @@ def _active(traj: TransferTrajectory, ib, pb, model) -> list[str]:
             if math.isfinite(v) and np.any(np.abs(q - v) <= _BOUND_SLACK * max(1.0, abs(v))):
                 out.append(f"{name} {side} bound {v:g}")
     return out
-
-
-def _failed(model, x0, xf, cost, T, N, disc, status, message, solve_time=0.0) -> Plan:
-    shift = float(xf[0] - x0[0])
-    return Plan.failed(
-        x0=np.array(x0, dtype=float),
-        xf=np.array(xf, dtype=float),
-        cost=cost,
-        message=message,
-        status=status,
-        planner="transfer",
-        model=model,
-        shift=shift,
-        T=T,
-        q_max=None,
-        solve_time_s=solve_time,
-        iterations=0,
-        n_grid=N,
-        discretisation=disc,
-    )
 
 
 def _switch_times(traj: TransferTrajectory, bounds: tuple[float, float]) -> list[float]:
@@ -914,6 +906,14 @@ def switch_mesh(plan: Plan, input_bounds: tuple[float, float], N: int | None = N
     return np.concatenate([*parts, [1.0]])
 
 
+def _bound_excess(plan: Plan) -> float:
+    """The largest relative excess of a bound between the plan's nodes (0: every bound
+    holds; NaN: no trajectory), as the verifier measures it."""
+    if plan.trajectory is None:
+        return math.nan
+    return max(check_plan(plan.problem, plan).excess.values(), default=0.0)
+
+
 def transfer_refinement(
     model: PDFModel,
     x0,
@@ -947,6 +947,8 @@ def transfer_refinement(
     pandas.DataFrame
         One row per grid: ``N``, ``J``, ``success``, ``status``, ``iterations``,
         ``solve_time_s``, ``residual``, ``error_estimate`` (summed collocation defect),
+        ``bound_excess`` (the largest relative excess of a bound between the nodes, on the
+        verifier's dense grid; 0 when every bound holds),
         ``order`` (observed from this and the two coarser grids), ``J_extrapolated``
         (Richardson with the observed order) and ``rel_diff`` (``|J - J_extrapolated|``
         of the finest row relative to it, on every row against the finest extrapolation).
@@ -985,6 +987,7 @@ def transfer_refinement(
                 solve_time_s=p.solve_time_s,
                 residual=p.residual_norm,
                 error_estimate=est,
+                bound_excess=_bound_excess(p),
             )
         )
         prev = p if p.trajectory is not None else None

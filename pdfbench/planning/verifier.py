@@ -77,6 +77,8 @@ class Check:
         RK4 steps per segment of the deciding attempt.
     seconds : float
         Wall time of the check [s].
+    bounds_only : bool
+        The bounds in ``excess`` are all that fails (the motion, its ends and its cost hold).
     """
 
     ok: bool
@@ -90,6 +92,7 @@ class Check:
     input_peak: float
     steps: int
     seconds: float
+    bounds_only: bool = False
 
 
 def _build_step(model: PDFModel) -> ca.Function:
@@ -254,6 +257,7 @@ def check_plan(problem: Problem, plan: Plan, *, segments: int = 20, tol: float =
         if np.isfinite(miss) and miss <= lim:
             break
     why = _why(finite, ends, miss, lim, J, plan.J, cost_error, err, tol, excess)
+    rest = _why(finite, ends, miss, lim, J, plan.J, cost_error, err, tol, {}) if excess else why
     return Check(
         ok=not why,
         why=why,
@@ -266,6 +270,7 @@ def check_plan(problem: Problem, plan: Plan, *, segments: int = 20, tol: float =
         input_peak=float(np.max(np.abs(tau))) if finite else math.nan,
         steps=steps,
         seconds=time.perf_counter() - t0,
+        bounds_only=bool(excess) and not rest,
     )
 
 

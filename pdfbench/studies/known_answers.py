@@ -123,11 +123,11 @@ CONFIG = MappingProxyType(
     {
         "agree_rtol": 1e-6,
         # Differences of J between grids below this (relative) are solver noise (IPOPT's
-        # tol is 1e-10): no order is read off them and the finest grid is the estimate.
+        # tol is 1e-12): no order is read off them and the finest grid is the estimate.
         "noise_rtol": 1e-10,
         # A Richardson limit is used only with an observed order in this range.
         "order_range": [0.5, 8.0],
-        # A closed-form value is exact: the plan must match it to this (IPOPT's tol 1e-10
+        # A closed-form value is exact: the plan must match it to this (IPOPT's tol 1e-12
         # and the mesh limit what can be asked).
         "exact_rtol": 1e-8,
         # Beyond the published problems: the same swing-up with a motor limit that binds,

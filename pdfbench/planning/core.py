@@ -1,0 +1,289 @@
+"""The planning core: the Method protocol and :func:`solve`, which owns what methods share.
+
+A method is any object with
+
+- ``name`` (str): the planner name its plans carry;
+- ``supports(problem) -> str | None``: None, or one line saying why it cannot solve that
+  problem (a transfer, an input cost, a bound it does not model);
+- ``solve(problem) -> Plan``: a *candidate* plan. ``success=True`` means only that the
+  method converged; :func:`solve` decides whether the plan is verified;
+- optionally ``refined(plan, check) -> method or None``: the same method made more
+  accurate for what the check found (a :class:`~pdfbench.planning.verifier.Check`): a finer
+  discretisation, warm-started from ``plan`` (the candidate that failed) where it can, or
+  a tighter solver tolerance where only a bound is exceeded by solver noise. None leaves
+  the retry to :func:`solve` (a bound moved inward) or ends it. A ``refined()`` without
+  arguments is called without them.
+
+:func:`solve` validates, times, runs the one independent check
+(:func:`~pdfbench.planning.verifier.check_plan`), retries within a fixed budget (a finer
+discretisation, or the problem's bounds tightened by the excess the check measured between
+nodes) and returns one :class:`~pdfbench.planning.Plan`. The built-in methods live beside
+their transcriptions (:mod:`pdfbench.planning.methods`, ``planning.transfer``) and the
+wrappers ``plan_transfer`` and the registry's planners call :func:`solve`.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import inspect
+import math
+import time
+from typing import Protocol, runtime_checkable
+
+from ..validation import InputError, InputTypeError, instance, integer
+from .ocp import ipopt_options
+from .plan import Plan
+from .problem import Problem
+from .status import METHOD_ERROR, NOT_A_PLAN, UNSUPPORTED
+from .verifier import CHECK_STATUS, check_plan, judged
+
+__all__ = ["Method", "solve", "RETRIES", "UNSUPPORTED", "failed_plan"]
+
+
+#: Further attempts :func:`solve` makes after a failed check (finer grid or tighter bounds),
+#: unless its ``retries`` says otherwise.
+RETRIES = 3
+
+
+@runtime_checkable
+class Method(Protocol):
+    """What :func:`solve` needs of a planning method (see the module docstring)."""
+
+    name: str
+
+    def supports(self, problem: Problem) -> str | None:
+        """None if the method can solve ``problem``, else one line saying why not.
+
+        Parameters
+        ----------
+        problem : Problem
+            The problem.
+
+        Returns
+        -------
+        str or None
+            None, or one line saying why not.
+        """
+        ...
+
+    def solve(self, problem: Problem) -> Plan:
+        """A candidate plan of ``problem`` (verified by :func:`solve`, not here).
+
+        Parameters
+        ----------
+        problem : Problem
+            The problem.
+
+        Returns
+        -------
+        Plan
+            A candidate plan (``success`` means converged; :func:`solve` verifies it).
+        """
+        ...
+
+
+def solve(
+    problem: Problem,
+    method: Method,
+    *,
+    verify: bool = True,
+    tol: float = 1e-6,
+    retries: int = RETRIES,
+) -> Plan:
+    """Solve ``problem`` with ``method`` and verify the plan independently.
+
+    Parameters
+    ----------
+    problem : Problem
+        The motion to plan.
+    method : Method
+        A built-in (:class:`~pdfbench.planning.ShapeBasis`,
+        :class:`~pdfbench.planning.Collocation`, :class:`~pdfbench.planning.MultipleShooting`,
+        :class:`~pdfbench.planning.HermiteSimpson`) or any object with the protocol of the
+        module docstring.
+    verify : bool, default True
+        Run the independent check; with False a converged candidate is returned as it is.
+    tol : float, default 1e-6
+        Tolerance of the check (states relative to ``problem.scale``, cost relative).
+    retries : int, default RETRIES
+        Further attempts after a candidate fails the check (0 .. 8): the method's
+        ``refined(plan, check)``, or where it gives None and the check found a bound
+        exceeded between nodes, the problem's bounds moved inward by twice the excess.
+
+    Returns
+    -------
+    Plan
+        ``success`` only if the method converged and the check passed, within at most
+        ``retries`` further attempts; the message ends with the grid a refinement took and
+        says when bounds were moved inward.
+        A method that raises (other than for bad input), returns something that is not a
+        Plan, or does not support the problem gives a failed Plan saying so.
+
+    Raises
+    ------
+    InputTypeError
+        ``problem`` is not a Problem or ``method`` lacks the protocol.
+    InputError
+        ``retries`` out of range.
+    """
+    instance(problem, "problem", Problem, "a pdfbench Problem")
+    if not isinstance(method, Method):
+        raise InputTypeError(
+            f"method must have name, supports(problem) and solve(problem), got "
+            f"{type(method).__name__}"
+        )
+    retries = integer(retries, "retries", 0, 8)
+    why = method.supports(problem)
+    if why:
+        return failed_plan(problem, str(method.name), UNSUPPORTED, f"{method.name}: {why}")
+    spent, target, tightened, first_grid = 0.0, problem, False, None
+    for attempt in range(retries + 1):
+        plan = _attempt(problem, target, method)
+        first_grid = plan.n_grid if first_grid is None else first_grid
+        spent += plan.solve_time_s if math.isfinite(plan.solve_time_s) else 0.0
+        if not (verify and plan.success):
+            break
+        found = check_plan(problem, plan, tol=tol)
+        plan = judged(plan, found)
+        if plan.success or plan.status != CHECK_STATUS or attempt == retries:
+            break
+        finer = _refined(method, plan, found)
+        if finer is not None:
+            method = finer
+        elif found.excess and target.bounded:
+            target, tightened = _tightened(problem, target, found.excess), True
+        else:
+            break
+    if plan.n_grid != first_grid:
+        plan = dataclasses.replace(
+            plan, message=f"{plan.message} (grid refined to N = {plan.n_grid})"
+        )
+    if tightened:
+        note = " (bounds moved inward by twice their excess between nodes)"
+        plan = dataclasses.replace(plan, message=plan.message + note)
+    return dataclasses.replace(plan, solve_time_s=spent)
+
+
+def _refined(method: Method, plan: Plan, found):
+    """The method's ``refined(plan, check)`` (or ``refined()``), or None without one."""
+    refine = getattr(method, "refined", None)
+    if refine is None:
+        return None
+    try:
+        takes = bool(inspect.signature(refine).parameters)
+    except (TypeError, ValueError):  # a builtin without a signature: call it plainly
+        takes = False
+    return refine(plan, found) if takes else refine()
+
+
+def _attempt(problem: Problem, target: Problem, method: Method) -> Plan:
+    t0 = time.perf_counter()
+    try:
+        plan = method.solve(target)
+    except InputError:
+        raise
+    except Exception as e:  # a method's crash is a failed plan, not the caller's crash
+        msg = str(e).strip().splitlines()
+        text = f"{type(e).__name__}: {msg[0]}" if msg else type(e).__name__
+        return failed_plan(problem, method.name, METHOD_ERROR, f"{method.name} raised {text}")
+    if not isinstance(plan, Plan):
+        return failed_plan(
+            problem, method.name, NOT_A_PLAN, f"{method.name} returned {type(plan).__name__}"
+        )
+    if not math.isfinite(plan.solve_time_s):
+        plan = dataclasses.replace(plan, solve_time_s=time.perf_counter() - t0)
+    return dataclasses.replace(
+        plan, x0=problem.x0, xf=problem.xf, cost=problem.cost, bounds=problem.bounds
+    )
+
+
+def failed_plan(problem: Problem, planner: str, status: str, message: str, **fields) -> Plan:
+    """A failed plan of ``problem``: what a method returns when it has no candidate.
+
+    Parameters
+    ----------
+    problem : Problem
+        The problem.
+    planner : str
+        The method's name.
+    status : str
+        A status of :mod:`pdfbench.planning.status` (or IPOPT's).
+    message : str
+        One line saying why.
+    **fields
+        Other :class:`~pdfbench.planning.Plan` fields (``solve_time_s``, ``iterations``,
+        ``n_grid``, ``discretisation``).
+
+    Returns
+    -------
+    Plan
+    """
+    base = dict(q_max=None, solve_time_s=0.0, iterations=0, n_grid=0, discretisation="")
+    return Plan.failed(
+        message=message,
+        status=status,
+        planner=planner,
+        model=problem.model,
+        shift=problem.shift,
+        T=problem.T,
+        x0=problem.x0,
+        xf=problem.xf,
+        cost=problem.cost,
+        bounds=problem.bounds,
+        **{**base, **fields},
+    )
+
+
+def _tightened(problem: Problem, target: Problem, excess: dict) -> Problem:
+    """``target`` with each exceeded bound moved inward by twice the excess measured."""
+    opts = target.options()
+
+    def inward(lo, hi, over):
+        scale = max(1.0, *(abs(b) for b in (lo, hi) if math.isfinite(b)))
+        d = 2.0 * over * scale
+        return (lo + d if math.isfinite(lo) else lo, hi - d if math.isfinite(hi) else hi)
+
+    if "qb_bound" in excess:
+        opts["qb_bound"] = inward(-target.qb_bound, target.qb_bound, excess["qb_bound"])[1]
+    if "input_bounds" in excess:
+        opts["input_bounds"] = inward(*target.input_bounds, excess["input_bounds"])
+    for name, pair in target.position_bounds.items():
+        key = f"position_bounds[{name!r}]"
+        if key in excess:
+            opts["position_bounds"][name] = inward(*pair, excess[key])
+    return Problem(problem.model, problem.T, x0=problem.x0, xf=problem.xf, **opts)
+
+
+class _Options(tuple):
+    """IPOPT options already checked by ``pdfbench.planning.ocp.ipopt_options``:
+    sorted ``(name, value)`` pairs, hashable, as the methods store them."""
+
+    __slots__ = ()
+
+
+def set_options(method: object) -> None:
+    """Check a method's ``solver_options`` once and store them as sorted, hashable pairs.
+
+    Parameters
+    ----------
+    method : object
+        A frozen dataclass with a ``solver_options`` field.
+    """
+    value = method.solver_options
+    if not isinstance(value, _Options):
+        object.__setattr__(method, "solver_options", _Options(ipopt_options(value)))
+
+
+def options_of(method: object) -> dict | None:
+    """A method's IPOPT options as the planners take them (None for none).
+
+    Parameters
+    ----------
+    method : object
+        A method whose options :func:`set_options` stored.
+
+    Returns
+    -------
+    dict or None
+    """
+    return dict(method.solver_options) or None
