@@ -760,50 +760,60 @@ def _nonsmooth_ops(expr: ca.SX, fib: ca.SX) -> list[str]:
     return sorted(found)
 
 
-#: Points per refinement round of :func:`_first_zero` (one vectorised call each).
-_REFINE = 1023
-
-
 def _first_zero(system: System, p: ca.DM, span: float = math.pi, n: int = 4001) -> float | None:
     """Smallest |q_b| <= span where c_f(q_b; p) changes sign or vanishes, to rounding.
 
-    A grid of ``n`` points per side brackets the first sign change on each side; each
-    round then evaluates about ``_REFINE / 2`` points inside each side's bracket in one
-    call, so the brackets shrink 500-fold per call. Both are SX functions of the system
-    built once (``_coeff_functions``), the grid's trigonometry folded into constants, so
-    a new parameter set costs a few calls here, not a mapped call per point.
+    A grid of ``n`` points per side brackets the first sign change on each side (one
+    vectorised call); the Illinois method then shrinks each bracket to adjacent doubles,
+    one scalar call a step. Both are SX functions of the system built once
+    (``_coeff_functions``), the grid's trigonometry folded into constants, so a new
+    parameter set costs one scan and a few dozen scalar calls here.
     """
     scan, at = _coeff_functions(system, span, n)
     pv = np.ascontiguousarray(np.asarray(p, dtype=float).ravel())
-    row, v = np.zeros(_REFINE), np.empty(_REFINE)
-    refine = _Into(at, (row, pv), v)
     both = np.empty(2 * n)
     _Into(scan, (pv,), both)()
-    grid = np.linspace(0.0, span, n)
-    brackets = []  # (side, sign at 0, lo, hi) of |q_b|
+    q, v = np.zeros(1), np.zeros(1)
+    point = _Into(at, (q, pv), v)
+
+    def f(x: float) -> float:
+        q[0] = x
+        point()
+        return float(v[0])
+
+    grid, found = system._maps[("grid", span, n)], []
     for side, vals in ((1.0, both[:n]), (-1.0, both[n:])):
         if vals[0] == 0.0:
             raise InputError("the coefficient of q_f'' vanishes at the equilibrium q_b = 0")
-        hits = np.nonzero(np.sign(vals[1:]) != np.sign(vals[0]))[0]
+        hits = np.flatnonzero(np.sign(vals[1:]) != np.sign(vals[0]))
         if hits.size:
-            brackets.append((side, np.sign(vals[0]), grid[hits[0]], grid[hits[0] + 1]))
-    per = _REFINE // 2
-    while True:
-        pts = [np.linspace(lo, hi, per + 2)[1:-1] for _, _, lo, hi in brackets]
-        pts = [x[(x > b[2]) & (x < b[3])] for x, b in zip(pts, brackets, strict=True)]
-        if not any(x.size for x in pts):  # every bracket is down to adjacent doubles
+            i = hits[0]
+            g = functools.partial(lambda s, x: f(s * x), side)
+            found.append(_crossing(g, grid[i], grid[i + 1], vals[i], vals[i + 1]))
+    return min(found, default=None)
+
+
+def _crossing(f, a: float, b: float, fa: float, fb: float) -> float:
+    """The first double ``x`` in ``(a, b]`` whose sign of ``f`` differs from ``sign f(a)``.
+
+    Illinois' regula falsi on a bracket ``sign f(a) != sign f(b)`` (``f(b)`` may be 0),
+    down to adjacent doubles; a step that would not move inside the bracket bisects.
+    """
+    s0, kept = np.sign(fa), 0
+    for _ in range(400):
+        if math.nextafter(a, b) >= b:
             break
-        row[:] = 0.0
-        for i, (x, b) in enumerate(zip(pts, brackets, strict=True)):
-            row[i * per : i * per + x.size] = b[0] * x
-        refine()
-        sv = np.sign(v)
-        for i, (x, (side, s0, lo, hi)) in enumerate(zip(pts, brackets, strict=True)):
-            k = np.nonzero(sv[i * per : i * per + x.size] != s0)[0]
-            if x.size:
-                lo, hi = (x[-1], hi) if k.size == 0 else (x[k[0] - 1] if k[0] else lo, x[k[0]])
-            brackets[i] = (side, s0, lo, hi)
-    return min((b[3] for b in brackets), default=None)
+        c = b - fb * (b - a) / (fb - fa) if fb != fa else a + 0.5 * (b - a)
+        if not a < c < b:
+            c = a + 0.5 * (b - a)
+        fc = f(c)
+        if np.sign(fc) == s0:
+            a, fa = c, fc
+            fb, kept = (0.5 * fb if kept == -1 else fb), -1
+        else:
+            b, fb = c, fc
+            fa, kept = (0.5 * fa if kept == 1 else fa), 1
+    return b
 
 
 class _Into:
@@ -829,14 +839,16 @@ class _Into:
 
 
 def _coeff_functions(system: System, span: float, n: int) -> tuple[ca.Function, ca.Function]:
-    """``p -> c_f`` on the grid ``(0..span, 0..-span)`` and ``(q_b row, p) -> c_f``, cached."""
+    """``p -> c_f`` on the grid ``(0..span, 0..-span)`` and ``(q_b, p) -> c_f``, cached
+    (with the grid, under ``("grid", span, n)``)."""
     key = ("coeff", span, n)
     hit = system._maps.get(key)
     if hit is None:
         grid = np.linspace(0.0, span, n)
-        p, q = system.p, ca.SX.sym("q_b", 1, _REFINE)
+        p, q = system.p, ca.SX.sym("q_b")
         scan = ca.Function("coeff_scan", [p], [system.fiber_coeff(ca.DM(np.r_[grid, -grid]).T, p)])
         at = ca.Function("coeff_at", [q, p], [system.fiber_coeff(q, p)])
+        system._maps[("grid", span, n)] = grid
         hit = system._maps[key] = (scan, at)
     return hit
 
