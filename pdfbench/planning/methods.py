@@ -1,5 +1,5 @@
 """The built-in rest-to-rest methods: :class:`ShapeBasis`, :class:`Collocation`,
-:class:`MultipleShooting` (and :class:`~pdfbench.planning.transfer.HermiteSimpson`, which
+:class:`MultipleShooting` (and :class:`~pdfbench.planning.HermiteSimpson`, which
 lives with its transcription). Each is a :class:`~pdfbench.planning.core.Method`;
 :func:`~pdfbench.planning.core.solve` verifies, retries and returns their plans.
 """
@@ -18,24 +18,16 @@ from ..cache import compiled, shared
 from ..models import PDFModel
 from ..validation import InputError, InputTypeError, integer
 from . import rootfind
-from .core import Method, failed_plan, options_of, set_options, solve
+from .core import failed_plan, options_of, set_options
 from .limits import working_limit
 from .ocp import SolverOptions, plan_ocp
 from .plan import Plan
 from .problem import Problem, candidate
 from .shooting import plan_shooting
 from .status import NO_ROOT
-from .transfer import HermiteSimpson
 from .verifier import Check
 
-__all__ = [
-    "Method",
-    "solve",
-    "ShapeBasis",
-    "Collocation",
-    "MultipleShooting",
-    "HermiteSimpson",
-]
+__all__ = ["ShapeBasis", "Collocation", "MultipleShooting"]
 
 
 # -- ShapeBasis: q_b(t) = sum_j c_j shape_j(t / T) -----------------------------------------

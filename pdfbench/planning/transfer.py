@@ -464,7 +464,7 @@ class HermiteSimpson:
     verbose : bool, default False
         Show IPOPT's log.
     excess_before : float, optional
-        Set by :meth:`refined`: the bound excess that made the refinement.
+        Set by ``refined``: the bound excess that made the refinement.
     """
 
     N: int = 100
