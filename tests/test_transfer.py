@@ -78,6 +78,7 @@ def test_active_input_bound(kelly, swingup):
     assert p.success, p.message
     assert "active: f lower bound -11.9" in p.message  # the limit, moved inward:
     assert "bounds moved inward by twice their excess between nodes" in p.message
+    assert p.bounds["input_bounds"] == (-12.0, 12.0)  # the plan keeps its problem's bound
     assert p.J > swingup.J  # a tighter limit cannot cost less
     # the piecewise-quadratic input bulges past a limit it touches at a corner; the plan
     # holds it on the verifier's dense grid, between the collocation points too
