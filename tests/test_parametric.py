@@ -154,3 +154,17 @@ def test_a_dropped_parameter_set_is_freed_without_the_cyclic_collector():
         assert [r() for r in gone] == [None] * len(gone)
     finally:
         gc.enable()
+
+
+def test_the_singular_angle_of_a_new_set_survives_the_eviction_of_mapped_functions():
+    # the system keeps at most _MAPS_KEPT mapped functions, evicting the oldest one at a
+    # time; after every single eviction a new parameter set must still find its angle
+    from pdfbench.models import core
+
+    base = models.make("cartpole")
+    assert base.qb_singular == pytest.approx(math.pi / 2)
+    x = ca.SX.sym("x")
+    f = ca.Function("f", [x], [2 * x])
+    for n in range(2, core._MAPS_KEPT + 4):
+        base.system.mapped(f, n)
+        assert base.with_params(l=0.3 + n * 1e-3).qb_singular == base.qb_singular

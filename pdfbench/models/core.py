@@ -769,7 +769,7 @@ def _first_zero(system: System, p: ca.DM, span: float = math.pi, n: int = 4001) 
     (``_coeff_functions``), the grid's trigonometry folded into constants, so a new
     parameter set costs one scan and a few dozen scalar calls here.
     """
-    scan, at = _coeff_functions(system, span, n)
+    scan, at, grid = _coeff_functions(system, span, n)
     pv = np.ascontiguousarray(np.asarray(p, dtype=float).ravel())
     both = np.empty(2 * n)
     _Into(scan, (pv,), both)()
@@ -781,7 +781,7 @@ def _first_zero(system: System, p: ca.DM, span: float = math.pi, n: int = 4001) 
         point()
         return float(v[0])
 
-    grid, found = system._maps[("grid", span, n)], []
+    found = []
     for side, vals in ((1.0, both[:n]), (-1.0, both[n:])):
         if vals[0] == 0.0:
             raise InputError("the coefficient of q_f'' vanishes at the equilibrium q_b = 0")
@@ -838,9 +838,9 @@ class _Into:
         self._call()
 
 
-def _coeff_functions(system: System, span: float, n: int) -> tuple[ca.Function, ca.Function]:
-    """``p -> c_f`` on the grid ``(0..span, 0..-span)`` and ``(q_b, p) -> c_f``, cached
-    (with the grid, under ``("grid", span, n)``)."""
+def _coeff_functions(system: System, span: float, n: int):
+    """``p -> c_f`` on the grid ``(0..span, 0..-span)``, ``(q_b, p) -> c_f`` and the grid
+    ``0..span``, cached together (the system's cache of maps evicts entries one by one)."""
     key = ("coeff", span, n)
     hit = system._maps.get(key)
     if hit is None:
@@ -848,8 +848,7 @@ def _coeff_functions(system: System, span: float, n: int) -> tuple[ca.Function, 
         p, q = system.p, ca.SX.sym("q_b")
         scan = ca.Function("coeff_scan", [p], [system.fiber_coeff(ca.DM(np.r_[grid, -grid]).T, p)])
         at = ca.Function("coeff_at", [q, p], [system.fiber_coeff(q, p)])
-        system._maps[("grid", span, n)] = grid
-        hit = system._maps[key] = (scan, at)
+        hit = system._maps[key] = (scan, at, grid)
     return hit
 
 
