@@ -2,13 +2,18 @@
 
 from __future__ import annotations
 
+import inspect
 from collections.abc import Mapping
 
 import numpy as np
 import pandas as pd
 
+from ..control import fat_controller
 from ..harness.records import RecordSet
 from .markdown import num, table, verdict, yes_no
+
+#: The default controller's settings, as the study ran it (``fat_controller``'s own).
+_DEFAULTS = inspect.signature(fat_controller).parameters
 
 __all__ = ["render", "converged", "tolerance_text"]
 
@@ -276,7 +281,8 @@ def _figs_section(figs: pd.DataFrame, cfg: Mapping) -> list[str]:
         "",
         f"Default controller: G* by method (A2), `G* = K_lqr K^-1`, with LQR weights "
         f"Q = diag({q}), R = {num(cfg['default_R'], 'g')} on the linearisation (7); the "
-        "paper's basis psi_i = t^i with N = 0; adaptation gain 1; no robust term.",
+        f"paper's basis psi_i = t^i with N = {num(_DEFAULTS['N'].default, 'd')}; adaptation "
+        f"gain {num(_DEFAULTS['gamma'].default, 'g')}; no robust term.",
         "",
         table(figs, _FIGS_COLUMNS, _FORMATS),
         "",

@@ -7,6 +7,7 @@ import math
 import pandas as pd
 
 from ..harness.records import RecordSet
+from ..planning.transfer import TRANSFER_ORDER
 from .markdown import headed, in_ms, num, table, verdict, yes_no
 
 __all__ = ["render"]
@@ -172,7 +173,7 @@ def _active_section(act, cfg) -> list[str]:
         *_active_verdicts(act, lo, hi),
         f"- Observed order on the finest grids: {num(uni['order'], '.3f')} on uniform "
         f"meshes, {num(ali['order'], '.3f')} with nodes on the switches (Hermite-Simpson's "
-        "order on a smooth solution is 4). "
+        f"order on a smooth solution is {num(TRANSFER_ORDER, 'g')}). "
         + verdict(
             gain,
             f"At N = {num(ali['N'], 'd')} the aligned mesh is "
