@@ -23,9 +23,7 @@ class _Scaled:
     """A ShapeBasis whose claimed J is off by ``factor`` until refined ``fixes`` times."""
 
     fixes: int
-    seen: tuple = ()
     name: str = "scaled"
-    takes_check: bool = True
 
     def supports(self, problem):
         return None
@@ -37,7 +35,7 @@ class _Scaled:
 
 class _Recording(_Scaled):
     def refined(self, plan, check):
-        return dataclasses.replace(self, fixes=self.fixes - 1, seen=(*self.seen, (plan, check)))
+        return dataclasses.replace(self, fixes=self.fixes - 1)
 
 
 class _OldStyle(_Scaled):
