@@ -1060,7 +1060,7 @@ def _solver_options(items: Sequence[str] | None, planner: str) -> dict[str, int 
             f"--solver-option sets IPOPT options of --planner {' or '.join(takes)}; "
             f"{planner!r} takes none"
         )
-    from .planning.ocp import ipopt_options
+    from .planning.ipopt import ipopt_options
 
     ipopt_options(options, "--solver-option")
     return options

@@ -10,7 +10,7 @@ from pdfbench import models, plan_beta, plan_ocp
 from pdfbench.cache import _CACHE
 from pdfbench.planning import ocp as ocp_mod
 from pdfbench.planning import refinement_study
-from pdfbench.planning.ocp import collocation_tables, plan_ocp_sweep
+from pdfbench.planning.ocp import a_posteriori_error, collocation_tables, plan_ocp_sweep
 
 PI = math.pi
 
@@ -27,7 +27,8 @@ def test_default_plan_reaches_the_continuous_optimum(system, k, continuous_optim
     assert abs(plan.J / J_star - 1) < 1e-9
     assert plan.J <= plan_beta(model, k * PI).J
     assert "collocation" in plan.discretisation and plan.n_grid == 8
-    assert "a-posteriori" in plan.message
+    # the adjoint-weighted estimate of J's error agrees that it is below 1e-9
+    assert abs(a_posteriori_error(plan)) < 1e-9
 
 
 @pytest.mark.parametrize("system", ["cartpole", "upright_ballbot"])
@@ -119,14 +120,11 @@ def test_active_input_bound(system):
     plan = plan_ocp(model, 8 * PI, input_bounds=(lo, hi))
     assert plan.success, plan.message
     assert plan.J > free.J  # the bound costs something: it is active
-    tr = plan.trajectory
-    nodes = model.physical_input.map(tr.us.size)(tr.xs.T, tr.us.reshape(1, -1)).full().ravel()
-    assert nodes.max() <= hi * (1 + 1e-6) and nodes.min() >= lo * (1 + 1e-6)
-    assert nodes.max() >= hi * (1 - 1e-6) or nodes.min() <= lo * (1 - 1e-6)
-    # between nodes the excess is small and named in the message
-    tau = _tau(plan)
-    assert tau.max() - hi < 0.01 * peak and lo - tau.min() < 0.01 * peak
-    assert f"{model.input_name} <=" in plan.message and "holds at the nodes" in plan.message
+    # the bound holds between the nodes too (moved inward where the hold bulged past it),
+    # and it is active: the planned input comes within 1 % of it
+    tau = _tau(plan, 20001)
+    assert tau.max() <= hi * (1 + 1e-9) and tau.min() >= lo * (1 + 1e-9)
+    assert tau.max() >= hi * (1 - 1e-2) or tau.min() <= lo * (1 - 1e-2)
     # a loose bound changes nothing
     loose = plan_ocp(model, 8 * PI, input_bounds=(-10 * peak, 10 * peak))
     assert loose.success and loose.J == pytest.approx(
@@ -173,11 +171,16 @@ def test_input_bounds_need_shooting(cartpole):
 
 @pytest.mark.parametrize(
     "kw, word",
-    [({"method": "spectral"}, "method"), ({"degree": 0}, "degree"), ({"check": "dopri"}, "check")],
+    [({"method": "spectral"}, "method"), ({"degree": 0}, "degree"), ({"refine": 9}, "refine")],
 )
 def test_bad_collocation_options(cartpole, kw, word):
     with pytest.raises(ValueError, match=word):
         plan_ocp(cartpole, 1.0, **kw)
+
+
+def test_the_estimate_refuses_an_unknown_integrator(cartpole):
+    with pytest.raises(ValueError, match="check"):
+        a_posteriori_error(plan_ocp(cartpole, 1.0), "dopri")
 
 
 def test_a_previous_plan_warm_starts_the_solver(cartpole):

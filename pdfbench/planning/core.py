@@ -31,7 +31,7 @@ import time
 from typing import Protocol, runtime_checkable
 
 from ..validation import InputError, InputTypeError, instance, integer
-from .ocp import ipopt_options
+from .ipopt import ipopt_options
 from .plan import Plan
 from .problem import Problem
 from .status import METHOD_ERROR, NOT_A_PLAN, UNSUPPORTED
@@ -255,7 +255,7 @@ def _tightened(problem: Problem, target: Problem, excess: dict) -> Problem:
 
 
 class _Options(tuple):
-    """IPOPT options already checked by ``pdfbench.planning.ocp.ipopt_options``:
+    """IPOPT options already checked by ``pdfbench.planning.ipopt.ipopt_options``:
     sorted ``(name, value)`` pairs, hashable, as the methods store them."""
 
     __slots__ = ()

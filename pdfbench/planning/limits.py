@@ -145,3 +145,34 @@ def bound_pair(value: object, name: str) -> tuple[float, float]:
     if lo == math.inf or hi == -math.inf:
         raise InputError(f"{name} admits no value: ({lo:g}, {hi:g})")
     return lo, hi
+
+
+def rest_input_bounds(value: object, unit: str = "") -> tuple[float, float] | None:
+    """``input_bounds`` of a rest-to-rest problem: a :func:`bound_pair` that contains 0.
+
+    Parameters
+    ----------
+    value : object
+        The argument, or None for no bound.
+    unit : str, default ""
+        The input's unit, for the message.
+
+    Returns
+    -------
+    (float, float) or None
+
+    Raises
+    ------
+    InputError
+        As :func:`bound_pair`, or a pair without 0 (the input that holds the system at
+        rest, where a rest-to-rest motion starts and ends).
+    """
+    if value is None:
+        return None
+    lo, hi = bound_pair(value, "input_bounds")
+    if lo > 0 or hi < 0:
+        raise InputError(
+            f"input_bounds must contain 0 (the input that holds the system at rest), got "
+            f"({lo:g}, {hi:g}) {unit}".rstrip()
+        )
+    return float(lo), float(hi)

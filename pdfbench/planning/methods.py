@@ -18,9 +18,10 @@ from ..cache import compiled, shared
 from ..models import PDFModel
 from ..validation import InputError, InputTypeError, integer
 from . import rootfind
-from .core import failed_plan, options_of, set_options
+from .core import failed_plan, options_of
+from .ipopt import SolverOptions
 from .limits import working_limit
-from .ocp import SolverOptions, plan_ocp
+from .ocp import Collocation, _RestToRestOCP
 from .plan import Plan
 from .problem import Problem, candidate
 from .shooting import plan_shooting
@@ -361,104 +362,7 @@ class _ShapeTrajectory:
         return x, base[2].copy()
 
 
-# -- the optimal-control methods, on the existing transcriptions ----------------------------
-
-
-def _rest_effort_only(problem: Problem, what: str) -> str | None:
-    if not problem.rest_to_rest:
-        return f"{what} plans rest-to-rest motions only (use HermiteSimpson for a transfer)"
-    if problem.cost != "effort":
-        return f"{what} minimises the effort cost only (use HermiteSimpson for cost='input')"
-    if problem.position_bounds:
-        return f"{what} takes no position bounds (use HermiteSimpson)"
-    return None
-
-
-class _RestToRestOCP:
-    """What the rest-to-rest OCP methods share: their options, support and refinement."""
-
-    _what = "the OCP"
-
-    def __post_init__(self) -> None:
-        set_options(self)
-
-    def supports(self, problem: Problem) -> str | None:
-        """None for a rest-to-rest effort problem (qb and input bounds allowed).
-
-        Parameters
-        ----------
-        problem : Problem
-            The problem.
-
-        Returns
-        -------
-        str or None
-            None, or one line saying why not.
-        """
-        return _rest_effort_only(problem, self._what)
-
-    def refined(self, plan: Plan | None = None, check: Check | None = None):
-        """Twice the intervals; None when a bound between the nodes is all that fails.
-
-        Parameters
-        ----------
-        plan : Plan, optional
-            The candidate that failed the check (the OCP starts from its Beta guess).
-        check : Check, optional
-            What the check found: with ``bounds_only``, ``solve`` moves the bound inward
-            instead (a bulge of the polynomial past an active bound stays on any grid).
-
-        Returns
-        -------
-        Collocation or MultipleShooting or None
-            A new method of the same class; this one is unchanged.
-        """
-        if check is not None and check.bounds_only:
-            return None
-        return dataclasses.replace(self, N=2 * (self.N or 8))
-
-
-@dataclasses.dataclass(frozen=True)
-class Collocation(_RestToRestOCP):
-    """Minimum-effort OCP by Gauss-Legendre collocation and IPOPT (the default OCP).
-
-    Parameters
-    ----------
-    N : int, optional
-        Intervals (default: :func:`~pdfbench.planning.plan_ocp`'s).
-    degree : int, default 7
-        Collocation degree.
-    name : str, default "ocp"
-        Planner name of its plans.
-    solver_options : Mapping[str, str | int | float | bool], optional
-        Further IPOPT options (see :func:`~pdfbench.planning.plan_ocp`), checked by IPOPT
-        when the method is made and stored as sorted ``(name, value)`` pairs.
-    """
-
-    N: int | None = None
-    degree: int = 7
-    name: str = "ocp"
-    solver_options: Mapping[str, object] | SolverOptions | None = None
-    _what = "collocation"
-
-    def solve(self, problem: Problem) -> Plan:
-        """The OCP plan on this grid.
-
-        Parameters
-        ----------
-        problem : Problem
-            The problem.
-
-        Returns
-        -------
-        Plan
-            A candidate plan (``success`` means converged; :func:`solve` verifies it).
-        """
-        return plan_ocp(
-            problem.model, problem.shift, problem.T, method="collocation", N=self.N,
-            degree=self.degree, qb_bound=problem.qb_bound, input_bounds=problem.input_bounds,
-            solver_options=options_of(self),
-        )  # fmt: skip
+# -- multiple shooting with exact interval maps, on planning.shooting ----------------------
 
 
 @dataclasses.dataclass(frozen=True)

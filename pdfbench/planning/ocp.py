@@ -15,14 +15,16 @@ Gauss-Legendre points, where the dynamics hold exactly; ``u`` is the polynomial 
 ``2 degree - 2``, is integrated exactly by the same Gauss rule). For a smooth optimum the
 cost converges at order ``2 degree`` (superconvergence of Gauss collocation): with the
 default ``N = 8``, ``degree = 7`` J is within about 1e-11 relative of the continuous
-optimum on every system and shift of the tables (see :func:`refinement_study`). The
-independent check simulates the full model under the planned ``u(t)`` with RK4 on at
-least 1024 steps aligned with the mesh (an integrator the plan was not made with).
+optimum on every system and shift of the tables (see :func:`refinement_study`).
 
 ``method="shooting"``: the earlier discretisation, kept as a cross-check: ``u``
 continuous piecewise linear (first-order hold, nodal values ``u_0..u_N``), states
 propagated over each interval by ``substeps`` RK4 steps, cost integrated exactly; J
-converges as O(h^4) (1e-7 relative at N = 100), checked by CVODES.
+converges as O(h^4) (1e-7 relative at N = 100).
+
+Both are methods (:class:`Collocation`, :class:`FirstOrderHold`) whose ``solve`` gives
+IPOPT's candidate; :func:`plan_ocp` hands them to :func:`~pdfbench.planning.solve`, which
+runs the one independent check (:mod:`pdfbench.planning.verifier`) and the retries.
 
 Every solver is built once per (model, discretisation, options) and cached outside the
 frozen model (:mod:`pdfbench.cache`); T and the variable scales are parameters of the
@@ -33,14 +35,12 @@ solve from the previous one).
 
 from __future__ import annotations
 
-import contextlib
 import dataclasses
 import functools
-import io
 import math
 import time
 from collections.abc import Mapping
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from types import MappingProxyType
 from typing import TYPE_CHECKING
 
@@ -60,26 +60,28 @@ from ..validation import (
     vector,
 )
 from .beta import plan_beta
-from .check import PiecewiseLinearInput, check_final_state, checker
-from .limits import bound_pair, validate_problem, working_limit
-from .plan import Plan, with_bounds
+from .check import check_final_state
+from .core import RETRIES, failed_plan, set_options, solve
+from .ipopt import SolverOptions, ipopt_options, ipopt_stats, options_note
+from .limits import rest_input_bounds, validate_problem, working_limit
+from .plan import Plan
+from .problem import Problem, candidate
 from .status import (
-    CHECK_FAILED,
     INFEASIBLE_PROBLEM,
     IPOPT_STATUS,
     NON_IPOPT_EXCEPTION,
     RESTORATION_FAILED,
-    SOLVE_SUCCEEDED,
-    UNKNOWN,
-    USER_REQUESTED_STOP,
 )
-from .verifier import BOUND_SLACK, dense_qb_peak
+from .verifier import Check
 
 if TYPE_CHECKING:
     import pandas as pd
 
 __all__ = [
     "plan_ocp",
+    "Collocation",
+    "FirstOrderHold",
+    "a_posteriori_error",
     "plan_ocp_sweep",
     "refinement_study",
     "converged_cost",
@@ -117,134 +119,6 @@ GUESSES = ("beta", "linear", "zero")
 
 #: IPOPT statuses that mean "no point satisfies the constraints" (or none was found).
 _INFEASIBLE = (INFEASIBLE_PROBLEM, RESTORATION_FAILED)
-
-#: Normalised IPOPT options: sorted ``(name, value)`` pairs, hashable (a cache key).
-SolverOptions = tuple[tuple[str, "str | int | float | bool"], ...]
-
-
-# --------------------------------------------------------------------------------------
-# User IPOPT options (``solver_options``)
-# --------------------------------------------------------------------------------------
-
-
-def ipopt_options(options: object, name: str = "solver_options") -> SolverOptions:
-    """Validate user IPOPT options and return them as sorted ``(name, value)`` pairs.
-
-    The pairs are hashable, so they can be part of a solver's cache key, and are passed
-    to IPOPT as ``ipopt.<name>`` over pdfbench's own defaults (a user value wins). Every
-    name and value is checked by IPOPT itself, on a solver of a one-variable problem built
-    once per set of options (no solve), so a bad option is refused before any work.
-
-    Parameters
-    ----------
-    options : Mapping[str, str | int | float | bool] or None
-        IPOPT option names and values (e.g. ``{"max_iter": 3}``); None for none.
-    name : str, default "solver_options"
-        Argument name, for the message.
-
-    Returns
-    -------
-    tuple of (str, value) pairs
-        Sorted by name; empty for None or an empty mapping.
-
-    Raises
-    ------
-    InputTypeError
-        Not a mapping, a name that is not a str, or a value that is not a str, int, float
-        or bool.
-    InputError
-        A name IPOPT does not know or a value it refuses (one line naming the option), or
-        a NaN value.
-    """
-    if options is None:
-        return ()
-    if not isinstance(options, Mapping):
-        raise InputTypeError(
-            f"{name} must be a mapping of IPOPT option names to values, got "
-            f"{type(options).__name__}"
-        )
-    items = tuple(sorted(_option_item(k, v, name) for k, v in options.items()))
-    why = _probe(items)
-    if why is not None:
-        raise InputError(f"{name}: {why}")
-    return items
-
-
-def _option_item(key: object, value: object, name: str) -> tuple[str, object]:
-    """One option as a (str, exact scalar) pair; a wrong type is refused."""
-    if not isinstance(key, str) or not key:
-        raise InputTypeError(f"{name}: option names must be non-empty strings, got {key!r:.60}")
-    if isinstance(value, np.generic):
-        value = value.item()
-    for kind in (bool, int, float, str):  # bool first: it is an int too
-        if isinstance(value, kind):
-            value = kind(value)
-            break
-    else:
-        raise InputTypeError(
-            f"{name}[{key!r}] must be a str, int, float or bool, got {type(value).__name__}"
-        )
-    if isinstance(value, float) and math.isnan(value):
-        raise InputError(f"{name}[{key!r}] must not be NaN")
-    return key, value
-
-
-@functools.lru_cache(maxsize=256)
-def _probe(items: SolverOptions) -> str | None:
-    """None if IPOPT accepts the options, else one line naming the first it refuses."""
-    if _try_options(items) is None:
-        return None
-    for item in items:  # find the culprit, for a message that names it
-        why = _try_options((item,))
-        if why is not None:
-            return why
-    return _try_options(items)  # only the combination is refused
-
-
-def _try_options(items: SolverOptions) -> str | None:
-    x = ca.SX.sym("x")
-    opts = {"ipopt": {"print_level": 0, "sb": "yes", **dict(items)}, "print_time": False}
-    out = io.StringIO()
-    try:
-        with contextlib.redirect_stdout(out):  # IPOPT's own explanation goes to stdout
-            ca.nlpsol("solver_options_probe", "ipopt", {"x": x, "f": x**2}, opts)
-    except RuntimeError as e:
-        return _refusal(str(e), out.getvalue(), items)
-    return None
-
-
-def _refusal(error: str, printed: str, items: SolverOptions) -> str:
-    """One line from CasADi's error and IPOPT's printed explanation."""
-    lines = [ln.strip() for ln in error.splitlines() if ln.strip()]
-    last = lines[-1] if lines else "refused"
-    if "No such IPOPT option" in last:
-        return "IPOPT has no option " + repr(last.rsplit(":", 1)[-1].strip())
-    said = [ln.strip() for ln in printed.splitlines() if "Option:" in ln or "option" in ln]
-    if said:
-        return "IPOPT: " + said[0]
-    if "type mismatch" in error and len(items) == 1:
-        key, value = items[0]
-        return f"IPOPT option {key!r} does not take a {type(value).__name__} ({value!r})"
-    return "IPOPT refused " + ", ".join(f"{k}={v!r}" for k, v in items) + f" ({last})"
-
-
-def options_note(options: SolverOptions) -> str:
-    """``"; IPOPT options: a=1, b='x'"``, or "" for none (the plan's message records them).
-
-    Parameters
-    ----------
-    options : tuple of (str, value) pairs
-        As ``ipopt_options`` returns.
-
-    Returns
-    -------
-    str
-        The note to append to a plan's message.
-    """
-    if not options:
-        return ""
-    return "; IPOPT options: " + ", ".join(f"{k}={v!r}" for k, v in options)
-
 
 # --------------------------------------------------------------------------------------
 # Gauss-Legendre collocation
@@ -447,26 +321,33 @@ class _CollocationTrajectory:
     xs: np.ndarray  # (N+1, 4) mesh states
     xc: np.ndarray  # (N, d, 4) states at the collocation points
     uc: np.ndarray  # (N, d) inputs at the collocation points
-    error_estimate: float  # a-posteriori estimate of J's relative error (see plan_ocp)
+    adjoint: np.ndarray  # (4,) dJ*/dx(T) from IPOPT's multipliers (a_posteriori_error)
 
     @property
     def breakpoints(self) -> np.ndarray:
         """The mesh's interval ends [s], shape (N + 1,): where the input's polynomials join."""
         return np.linspace(0.0, self.T, self.xs.shape[0])
 
+    @functools.cached_property
+    def _coefficients(self) -> tuple[np.ndarray, np.ndarray]:
+        """Monomial coefficients per interval: state (N, d + 1, 4), input (N, d)."""
+        tb = collocation_tables(self.uc.shape[1])
+        nodes = np.concatenate([self.xs[:-1, None, :], self.xc], axis=1)  # (N, d + 1, 4)
+        return np.einsum("ij,nja->nia", tb.Cx, nodes), self.uc @ tb.Cu.T
+
     def sample(self, t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         N, d = self.uc.shape
-        tb = collocation_tables(d)
         h = self.T / N
         t = np.asarray(t, dtype=float)
         k = np.clip((t / h).astype(int), 0, N - 1)
         sig = t / h - k
-        cu = self.uc[k] @ tb.Cu.T  # (n, d) monomial coefficients
-        u = np.polynomial.polynomial.polyval(sig, cu.T, tensor=False)
-        nodes = np.concatenate([self.xs[:-1, None, :], self.xc], axis=1)  # (N, d+1, 4)
-        cx = np.einsum("ij,nja->nia", tb.Cx, nodes[k])  # (n, d+1, 4)
-        powers = sig[:, None] ** np.arange(d + 1)[None, :]
-        x = np.einsum("ni,nia->na", powers, cx)
+        cx, cu = self._coefficients
+        cx, cu = cx[k], cu[k]
+        x, u = cx[:, d], cu[:, d - 1]
+        for i in range(d - 1, -1, -1):  # Horner, interval by interval
+            x = x * sig[:, None] + cx[:, i]
+            if i < d - 1:
+                u = u * sig + cu[:, i]
         return x, u
 
 
@@ -505,31 +386,188 @@ def _colloc_guess(model, shift, T, N, d, guess, bp, Sx, Js):
     return w, used
 
 
-def _input_bounds(model: PDFModel, input_bounds) -> tuple[float, float] | None:
-    if input_bounds is None:
-        return None
-    name = "input_bounds"
-    lo, hi = bound_pair(input_bounds, name)
-    if lo > 0 or hi < 0:
-        raise InputError(
-            f"{name} must contain 0 (the input that holds the system at rest), got "
-            f"({lo:g}, {hi:g}) {model.input_unit}"
-        )
-    return float(lo), float(hi)
-
-
-def _bound_note(model, traj, T, N, ib, where) -> str:
-    """Where the input bound holds, and the largest excess on a 16-per-interval sample."""
-    tt = np.linspace(0.0, T, 16 * N + 1)
-    x, u = traj.sample(tt)
-    tau = model.physical_input.map(tt.size)(x.T, u.reshape(1, -1)).full().ravel()
-    excess = max(float(np.max(tau - ib[1])), float(np.max(ib[0] - tau)), 0.0)
-    tail = f", exceeded by at most {excess:.2g} between them" if excess > 0 else ""
-    return f"; {_bound_text(model, ib)} holds at the {where}{tail}"
-
-
 def _bound_text(model: PDFModel, ib: tuple[float, float]) -> str:
     return f"the input bound {ib[0]:g} <= {model.input_name} <= {ib[1]:g} {model.input_unit}"
+
+
+def _rest_effort_only(problem: Problem, what: str) -> str | None:
+    if not problem.rest_to_rest:
+        return f"{what} plans rest-to-rest motions only (use HermiteSimpson for a transfer)"
+    if problem.cost != "effort":
+        return f"{what} minimises the effort cost only (use HermiteSimpson for cost='input')"
+    if problem.position_bounds:
+        return f"{what} takes no position bounds (use HermiteSimpson)"
+    return None
+
+
+class _RestToRestOCP:
+    """What the rest-to-rest OCP methods share: their options, support and refinement."""
+
+    _what = "the OCP"
+
+    def __post_init__(self) -> None:
+        set_options(self)
+
+    def supports(self, problem: Problem) -> str | None:
+        """None for a rest-to-rest effort problem (qb and input bounds allowed).
+
+        Parameters
+        ----------
+        problem : Problem
+            The problem.
+
+        Returns
+        -------
+        str or None
+            None, or one line saying why not.
+        """
+        return _rest_effort_only(problem, self._what)
+
+    def refined(self, plan: Plan | None = None, check: Check | None = None):
+        """Twice the intervals; None when a bound between the nodes is all that fails.
+
+        Parameters
+        ----------
+        plan : Plan, optional
+            The candidate that failed the check (the OCP starts from its Beta guess).
+        check : Check, optional
+            What the check found: with ``bounds_only``, ``solve`` moves the bound inward
+            instead (a bulge of the polynomial past an active bound stays on any grid).
+
+        Returns
+        -------
+        A method of the same class or None
+            A new method with twice the intervals; this one is unchanged.
+        """
+        if check is not None and check.bounds_only:
+            return None
+        return dataclasses.replace(self, N=2 * (self.N or DEFAULT_N["collocation"]))
+
+
+def _settle_ipopt_fields(method) -> None:
+    """Validate the IPOPT fields a transcription method shares, in place (it is frozen)."""
+    set_options(method)
+    put = functools.partial(object.__setattr__, method)
+    if isinstance(method.guess, str):
+        lookup(dict.fromkeys(GUESSES, True), method.guess, "guess")
+    elif not isinstance(method.guess, Plan):
+        raise InputTypeError(f"guess must be a name or a Plan, got {type(method.guess).__name__}")
+    put("tol", float(positive(method.tol, "tol")))
+    put("max_iter", integer(method.max_iter, "max_iter", 1, 1_000_000))
+    put("verbose", boolean(method.verbose, "verbose"))
+
+
+@dataclass(frozen=True)
+class Collocation(_RestToRestOCP):
+    """Minimum-effort OCP by Gauss-Legendre collocation and IPOPT (the default OCP).
+
+    Its ``solve`` returns a candidate (``success`` means IPOPT converged);
+    :func:`~pdfbench.planning.solve` verifies it and refines the grid.
+
+    Parameters
+    ----------
+    N : int, optional
+        Intervals (default ``DEFAULT_N["collocation"]``, 8; 2..100000).
+    degree : int, default 7
+        Collocation points per interval (1..12): J converges at order ``2 degree``.
+    name : str, default "ocp"
+        Planner name of its plans.
+    solver_options : Mapping[str, str | int | float | bool], optional
+        Further IPOPT options (see :func:`plan_ocp`), checked by IPOPT when the method is
+        made and stored as sorted ``(name, value)`` pairs.
+    guess : {"beta", "linear", "zero"} or Plan, default "beta"
+        Initial guess, or a collocation plan of the same model and mesh to warm-start from
+        (see :func:`plan_ocp`).
+    tol : float, default 1e-10
+        IPOPT's tolerance (on the problem scaled by the Beta plan's cost and amplitudes).
+    max_iter : int, default 1000
+        IPOPT's iteration limit.
+    verbose : bool, default False
+        Show IPOPT's log.
+    """
+
+    N: int | None = None
+    degree: int = DEGREE
+    name: str = "ocp"
+    solver_options: Mapping[str, object] | SolverOptions | None = None
+    guess: str | Plan = field(default="beta", compare=False, repr=False)
+    tol: float = 1e-10
+    max_iter: int = 1000
+    verbose: bool = False
+    _what = "collocation"
+
+    def __post_init__(self) -> None:
+        _settle_ipopt_fields(self)
+        if self.N is not None:
+            object.__setattr__(self, "N", integer(self.N, "N", 2, 100_000))
+        object.__setattr__(self, "degree", integer(self.degree, "degree", 1, 12))
+
+    def solve(self, problem: Problem) -> Plan:
+        """The OCP candidate on this grid.
+
+        Parameters
+        ----------
+        problem : Problem
+            The problem.
+
+        Returns
+        -------
+        Plan
+            A candidate plan (``success`` means converged; :func:`solve` verifies it).
+        """
+        return _colloc_candidate(problem, self)
+
+
+@dataclass(frozen=True)
+class FirstOrderHold(_RestToRestOCP):
+    """Minimum-effort OCP by multiple shooting with a first-order hold, RK4 and IPOPT.
+
+    ``plan_ocp(method="shooting")``: ``u`` continuous piecewise linear, each interval
+    propagated by ``substeps`` RK4 steps; J converges as O(h^4). The only discretisation
+    here that takes ``input_bounds`` (enforced at the nodes; the verifier checks them
+    between the nodes too).
+
+    Parameters
+    ----------
+    N : int, default 100
+        Shooting intervals (2..100000).
+    substeps : int, default 4
+        RK4 steps per interval (1..64).
+    name, solver_options, guess, tol, max_iter, verbose
+        As :class:`Collocation` (``guess`` a name only).
+    """
+
+    N: int = 100
+    substeps: int = 4
+    name: str = "ocp"
+    solver_options: Mapping[str, object] | SolverOptions | None = None
+    guess: str = "beta"
+    tol: float = 1e-10
+    max_iter: int = 1000
+    verbose: bool = False
+    _what = "multiple shooting"
+
+    def __post_init__(self) -> None:
+        _settle_ipopt_fields(self)
+        if isinstance(self.guess, Plan):  # a warm start fits collocation only
+            object.__setattr__(self, "guess", "beta")
+        object.__setattr__(self, "N", integer(self.N, "N", 2, 100_000))
+        object.__setattr__(self, "substeps", integer(self.substeps, "substeps", 1, 64))
+
+    def solve(self, problem: Problem) -> Plan:
+        """The OCP candidate on this grid.
+
+        Parameters
+        ----------
+        problem : Problem
+            The problem.
+
+        Returns
+        -------
+        Plan
+            A candidate plan (``success`` means converged; :func:`solve` verifies it).
+        """
+        return _hold_candidate(problem, self)
 
 
 def plan_ocp(
@@ -548,11 +586,16 @@ def plan_ocp(
     max_iter: int = 1000,
     verbose: bool = False,
     check_tol: float = 1e-6,
-    check: str | None = None,
-    refine: int = 2,
+    refine: int = RETRIES,
     solver_options: Mapping[str, object] | None = None,
 ) -> Plan:
     """Minimum-effort rest-to-rest plan by direct collocation (or multiple shooting) and IPOPT.
+
+    ``solve(Problem(model, T, shift=shift, ...), Collocation(...))``, or
+    :class:`FirstOrderHold` for ``method="shooting"``: the method gives IPOPT's candidate,
+    the one verifier (:func:`~pdfbench.planning.check_plan`) judges it, and a plan that
+    fails the check is solved again on twice the intervals (or, where only a bound is
+    exceeded between the nodes, with that bound moved inward).
 
     Parameters
     ----------
@@ -565,6 +608,7 @@ def plan_ocp(
     method : {"collocation", "shooting"}, default "collocation"
         Gauss-Legendre collocation of degree ``degree`` (J converges at order
         ``2 degree``), or multiple shooting with a first-order hold and RK4 (order 4).
+        The default is "shooting" when ``input_bounds`` is given.
     N : int, optional
         Mesh intervals (default ``DEFAULT_N``: 8 for collocation, 100 for shooting).
     degree : int, default 7
@@ -578,16 +622,15 @@ def plan_ocp(
         ``N`` and ``degree``), whose solution starts the solver (a plan that does not fit
         falls back to "beta").
     qb_bound : float, optional
-        Bound on |q_b| [rad] at the nodes, on top of the model's working limit.
+        Bound on |q_b| [rad], on top of the model's working limit; the NLP holds it at the
+        nodes and the verifier on a dense grid between them. Where the bound is active,
+        collocation hands the problem to multiple shooting (the message says so).
     input_bounds : (float, float), optional
         ``(lo, hi)``: bounds on the physical input tau (``model.input_name`` in
         ``model.input_unit``, e.g. the cart force [N]); ``-inf``/``inf`` leave a side
-        free; must contain 0. Collocation only. Enforced exactly at every collocation
-        point and at both ends of every interval (the planned tau there is
-        ``physical_input`` of the planned state and input); between those points tau is
-        not constrained, and the largest excess found by sampling 16 points per interval
-        is named in the message (it shrinks as O(h^degree)). An unreachable shift under
-        the bound gives ``success=False`` with a message naming the bound.
+        free; must contain 0. Shooting only. Held by the NLP at every node and checked by
+        the verifier between them. An unreachable shift under the bound gives
+        ``success=False`` with a message naming the bound.
     tol : float, default 1e-10
         IPOPT's convergence tolerance (on the problem scaled by the Beta plan's cost and
         amplitudes).
@@ -596,31 +639,25 @@ def plan_ocp(
     verbose : bool, default False
         Show IPOPT's banner and iteration log.
     check_tol : float, default 1e-6
-        Tolerance of the independent simulation, relative to max(1, |shift|).
-    check : {"rk4", "cvodes"}, optional
-        Integrator of the independent simulation of the full model (6) under the planned
-        input. Default: RK4 with at least ``CHECK_STEPS`` steps for collocation
-        (an integrator the plan was not made with), CVODES for shooting (whose plan is
-        made with RK4).
-    refine : int, default 2
-        If IPOPT converges but the independent simulation misses the target (the grid
-        is too coarse for a fast, large motion), solve again on a grid twice as fine, at
-        most this many times. ``n_grid`` reports the grid used; 0 never refines.
+        Tolerance of the independent check, relative to max(1, |shift|) (``solve``'s
+        ``tol``).
+    refine : int, default RETRIES
+        Further solves after a candidate fails the check (0..8), each on twice the
+        intervals or with an exceeded bound moved inward; ``n_grid`` reports the grid
+        used; 0 never retries.
     solver_options : Mapping[str, str | int | float | bool], optional
         Further IPOPT options (``{"max_iter": 3}``, ``{"mu_strategy": "monotone"}``),
         set over pdfbench's own (a value here wins, also over ``tol`` and ``max_iter``);
-        checked by IPOPT before any solve (see ``ipopt_options``), part of the
-        solver's cache key, and named at the end of the plan's message.
+        checked by IPOPT before any solve (see ``pdfbench.planning.ipopt.ipopt_options``),
+        part of the solver's cache key, and named at the end of the plan's message.
 
     Returns
     -------
     Plan
-        ``planner="ocp"``, ``q_max=None``; ``status`` is IPOPT's return status and
-        ``message`` also names the guess actually used and, for collocation, the
-        a-posteriori estimate of J's relative error: the adjoint-weighted miss of the
-        independent simulation, ``lambda_T . r / J`` (J of the planned input is exact;
-        moving the target by the miss ``r`` changes the optimum by ``lambda_T . r`` to
-        first order).
+        ``planner="ocp"``, ``q_max=None``; ``status`` IPOPT's return status or
+        ``"check failed"``; the message names the guess used and what the check found.
+        The collocation trajectory keeps IPOPT's final-state multiplier for
+        :func:`a_posteriori_error`.
 
     Raises
     ------
@@ -632,7 +669,7 @@ def plan_ocp(
     """
     pdf_model(model)
     shift, T = validate_problem(shift, T)
-    ib = _input_bounds(model, input_bounds)
+    ib = rest_input_bounds(input_bounds, model.input_unit)
     if method is None:
         method = "collocation" if ib is None else "shooting"
     lookup(dict.fromkeys(METHODS, True), method, "method")
@@ -641,192 +678,76 @@ def plan_ocp(
             "input_bounds needs method='shooting' (collocation with a bound on tau at its "
             "points rings on the bounded arcs and misses the check)"
         )
-    N = DEFAULT_N[method] if N is None else integer(N, "N", 2, 100_000)
-    degree = integer(degree, "degree", 1, 12)
-    substeps = integer(substeps, "substeps", 1, 64)
-    max_iter = integer(max_iter, "max_iter", 1, 1_000_000)
-    warm = None
-    if isinstance(guess, Plan):
-        warm = _warm_start(guess, model, T, qb_bound)
-        guess = "beta"
-    elif isinstance(guess, str):
-        lookup(dict.fromkeys(GUESSES, True), guess, "guess")
-    else:
-        raise InputTypeError(f"guess must be a name or a Plan, got {type(guess).__name__}")
-    tol, check_tol = positive(tol, "tol"), positive(check_tol, "check_tol")
-    if check is None:
-        check = "rk4" if method == "collocation" else "cvodes"
-    lookup(dict.fromkeys(("rk4", "cvodes"), True), check, "check")
-    refine = integer(refine, "refine", 0, 8)
-    if N * 2**refine > 100_000:  # the finest grid refinement may reach: memory and time
-        raise InputError(f"N * 2**refine must be at most 100000, got {N} * 2**{refine}")
-    verbose = boolean(verbose, "verbose")
-    extra = ipopt_options(solver_options)
-    qlim, why = working_limit(model, qb_bound)
-    if method == "collocation":
-        opts = (degree, check, warm)
-        solve = _solve_colloc
-    else:
-        opts = (substeps, check, ib)
-        solve = _solve_shooting
-    args = (model, shift, T, guess, qb_bound, float(tol), max_iter, verbose, check_tol, qlim, why)
-    plan = solve(N, *args, *opts, extra=extra)
-    spent = plan.solve_time_s
-    for _ in range(refine):
-        if plan.success or plan.status != SOLVE_SUCCEEDED:
-            break
-        if method == "collocation":
-            opts = (degree, check, None)
-        plan = solve(2 * plan.n_grid, *args, *opts, extra=extra)
-        spent += plan.solve_time_s
-        plan = dataclasses.replace(
-            plan, solve_time_s=spent, message=plan.message + f" (grid refined to N = {plan.n_grid})"
-        )
-    if qb_bound is not None and plan.success:
-        plan = _held_between_nodes(plan, qb_bound, qlim, lambda q: solve(
-            plan.n_grid, *args[:9], q, why, *opts, extra=extra))  # fmt: skip
-    if extra:
-        plan = dataclasses.replace(plan, message=plan.message + options_note(extra))
-    return with_bounds(plan, qb_bound=qb_bound, input_bounds=ib)
-
-
-#: Re-solves with a bound moved inward where the plan exceeds ``qb_bound`` between nodes.
-_BOUND_RETRIES = 3
-
-
-def _held_between_nodes(plan: Plan, qb_bound: float, qlim: float, resolve) -> Plan:
-    """``plan`` if ``|q_b| <= qb_bound`` holds on the verifier's dense grid, not only at the
-    nodes.
-
-    The NLP bounds ``q_b`` at its nodes; the collocation polynomial (or the RK4 motion of a
-    shooting interval) may bulge past it in between. Where it does, the bound the NLP sees
-    moves inward by twice the excess and the problem is solved again, at most
-    ``_BOUND_RETRIES`` times; a plan that still exceeds it fails with ``CHECK_FAILED``.
-    ``qb_peak`` is the dense grid's.
-    """
-    spent = plan.solve_time_s
-    for attempt in range(_BOUND_RETRIES + 1):
-        peak = dense_qb_peak(plan)
-        if peak <= qb_bound * (1.0 + BOUND_SLACK):
-            return dataclasses.replace(plan, qb_peak=peak, solve_time_s=spent)
-        if attempt == _BOUND_RETRIES:
-            break
-        qlim -= 1.05 * (peak - qb_bound)
-        plan = resolve(qlim)
-        spent += plan.solve_time_s
-        if not plan.success:  # the tighter problem failed: its own status says why
-            return dataclasses.replace(plan, solve_time_s=spent)
-    return dataclasses.replace(
-        plan,
-        success=False,
-        status=CHECK_FAILED,
-        solve_time_s=spent,
-        qb_peak=peak,
-        message=f"{plan.message}; but |q_b| reaches {peak:.6g} between the nodes, beyond "
-        f"qb_bound = {qb_bound:g} (after {_BOUND_RETRIES} re-solves with the bound moved in)",
+    degree, substeps = integer(degree, "degree", 1, 12), integer(substeps, "substeps", 1, 64)
+    common = dict(
+        solver_options=solver_options, guess=guess, tol=tol, max_iter=max_iter, verbose=verbose
     )
+    if method == "collocation":
+        how = Collocation(N=N, degree=degree, **common)
+    else:
+        how = FirstOrderHold(N=DEFAULT_N[method] if N is None else N, substeps=substeps, **common)
+    check_tol, refine = positive(check_tol, "check_tol"), integer(refine, "refine", 0, 8)
+    n = how.N or DEFAULT_N[method]
+    if n * 2**refine > 100_000:  # the finest grid refinement may reach: memory and time
+        raise InputError(f"N * 2**refine must be at most 100000, got {n} * 2**{refine}")
+    problem = Problem(model, T, shift=shift, qb_bound=qb_bound, input_bounds=ib)
+    plan = solve(problem, how, tol=check_tol, retries=refine)
+    if how.solver_options:
+        plan = dataclasses.replace(plan, message=plan.message + options_note(how.solver_options))
+    return plan
 
 
-def _run(solver, w0, P, lbw, ubw, lbg, ubg, model, shift, T, N, disc):
+def _run(solver, w0, P, lbw, ubw, lbg, ubg, problem: Problem, N: int, disc: str):
     """One IPOPT call; (sol, status, iters, converged, seconds) or a failed Plan."""
     t0 = time.perf_counter()
     try:
         sol = solver(x0=w0, p=P, lbx=lbw, ubx=ubw, lbg=lbg, ubg=ubg)
-        status, iters, converged = _ipopt_stats(solver)
+        status, iters, converged = ipopt_stats(solver)
     except RuntimeError as e:  # casadi raises on evaluation errors it cannot recover from
-        return None, Plan.failed(
-            message=str(e).splitlines()[0],
-            status=NON_IPOPT_EXCEPTION,
-            planner="ocp",
-            model=model,
-            shift=shift,
-            T=T,
-            q_max=None,
-            solve_time_s=time.perf_counter() - t0,
-            iterations=-1,
-            n_grid=N,
+        return None, failed_plan(
+            problem, "ocp", NON_IPOPT_EXCEPTION, str(e).splitlines()[0],
+            solve_time_s=time.perf_counter() - t0, iterations=-1, n_grid=N,
             discretisation=disc,
-        )
+        )  # fmt: skip
     return (sol, status, iters, converged, time.perf_counter() - t0), None
 
 
-def _ipopt_stats(solver: ca.Function) -> tuple[str, int, bool]:
-    """IPOPT's return status, iteration count and success flag after a solve.
-
-    Parameters
-    ----------
-    solver : casadi.Function
-        An IPOPT ``nlpsol`` just called.
-
-    Returns
-    -------
-    status : str
-    iterations : int
-        -1 if IPOPT did not report them.
-    converged : bool
-
-    Raises
-    ------
-    KeyboardInterrupt
-        IPOPT stopped at the user's request: it swallows Ctrl-C, so it is handed back.
-    """
-    stats = solver.stats()
-    status = str(stats.get("return_status", UNKNOWN))
-    iters = int(stats.get("iter_count", -1))
-    converged = bool(stats.get("success", False))
-    if status == USER_REQUESTED_STOP:  # IPOPT swallows Ctrl-C; hand it back
-        raise KeyboardInterrupt
-    return status, iters, converged
-
-
-def _verdict(status, converged, residual, ctol, iters, used, why, ib, model):
-    checked = bool(np.all(np.isfinite(residual)) and np.max(np.abs(residual)) <= ctol)
+def _outcome(problem: Problem, m, out: tuple, traj, J: float, N: int, disc: str, **kw) -> Plan:
+    """The candidate of a converged solve, or a failed plan saying why IPOPT stopped."""
+    status, iters, converged, seconds, used = out
+    model, ib = problem.model, problem.input_bounds
     text = IPOPT_STATUS.get(status, status)
     if ib is not None and status == INFEASIBLE_PROBLEM:
         text = (
             "IPOPT found the constraints infeasible: the shift cannot be reached within "
             f"{_bound_text(model, ib)} and the bound on |q_b| in this T"
         )
-    if converged and checked:
-        message = f"{text}; rest-to-rest verified by independent simulation (guess: {used})"
-    elif converged:
-        message = (
-            f"{text}, but the independent simulation misses the target by "
-            f"{np.max(np.abs(residual)):.3g} > {ctol:.3g}: refine N"
-        )
-    else:
-        message = f"{text} ({status}) after {iters} iterations (guess: {used})"
-        if status in _INFEASIBLE or ib is not None:
-            message += f"; the working limit is {why}"
-        if ib is not None and status != INFEASIBLE_PROBLEM:
-            message += f"; {_bound_text(model, ib)} may be too tight for this shift in this T"
-    return converged and checked, message
+    fields = dict(iterations=iters, n_grid=N, discretisation=disc, solve_time_s=seconds)
+    if converged:
+        message = f"{text} (guess: {used})"
+        return candidate(problem, m.name, traj, J, status=status, message=message, **fields, **kw)
+    message = f"{text} ({status}) after {iters} iterations (guess: {used})"
+    if status in _INFEASIBLE or ib is not None:
+        message += f"; the working limit is {working_limit(model, problem.qb_bound)[1]}"
+    if ib is not None and status != INFEASIBLE_PROBLEM:
+        message += f"; {_bound_text(model, ib)} may be too tight for this shift in this T"
+    return failed_plan(problem, m.name, status, message, **fields)
 
 
-def _solve_colloc(
-    N,
-    model,
-    shift,
-    T,
-    guess,
-    qb_bound,
-    tol,
-    max_iter,
-    verbose,
-    check_tol,
-    qlim,
-    why,
-    d,
-    check,
-    warm,
-    extra=(),
-) -> Plan:
+def _colloc_candidate(problem: Problem, m: Collocation) -> Plan:
+    """IPOPT's collocation plan of ``problem`` (or the shooting one where |q_b|'s bound is
+    active), unverified."""
+    model, shift, T, qb_bound = problem.model, problem.shift, problem.T, problem.qb_bound
+    N, d = m.N or DEFAULT_N["collocation"], m.degree
     disc = _disc_colloc(N, d)
-    solver = _colloc_solver(model, N, d, tol, max_iter, verbose, extra)
+    solver = _colloc_solver(model, N, d, m.tol, m.max_iter, m.verbose, tuple(m.solver_options))
+    qlim, _ = working_limit(model, qb_bound)
     bp, Sx, Js = _scales(model, shift, T, qb_bound)
+    warm = _warm_start(m.guess, model, T, qb_bound) if isinstance(m.guess, Plan) else None
     if warm is not None and warm.size == _n_var(N, d):
         w0, used = warm, "previous solution"
     else:
+        guess = m.guess if isinstance(m.guess, str) else "beta"
         w0, used = _colloc_guess(model, shift, T, N, d, guess, bp, Sx, Js)
     mesh, cidx, uidx = _layout(N, d)
     lbw, ubw, qrows = _colloc_bounds(N, d, shift, Sx)
@@ -838,51 +759,23 @@ def _solve_colloc(
     lazy = bp is not None and used != "linear" and used != "zero" and bp.qb_peak < 0.8 * qlim
     if not lazy:
         lbw[qrows], ubw[qrows] = -qlim / Sx[2], qlim / Sx[2]
-    out, failed = _run(solver, w0, P, lbw, ubw, lbg, ubg, model, shift, T, N, disc)
+    out, failed = _run(solver, w0, P, lbw, ubw, lbg, ubg, problem, N, disc)
     if failed is not None:
         return failed
     sol, status, iters, converged, solve_time = out
-    qb_max = np.max(np.abs(sol["x"].full().ravel()[qrows])) * Sx[2]
+    wsol = sol["x"].full().ravel()
+    qb_max = np.max(np.abs(wsol[qrows])) * Sx[2]
     if qb_max > qlim if lazy else qb_max >= qlim * (1 - 1e-6):
         # The bound on |q_b| is active: on a constrained arc Gauss collocation with the
         # bound at its points rings (u oscillates between the points and the check misses
         # by 1e-4 even at N = 128); multiple shooting with a first-order hold does not.
-        args = (model, shift, T, guess, qb_bound, tol, max_iter, verbose, check_tol, qlim, why)
-        return _shooting_instead(N, args, why, solve_time, iters, extra)
-    wsol = sol["x"].full().ravel()
+        return _shooting_instead(problem, m, N, solve_time, iters)
     xs, xc = wsol[mesh] * Sx, wsol[cidx] * Sx
     uc = wsol[uidx] * math.sqrt(Js / T)
-    tb = collocation_tables(d)
-    J = 0.5 * (T / N) * float(np.sum(uc**2 * tb.weights[None, :]))
-    spec = PiecewisePolynomialInput(N, d)
-    ctol = check_tol * max(1.0, abs(shift))
-    xT, qb_peak, in_peak, residual, check_time = _colloc_check(
-        model, spec, uc, T, shift, check, status, converged, ctol
-    )
+    J = 0.5 * (T / N) * float(np.sum(uc**2 * collocation_tables(d).weights[None, :]))
     lam_T = -sol["lam_x"].full().ravel()[mesh[-1]] * Js / Sx  # dJ*/dx(T), physical units
-    est = float(lam_T @ residual) / J if J > 0 and np.all(np.isfinite(residual)) else math.nan
-    traj = _CollocationTrajectory(model, T, xs, xc, uc, est)
-    ok, message = _verdict(status, converged, residual, ctol, iters, used, why, None, model)
-    if converged:
-        message += f"; a-posteriori |dJ|/J ~ {abs(est):.1e}"
-    return _ocp_plan(
-        model,
-        shift,
-        T,
-        N,
-        disc,
-        traj,
-        success=ok,
-        message=message,
-        J=J,
-        status=status,
-        iterations=iters,
-        solve_time_s=solve_time,
-        check_time_s=check_time,
-        residual=residual,
-        qb_peak=qb_peak,
-        input_peak=in_peak,
-    )
+    traj = _CollocationTrajectory(model, T, xs, xc, uc, lam_T)
+    return _outcome(problem, m, (status, iters, converged, solve_time, used), traj, J, N, disc)
 
 
 def _colloc_bounds(
@@ -906,10 +799,16 @@ def _colloc_bounds(
     return lbw, ubw, qrows
 
 
-def _shooting_instead(N: int, args: tuple, why: str, spent: float, iters: int, extra) -> Plan:
-    """The multiple-shooting plan of the problem, after a collocation solve of ``spent`` s
-    and ``iters`` iterations met the bound on |q_b| (the message says so)."""
-    plan = _solve_shooting(max(DEFAULT_N["shooting"], N), *args, 4, "cvodes", extra=extra)
+def _shooting_instead(problem: Problem, m: Collocation, N: int, spent: float, iters: int) -> Plan:
+    """The multiple-shooting candidate of ``problem``, after a collocation solve of
+    ``spent`` s and ``iters`` iterations met the bound on |q_b| (the message says so)."""
+    hold = FirstOrderHold(
+        N=max(DEFAULT_N["shooting"], N), name=m.name, solver_options=m.solver_options,
+        guess=m.guess if isinstance(m.guess, str) else "beta", tol=m.tol,
+        max_iter=m.max_iter, verbose=m.verbose,
+    )  # fmt: skip
+    plan = _hold_candidate(problem, hold)
+    why = working_limit(problem.model, problem.qb_bound)[1]
     note = f"the bound on |q_b| ({why}) is active: solved by multiple shooting; "
     return dataclasses.replace(
         plan,
@@ -919,64 +818,43 @@ def _shooting_instead(N: int, args: tuple, why: str, spent: float, iters: int, e
     )
 
 
-def _colloc_check(model, spec, uc, T, shift, check, status, converged, ctol):
-    """Independent simulation of the collocation plan's input: RK4 (or CVODES) from rest.
+def a_posteriori_error(plan: Plan, check: str = "cvodes") -> float:
+    """The adjoint-weighted estimate of a collocation plan's relative error in J.
 
-    A miss of the fixed-step RK4 screen on a converged plan is confirmed with CVODES.
+    The planned input is simulated on the full model (6) from rest (``check``: CVODES
+    with tolerances 1e-12, or RK4 on at least ``CHECK_STEPS`` mesh-aligned steps); moving
+    the target by the miss ``r`` changes the optimum by ``lambda_T . r`` to first order, so
+    ``lambda_T . r / J`` estimates J's relative error (``lambda_T`` IPOPT's multiplier of
+    the final state, in physical units).
+
+    Parameters
+    ----------
+    plan : Plan
+        A collocation plan of :func:`plan_ocp` (with its trajectory).
+    check : {"cvodes", "rk4"}, default "cvodes"
+        The integrator of the simulation.
 
     Returns
     -------
-    xT : ndarray, shape (4,)
-        Final simulated state (NaN if the simulation failed or was skipped).
-    qb_peak, in_peak : float
-    residual : ndarray, shape (4,)
-        ``xT - (shift, 0, 0, 0)``.
-    check_time : float
-        Seconds of the (last) simulation.
+    float
+        The signed estimate; NaN for a plan without a collocation trajectory or a
+        simulation that fails.
     """
-    N = spec.N
+    lookup(dict.fromkeys(("rk4", "cvodes"), True), check, "check")
+    tr = plan.trajectory
+    if not isinstance(tr, _CollocationTrajectory) or not plan.J > 0:
+        return math.nan
+    N, d = tr.uc.shape
+    spec = PiecewisePolynomialInput(N, d)
     steps = N * -(-CHECK_STEPS // N) if check == "rk4" else N
-    checker(model, spec, check, steps)  # compile outside the clock
-    t1 = time.perf_counter()
-    xT, qb_peak, in_peak = np.full(4, math.nan), math.nan, math.nan
-    if status != "Invalid_Number_Detected":  # the simulation would meet the same NaN
-        try:
-            xT, qb_peak, in_peak = check_final_state(model, spec, uc.ravel(), T, check, steps)
-        except RuntimeError:  # CVODES gives up on NaN/inf: a failed check, not a crash
-            pass
-    residual = xT - np.array([shift, 0.0, 0.0, 0.0])
-    if check == "rk4" and converged and not np.max(np.abs(residual)) <= ctol:
-        # The fixed-step RK4 screen can be the inaccurate party for a fast motion: confirm
-        # a miss with CVODES (tolerances 1e-12, one segment per interval) before refining.
-        checker(model, spec, "cvodes", N)
-        t1 = time.perf_counter()
-        try:
-            xT, qb_peak, in_peak = check_final_state(model, spec, uc.ravel(), T, "cvodes", N)
-        except RuntimeError:
-            xT = np.full(4, math.nan)
-        residual = xT - np.array([shift, 0.0, 0.0, 0.0])
-    return xT, qb_peak, in_peak, residual, time.perf_counter() - t1
-
-
-def _ocp_plan(model, shift: float, T: float, N: int, disc: str, traj, **outcome) -> Plan:
-    """The Plan of one OCP solve (collocation or shooting).
-
-    ``outcome`` holds the solve's own fields: ``success``, ``message``, ``J``, ``status``,
-    ``iterations``, ``solve_time_s``, ``check_time_s``, ``residual``, ``qb_peak`` and
-    ``input_peak``.
-    """
-    return Plan(
-        planner="ocp",
-        system=model.name,
-        shift=shift,
-        T=T,
-        q_max=None,
-        n_grid=N,
-        discretisation=disc,
-        params=model.params,
-        trajectory=traj,
-        **outcome,
-    )
+    try:
+        xT, _, _ = check_final_state(tr.model, spec, tr.uc.ravel(), plan.T, check, steps)
+    except RuntimeError:  # CVODES gives up on NaN/inf
+        return math.nan
+    residual = xT - np.asarray(plan.xf, dtype=float)
+    if not np.all(np.isfinite(residual)):
+        return math.nan
+    return float(tr.adjoint @ residual) / plan.J
 
 
 def _disc_colloc(N: int, d: int) -> str:
@@ -1085,27 +963,15 @@ def _guess(model, shift, T, N, guess, qb_bound):
     return z.ravel(), guess
 
 
-def _solve_shooting(
-    N,
-    model,
-    shift,
-    T,
-    guess,
-    qb_bound,
-    tol,
-    max_iter,
-    verbose,
-    check_tol,
-    qlim,
-    why,
-    substeps,
-    check,
-    ib=None,
-    extra=(),
-) -> Plan:
-    disc = _disc(N, substeps)
-    solver = _solver(model, N, substeps, float(tol), max_iter, verbose, ib is not None, extra)
-    w0, used = _guess(model, shift, T, N, guess, qb_bound)
+def _hold_candidate(problem: Problem, m: FirstOrderHold) -> Plan:
+    """IPOPT's first-order-hold shooting plan of ``problem``, unverified."""
+    model, shift, T, ib = problem.model, problem.shift, problem.T, problem.input_bounds
+    N = m.N
+    disc = _disc(N, m.substeps)
+    extra = tuple(m.solver_options)
+    solver = _solver(model, N, m.substeps, m.tol, m.max_iter, m.verbose, ib is not None, extra)
+    qlim, _ = working_limit(model, problem.qb_bound)
+    w0, used = _guess(model, shift, T, N, m.guess, problem.qb_bound)
     lbw = np.tile([-np.inf, -np.inf, -qlim, -np.inf, -np.inf], N + 1)
     ubw = -lbw
     lbw[:4] = ubw[:4] = 0.0
@@ -1114,50 +980,15 @@ def _solve_shooting(
     if ib is not None:
         lbg, ubg = np.r_[lbg, np.full(N + 1, ib[0])], np.r_[ubg, np.full(N + 1, ib[1])]
     P = np.r_[T, np.asarray(model.pvec, dtype=float).ravel()]
-    out, failed = _run(solver, w0, P, lbw, ubw, lbg, ubg, model, shift, T, N, disc)
+    out, failed = _run(solver, w0, P, lbw, ubw, lbg, ubg, problem, N, disc)
     if failed is not None:
         return failed
     sol, status, iters, converged, solve_time = out
-    w = sol["x"].full().ravel()
-    Z = w.reshape(N + 1, 5)
-    xs, us = Z[:, :4], Z[:, 4]
-    h = T / N
-    J = 0.5 * h / 3 * float(np.sum(us[:-1] ** 2 + us[:-1] * us[1:] + us[1:] ** 2))
-    traj = _OCPTrajectory(model, T, xs.copy(), us.copy(), substeps)
-    spec = PiecewiseLinearInput(N)
-    steps = N if check == "cvodes" else N * -(-CHECK_STEPS // N)
-    checker(model, spec, check, steps)  # compile outside the clock
-    t1 = time.perf_counter()
-    xT, qb_peak, in_peak = np.full(4, math.nan), math.nan, math.nan
-    if status != "Invalid_Number_Detected":  # the simulation would meet the same NaN
-        try:
-            xT, qb_peak, in_peak = check_final_state(model, spec, us, T, check, steps)
-        except RuntimeError:  # CVODES gives up on NaN/inf: a failed check, not a crash
-            pass
-    check_time = time.perf_counter() - t1
-    residual = xT - np.array([shift, 0.0, 0.0, 0.0])
-    ctol = check_tol * max(1.0, abs(shift))
-    ok, message = _verdict(status, converged, residual, ctol, iters, used, why, ib, model)
-    if ib is not None and converged:
-        message += _bound_note(model, traj, T, N, ib, "nodes")
-    return _ocp_plan(
-        model,
-        shift,
-        T,
-        N,
-        disc,
-        traj,
-        success=ok,
-        message=message,
-        J=J,
-        status=status,
-        iterations=iters,
-        solve_time_s=solve_time,
-        check_time_s=check_time,
-        residual=residual,
-        qb_peak=qb_peak,
-        input_peak=in_peak,
-    )
+    Z = sol["x"].full().ravel().reshape(N + 1, 5)
+    xs, us = Z[:, :4].copy(), Z[:, 4].copy()
+    J = 0.5 * (T / N) / 3 * float(np.sum(us[:-1] ** 2 + us[:-1] * us[1:] + us[1:] ** 2))
+    traj = _OCPTrajectory(model, T, xs, us, m.substeps)
+    return _outcome(problem, m, (status, iters, converged, solve_time, used), traj, J, N, disc)
 
 
 def _disc(N: int, substeps: int) -> str:
@@ -1286,8 +1117,8 @@ def refinement_study(
     rows = []
     for n in grids:
         kw = {"substeps": substeps} if method == "shooting" else {"degree": degree}
-        p = plan_ocp(model, shift, T, method=method, N=int(n), refine=0, check=check, **kw)
-        est = getattr(p.trajectory, "error_estimate", math.nan)
+        p = plan_ocp(model, shift, T, method=method, N=int(n), refine=0, **kw)
+        est = a_posteriori_error(p, check or "rk4")
         rows.append(
             dict(
                 N=int(n),

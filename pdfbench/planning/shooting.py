@@ -65,10 +65,10 @@ from numpy.polynomial import legendre as leg
 
 from ..cache import compiled, shared
 from ..models import PDFModel, pdf_model
-from ..validation import InputError, boolean, integer, positive
+from ..validation import boolean, integer, positive
 from .beta import plan_beta
-from .limits import bound_pair, validate_problem, working_limit
-from .ocp import SolverOptions, ipopt_options, options_note
+from .ipopt import SolverOptions, ipopt_options, options_note
+from .limits import rest_input_bounds, validate_problem, working_limit
 from .plan import Plan
 from .problem import Problem, candidate
 from .shape import beta_base
@@ -463,7 +463,7 @@ def plan_shooting(
     solver_options : Mapping[str, str | int | float | bool], optional
         Further IPOPT options, set over pdfbench's own (a value here wins, also over
         ``tol`` and ``max_iter``); checked by IPOPT before any solve (see
-        ``pdfbench.planning.ocp.ipopt_options``), part of the solver's cache key, and
+        ``pdfbench.planning.ipopt.ipopt_options``), part of the solver's cache key, and
         named at the end of the plan's message.
 
     Returns
@@ -533,11 +533,7 @@ def _setup(model, shift, T, N, degree, nodes, qb_bound, input_bounds) -> _Setup:
     shift, T = validate_problem(shift, T)
     N, d = integer(N, "N", 1, 1000), integer(degree, "degree", 0, 20)
     n = 2 * d + 2 if nodes is None else integer(nodes, "nodes", 2, 128)
-    ib = None
-    if input_bounds is not None:
-        ib = bound_pair(input_bounds, "input_bounds")
-        if ib[0] > 0 or ib[1] < 0:
-            raise InputError(f"input_bounds must contain 0 (rest), got ({ib[0]:g}, {ib[1]:g})")
+    ib = rest_input_bounds(input_bounds, model.input_unit)
     problem = Problem(model, T, shift=shift, qb_bound=qb_bound, input_bounds=ib)
     qlim, why = working_limit(model, qb_bound)
     bp = plan_beta(model, shift, T, qb_bound=qb_bound, verify=False)

@@ -47,8 +47,8 @@ from ..numerics import observed_order, richardson
 from ..validation import InputError, InputTypeError, boolean, integer, positive, real, vector
 from .check import forward_dynamics
 from .core import failed_plan, set_options, solve
+from .ipopt import SolverOptions, ipopt_stats, options_note
 from .limits import bound_pair, validate_problem
-from .ocp import SolverOptions, _ipopt_stats, options_note
 from .plan import Plan
 from .problem import Problem, candidate
 from .status import (
@@ -391,7 +391,7 @@ def plan_transfer(
     solver_options : Mapping[str, str | int | float | bool], optional
         Further IPOPT options, set over pdfbench's own (a value here wins, also over
         ``tol`` and ``max_iter``); checked by IPOPT before any solve (see
-        ``pdfbench.planning.ocp.ipopt_options``), part of the solver's cache key, and
+        ``pdfbench.planning.ipopt.ipopt_options``), part of the solver's cache key, and
         named at the end of the plan's message.
 
     Returns
@@ -686,7 +686,7 @@ def _candidate(problem: Problem, pb, ends, frac, guess, tol, max_iter, verbose, 
         text = str(e).splitlines()[0]
         return fail(NON_IPOPT_EXCEPTION, text, solve_time_s=time.perf_counter() - t0)
     solve_time = time.perf_counter() - t0
-    status, iters, converged = _ipopt_stats(solver)
+    status, iters, converged = ipopt_stats(solver)
     Z = sol["x"].full().reshape(2 * N + 1, 5)
     traj = _trajectory(model, Z, tn, x0, xf, cost)
     text = IPOPT_STATUS.get(status, status)
