@@ -428,8 +428,8 @@ def _intro(cfg: Mapping, prov: Mapping) -> list[str]:
         "`beta unverified` = `verify=False`; `beta, CasADi path` = the same verified plan on "
         "the reference path without compiled code (`PDFBENCH_NO_COMPILE=1`); `floor` = one "
         "call of the residual through CasADi; "
-        "`ocp` = `plan_ocp` end to end (IPOPT + CVODES check); `solve_bvp` = the paper's "
-        "formulation (17) + (22) with scipy.integrate.solve_bvp; `pc` = python-control's "
+        "`ocp` = `plan_ocp` end to end (IPOPT + the independent verifier); `solve_bvp` = the "
+        "paper's formulation (17) + (22) with scipy.integrate.solve_bvp; `pc` = python-control's "
         "`solve_ocp`. J gaps are relative to the Beta plan's J at the same shift.",
         "",
     ]
