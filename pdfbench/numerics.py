@@ -11,7 +11,9 @@ import math
 from collections.abc import Callable
 from typing import TypeVar
 
-__all__ = ["rk4_step", "rk4", "richardson", "observed_order"]
+import numpy as np
+
+__all__ = ["rk4_step", "rk4", "richardson", "observed_order", "evaluate_columns"]
 
 X = TypeVar("X")
 
@@ -112,3 +114,34 @@ def richardson(J_coarse: float, J_fine: float, ratio: float, order: float) -> fl
     if not math.isfinite(order):
         return math.nan
     return J_fine + (J_fine - J_coarse) / (ratio**order - 1.0)
+
+
+def evaluate_columns(fn, *args: np.ndarray) -> np.ndarray:
+    """A CasADi Function's first output, its dense inputs given column by column.
+
+    Through CasADi's buffer interface: converting a few thousand numbers to and from DM
+    costs several times the evaluation itself. The inputs stay referenced until the call
+    returns; the output is a fresh array.
+
+    Parameters
+    ----------
+    fn : casadi.Function
+        A function with dense inputs and a dense first output (its other outputs, if any,
+        are not computed).
+    *args : ndarray
+        One per input of ``fn``: ``a[j]`` is column j (shape (columns, rows), or (n,) for a
+        row vector or a column vector), as many numbers as the input holds.
+
+    Returns
+    -------
+    ndarray, shape (columns, rows)
+        The first output, row j its column j.
+    """
+    buf, call = fn.buffer()
+    keep = [np.ascontiguousarray(a, dtype=float).ravel() for a in args]
+    for i, a in enumerate(keep):
+        buf.set_arg(i, memoryview(a))
+    out = np.empty(fn.nnz_out(0))
+    buf.set_res(0, memoryview(out))
+    call()
+    return out.reshape(fn.size2_out(0), fn.size1_out(0))

@@ -30,6 +30,7 @@ from typing import NamedTuple
 import casadi as ca
 import numpy as np
 
+from ..numerics import evaluate_columns
 from ..validation import InputError, InputTypeError, instance
 
 __all__ = [
@@ -121,6 +122,23 @@ class Bound:
             The mapped function with the same parameter values.
         """
         return Bound(self._system.mapped(self.fn, n, *how), self.p, self._system)
+
+    def columns(self, *args: np.ndarray) -> np.ndarray:
+        """The function on ``n`` points at once, in numpy (CasADi's buffer interface).
+
+        Parameters
+        ----------
+        *args : ndarray
+            One per input but ``p``: shape (n, rows) or (n,), row j the input at point j.
+
+        Returns
+        -------
+        ndarray, shape (n, rows)
+            The first output at each point, bit for bit what ``map(n)`` gives.
+        """
+        n = len(args[0])
+        p = np.tile(self.p.full().ravel(), n)
+        return evaluate_columns(self._system.mapped(self.fn, n), *args, p)
 
 
 #: Mapped functions a system keeps (per function and column count), oldest dropped first.

@@ -49,7 +49,7 @@ import numpy as np
 
 from ..cache import compiled, shared
 from ..models import PDFModel, pdf_model
-from ..numerics import observed_order, richardson, rk4
+from ..numerics import evaluate_columns, observed_order, richardson, rk4
 from ..validation import (
     InputError,
     InputTypeError,
@@ -330,25 +330,26 @@ class _CollocationTrajectory:
 
     @functools.cached_property
     def _coefficients(self) -> tuple[np.ndarray, np.ndarray]:
-        """Monomial coefficients per interval: state (N, d + 1, 4), input (N, d)."""
+        """Monomial coefficients per interval: state (d + 1, 4, N), input (d, N)."""
         tb = collocation_tables(self.uc.shape[1])
         nodes = np.concatenate([self.xs[:-1, None, :], self.xc], axis=1)  # (N, d + 1, 4)
-        return np.einsum("ij,nja->nia", tb.Cx, nodes), self.uc @ tb.Cu.T
+        cx = np.einsum("ij,nja->ian", tb.Cx, nodes)
+        return np.ascontiguousarray(cx), np.ascontiguousarray((self.uc @ tb.Cu.T).T)
 
     def sample(self, t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         N, d = self.uc.shape
         h = self.T / N
         t = np.asarray(t, dtype=float)
-        k = np.clip((t / h).astype(int), 0, N - 1)
+        k = np.maximum(np.minimum((t / h).astype(int), N - 1), 0)
         sig = t / h - k
         cx, cu = self._coefficients
-        cx, cu = cx[k], cu[k]
-        x, u = cx[:, d], cu[:, d - 1]
+        cx, cu = np.take(cx, k, axis=2), np.take(cu, k, axis=1)  # contiguous: Horner is fast
+        x, u = cx[d], cu[d - 1]
         for i in range(d - 1, -1, -1):  # Horner, interval by interval
-            x = x * sig[:, None] + cx[:, i]
+            x = x * sig + cx[i]
             if i < d - 1:
-                u = u * sig + cu[:, i]
-        return x, u
+                u = u * sig + cu[i]
+        return x.T, u
 
 
 def _scales(model, shift, T, qb_bound):
@@ -933,18 +934,9 @@ class _OCPTrajectory:
         k = np.minimum((t / h).astype(int), N - 1)
         frac = (t - k * h) / h
         u = self.us[k] + (self.us[k + 1] - self.us[k]) * frac
-        F = _interval(self.model, self.substeps).map(t.size)
-        x = (
-            F(
-                self.xs[k].T,
-                self.us[k].reshape(1, -1),
-                self.us[k + 1].reshape(1, -1),
-                h,
-                frac.reshape(1, -1),
-            )
-            .full()
-            .T
-        )
+        F = self.model.system.mapped(shared(self.model, _build_interval, self.substeps).fn, t.size)
+        p = np.tile(np.asarray(self.model.pvec, dtype=float).ravel(), t.size)
+        x = evaluate_columns(F, self.xs[k], self.us[k], self.us[k + 1], np.full(t.size, h), frac, p)
         return x, u
 
 

@@ -339,8 +339,7 @@ class ShootingTrajectory:
         tb = shooting_tables(self.cs.shape[1] - 1, self.nodes)
         n = tb.tau.size
         qbq, dqbq, uq = self._base(np.repeat(k, n), (sig[:, None] * tb.tau[None, :]).ravel())
-        a = self.model.fiber_acc.map(qbq.size)(qbq[None], dqbq[None], uq[None]).full()
-        a = a.reshape(k.size, n)
+        a = self.model.fiber_acc.columns(qbq, dqbq, uq).reshape(k.size, n)
         X, hs = self.xs[k], self.T / self.cs.shape[0] * sig
         dqf = X[:, 1] + hs * (a @ tb.w)
         qf = X[:, 0] + hs * X[:, 1] + hs * hs * (a @ (tb.w * (1.0 - tb.tau)))
@@ -628,7 +627,7 @@ def _excess(st: _Setup, traj: ShootingTrajectory, qlim: float) -> tuple[float, f
         return ex_qb, 0.0, 0.0
     t = np.linspace(0.0, st.problem.T, DENSE * st.N + 1)
     x, u = traj.sample(t)
-    tau = st.model.physical_input.map(t.size)(x.T, u[None]).full().ravel()
+    tau = st.model.physical_input.columns(x, u).ravel()
     return ex_qb, max(st.ib[0] - float(np.min(tau)), 0.0), max(float(np.max(tau)) - st.ib[1], 0.0)
 
 

@@ -247,8 +247,7 @@ class TransferTrajectory:
         """
         t = np.asarray(t, dtype=float)
         x, _ = self.state(t)
-        fx = forward_dynamics(self.model).map(t.size)(x.T, self.input(t).reshape(1, -1)).full()
-        return x, fx[3]
+        return x, forward_dynamics(self.model).columns(x, self.input(t))[:, 3]
 
     def defect(self, n: int = 5) -> np.ndarray:
         """A-posteriori error estimate: ``int |x_cubic' - f(x_cubic, tau)| dt`` per interval.
@@ -269,7 +268,7 @@ class TransferTrajectory:
         h = np.diff(self.t)
         tq = (self.t[:-1, None] + h[:, None] * (g[None, :] + 1) / 2).ravel()
         x, xdot = self.state(tq)
-        fx = forward_dynamics(self.model).map(tq.size)(x.T, self.input(tq).reshape(1, -1)).full().T
+        fx = forward_dynamics(self.model).columns(x, self.input(tq))
         err = np.abs(xdot - fx).reshape(N, n, 4)
         return np.einsum("knj,n->kj", err, wg) * (h[:, None] / 2)
 

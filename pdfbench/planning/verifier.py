@@ -32,7 +32,7 @@ import numpy as np
 
 from ..cache import compiled, shared
 from ..models import PDFModel, System
-from ..numerics import rk4_step
+from ..numerics import evaluate_columns, rk4_step
 from .plan import Plan, breakpoints
 from .problem import Problem
 from .status import CHECK_FAILED
@@ -116,6 +116,11 @@ def _build_chain(system: System, n: int) -> ca.Function:
     return shared(system.symbolic(), _build_step).fn.mapaccum(n)
 
 
+def _tau(model: PDFModel, x: np.ndarray, u: np.ndarray) -> np.ndarray:
+    """The physical input at the samples ``x`` (n, 4), ``u`` (n,), shape (n,)."""
+    return model.physical_input.columns(x, u).ravel()
+
+
 def _step_edges(T: float, b: np.ndarray, n: int) -> np.ndarray:
     """The ends of ``n`` RK4 steps on ``[0, T]``, the plan's breakpoints among them.
 
@@ -150,15 +155,11 @@ def _replay(model, plan, b, segments, steps):
     if u.shape != t.shape or not (np.all(np.isfinite(u)) and np.all(np.isfinite(x))):
         nan = np.full(4, math.nan)
         return np.full((segments, 4), math.nan), nan, nan
-    h = np.diff(edges)
-    args = tuple(a.reshape(1, -1) for a in (u[0:-1:2], u[1::2], u[2::2], h))
-    starts = x[0 : 2 * n : 2 * steps].T
-    p = np.asarray(model.pvec, dtype=float).reshape(-1, 1)
+    args = (u[0:-1:2], u[1::2], u[2::2], np.diff(edges))
+    p = np.tile(np.asarray(model.pvec, dtype=float).ravel(), n)
     seg = compiled(model.system, _build_segments, steps, segments)
-    X = seg(starts, *args, np.repeat(p, n, axis=1)).full()
-    ends = X[:, steps - 1 :: steps].T
-    chain = compiled(model.system, _build_chain, n)(x[0], *args, np.repeat(p, n, axis=1))
-    chain = chain.full()[:, -1]
+    ends = evaluate_columns(seg, x[0 : 2 * n : 2 * steps], *args, p)[steps - 1 :: steps]
+    chain = evaluate_columns(compiled(model.system, _build_chain, n), x[0], *args, p)[-1]
     return ends - x[2 * steps :: 2 * steps], ends[-1], chain
 
 
@@ -171,7 +172,7 @@ def _simpson(y: np.ndarray, dt: float) -> float:
 def _cost(problem: Problem, plan: Plan, x: np.ndarray, u: np.ndarray, t: np.ndarray):
     """Sampled cost and its rule's error estimate (from every other sample)."""
     if problem.cost == "input":
-        y = problem.model.physical_input.map(t.size)(x.T, u.reshape(1, -1)).full().ravel()
+        y = _tau(problem.model, x, u)
     else:
         y = u
     y = 0.5 * y**2
@@ -242,7 +243,7 @@ def check_plan(problem: Problem, plan: Plan, *, segments: int = 20, tol: float =
     t = np.linspace(0.0, plan.T, _DENSE if problem.bounded else _DENSE_COST)
     x, u = plan.sample(t)
     u = np.asarray(u, dtype=float).ravel()
-    tau = model.physical_input.map(t.size)(x.T, u.reshape(1, -1)).full().ravel()
+    tau = _tau(model, x, u)
     finite = bool(np.all(np.isfinite(x)) and np.all(np.isfinite(u)) and np.all(np.isfinite(tau)))
     excess = _excess(problem, x, tau) if finite else {}
     J, err = _cost(problem, plan, x, u, t) if finite else (math.nan, math.nan)
