@@ -3,14 +3,11 @@
 from __future__ import annotations
 
 import time
-from collections import OrderedDict
 from dataclasses import dataclass
 from typing import TYPE_CHECKING
 
-import casadi as ca
 import numpy as np
 
-from ..cache import compiled
 from ..models import PDFModel, pdf_model
 from ..validation import InputError, boolean, integer, positive, vector
 from . import native
@@ -81,21 +78,6 @@ class BetaBatch:
                 "message": self.message,
             }
         )
-
-
-def _maps(model: PDFModel, what: str) -> OrderedDict:
-    return OrderedDict()
-
-
-def _mapped(model: PDFModel, what: str, fn: ca.Function, n: int) -> ca.Function:
-    """fn mapped over n columns, on two threads (the machines here have two cores)."""
-    maps = compiled(model, _maps, what)
-    f = maps.get(n)
-    if f is None:
-        f = maps[n] = fn.map(n, "thread", 2)
-        if len(maps) > 8:
-            maps.popitem(last=False)
-    return f
 
 
 def plan_beta_batch(

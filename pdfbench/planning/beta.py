@@ -386,23 +386,12 @@ def _whole_table(fast: native.FastBeta, T: float, qlim: float) -> tuple:
     return _fast_table(fast, T, qlim, past=_TABLE_POINTS)
 
 
-#: Plan's fields; a plan built by :func:`_new_plan` must set exactly these.
+#: Plan's fields; a plan the fast path builds in place must set exactly these.
 _PLAN_FIELDS = frozenset(f.name for f in dataclasses.fields(Plan))
 #: Plan keeps its fields in __dict__ (no slots) and its __post_init__ only fills the
 #: rest-to-rest x0 and xf, so the fast path may set every field directly (x0 and xf
 #: included): the frozen dataclass __init__ costs 2.5 us of the 5 us budget of a plan.
 _DIRECT = not hasattr(Plan, "__slots__")
-
-
-def _new_plan(fields: dict) -> Plan:
-    """``Plan(**fields)``, without the frozen dataclass __init__ where that is equivalent."""
-    if not _DIRECT:
-        return Plan(**fields)
-    plan = _NEW(Plan)
-    plan.__dict__.update(fields)
-    if "xf" not in fields:
-        plan.__dict__["xf"] = rest_target(fields["shift"])
-    return plan
 
 
 _NEW = object.__new__
@@ -454,7 +443,7 @@ def _fast_plan(fast, model, shift, T, qlim, verify, check_tol) -> Plan | None:
         residual = np.array((r0, r1, r2, r3))
     else:
         residual, qb_peak, in_peak = _NO_RESIDUAL.copy(), abs(q), math.nan
-    if _DIRECT:  # the fields set in place (see _new_plan)
+    if _DIRECT:  # the fields set in place (see _DIRECT)
         plan = _NEW(Plan)
         fields = plan.__dict__
         fields.update(fast.templates[0 if verify else 1])

@@ -423,8 +423,6 @@ def plan_transfer(
         pdf_model(model), T, x0=x0, xf=xf, cost=cost,
         input_bounds=None if ib == (-math.inf, math.inf) else ib, position_bounds=position_bounds,
     )  # fmt: skip
-    if guess is not None:
-        _guess_plan(guess, problem.model)
     check_tol = positive(check_tol, "check_tol")
     plan = solve(problem, method, tol=check_tol, retries=integer(refine, "refine", 0, 8))
     if method.solver_options:

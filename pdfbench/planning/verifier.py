@@ -199,22 +199,6 @@ def _excess(problem: Problem, x: np.ndarray, tau: np.ndarray) -> dict:
     return out
 
 
-def dense_qb_peak(plan: Plan) -> float:
-    """``max |q_b|`` of a plan on the dense grid of the verifier's bound checks [rad].
-
-    Parameters
-    ----------
-    plan : Plan
-        A plan with a trajectory.
-
-    Returns
-    -------
-    float
-    """
-    x, _ = plan.sample(np.linspace(0.0, plan.T, _DENSE))
-    return float(np.max(np.abs(x[:, 2])))
-
-
 def check_plan(problem: Problem, plan: Plan, *, segments: int = 20, tol: float = 1e-6) -> Check:
     """Run the independent check (see the module docstring) without changing the plan.
 
