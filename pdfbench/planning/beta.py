@@ -35,8 +35,10 @@ from ..models import Bound, PDFModel, pdf_model
 from ..validation import boolean, integer, positive
 from . import native, rootfind
 from .check import check_final_state, checker
+from .core import failed_plan
 from .limits import MAX_SHIFT, T_RANGE, validate_problem, working_limit
 from .plan import NO_BOUNDS, ZERO_STATE, Plan, rest_target, with_bounds
+from .problem import Problem, candidate
 from .rootfind import Table as _Table
 from .rootfind import brent as _brent
 from .rootfind import finite_side as _finite_side
@@ -476,46 +478,18 @@ def _attempt(model, shift, T, qlim, why, nodes, verify, check_steps, check_tol) 
 
     q_max, iters, ok, msg = _solve_q_max(model, nodes, res, shift, T, qlim, why)
     solve_time = time.perf_counter() - t0
+    problem = Problem(model, T, shift=shift)  # its bound is with_bounds's, in plan_beta
     disc = f"Beta shape eq. (15), {nodes}-node Gauss-Legendre"
+    base = dict(n_grid=nodes, discretisation=disc, solve_time_s=solve_time, iterations=iters)
     if not ok:
-        return Plan.failed(
-            message=msg,
-            status=NO_ROOT,
-            planner="beta",
-            model=model,
-            shift=shift,
-            T=T,
-            q_max=math.nan,
-            solve_time_s=solve_time,
-            iterations=iters,
-            n_grid=nodes,
-            discretisation=disc,
-        )
-    base = dict(
-        planner="beta",
-        system=model.name,
-        shift=shift,
-        T=T,
-        params=model.params,
-        n_grid=nodes,
-        discretisation=disc,
-        J=beta_cost(q_max, T),
-        q_max=q_max,
-        solve_time_s=solve_time,
-        status=CONVERGED,
-        iterations=iters,
-        trajectory=_BetaTrajectory(model, q_max, T, nodes),
-    )
+        return failed_plan(problem, "beta", NO_ROOT, msg, q_max=math.nan, **base)
+    traj = _BetaTrajectory(model, q_max, T, nodes)
+    base.update(q_max=q_max, status=CONVERGED)
     if not verify:
-        return Plan(
-            success=True,
-            message=_UNVERIFIED,
-            check_time_s=0.0,
-            residual=np.full(4, math.nan),
-            qb_peak=abs(q_max),
-            input_peak=math.nan,
+        return candidate(
+            problem, "beta", traj, beta_cost(q_max, T), message=_UNVERIFIED, qb_peak=abs(q_max),
             **base,
-        )
+        )  # fmt: skip
     tol = check_tol * max(1.0, abs(shift))
     good, residual, qb_peak, in_peak, check_time = _check(model, shift, T, q_max, check_steps, tol)
     if good:
@@ -525,15 +499,11 @@ def _attempt(model, shift, T, qlim, why, nodes, verify, check_steps, check_tol) 
             model, nodes, res, shift, T, q_max, residual, tol, qlim, why
         )
         base["status"] = SYMMETRY_FAILED if structural else CHECK_FAILED
-    return Plan(
-        success=good,
-        message=message,
-        check_time_s=check_time,
-        residual=residual,
-        qb_peak=qb_peak,
-        input_peak=in_peak,
+    return candidate(
+        problem, "beta", traj, beta_cost(q_max, T), success=good, message=message,
+        check_time_s=check_time, residual=residual, qb_peak=qb_peak, input_peak=in_peak,
         **base,
-    )
+    )  # fmt: skip
 
 
 def _check(model, shift, T, q_max, check_steps, tol):

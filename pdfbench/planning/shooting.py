@@ -67,6 +67,7 @@ from ..cache import compiled, shared
 from ..models import PDFModel, pdf_model
 from ..validation import boolean, integer, positive
 from .beta import plan_beta
+from .core import failed_plan
 from .ipopt import SolverOptions, ipopt_options, options_note
 from .limits import rest_input_bounds, validate_problem, working_limit
 from .plan import Plan
@@ -506,10 +507,9 @@ def _plan(st: _Setup, out: tuple, t0: float) -> Plan:
             msg += f"; the working limit is {st.why}"
             if st.ib and _ib_text(st) not in text:
                 msg += f"; {_ib_text(st)} may be too tight for this shift in this T"
-        return Plan.failed(
-            message=msg, status=status, planner="ocp", model=st.model, shift=st.problem.shift,
-            T=st.problem.T, q_max=None, solve_time_s=time.perf_counter() - t0,
-            iterations=iters, n_grid=st.N, discretisation=disc, bounds=st.problem.bounds,
+        return failed_plan(
+            st.problem, "ocp", status, msg, solve_time_s=time.perf_counter() - t0,
+            iterations=iters, n_grid=st.N, discretisation=disc,
         )  # fmt: skip
     tb = shooting_tables(st.d, st.n)
     J = 0.5 * (st.problem.T / st.N) * float(np.sum(traj.cs**2 * tb.gram[None, :]))
