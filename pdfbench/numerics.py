@@ -140,6 +140,8 @@ def evaluate_columns(fn, *args: np.ndarray) -> np.ndarray:
     buf, call = fn.buffer()
     keep = [np.ascontiguousarray(a, dtype=float).ravel() for a in args]
     for i, a in enumerate(keep):
+        if a.size != fn.nnz_in(i):  # CasADi refuses too few numbers, not too many
+            raise ValueError(f"input {i} of {fn.name()} holds {fn.nnz_in(i)} numbers, got {a.size}")
         buf.set_arg(i, memoryview(a))
     out = np.empty(fn.nnz_out(0))
     buf.set_res(0, memoryview(out))

@@ -6,6 +6,7 @@ import math
 import numpy as np
 import pytest
 
+import pdfbench
 from pdfbench import models, plan_beta, plan_ocp
 from pdfbench.cache import _CACHE
 from pdfbench.planning import ocp as ocp_mod
@@ -193,3 +194,35 @@ def test_a_previous_plan_warm_starts_the_solver(cartpole):
     assert "previous solution" not in plan_ocp(cartpole, 6.1 * math.pi, guess=shooting).message
     with pytest.raises(TypeError, match="guess must be a name or a Plan, got int"):
         plan_ocp(cartpole, 6 * math.pi, guess=3)
+
+
+def test_collocation_refuses_input_bounds_in_one_line(cartpole):
+    problem = pdfbench.Problem(cartpole, 10.0, shift=PI, input_bounds=(-0.3, 0.3))
+    plan = pdfbench.solve(problem, pdfbench.Collocation())
+    assert not plan.success and plan.status == "unsupported"
+    assert "takes no input_bounds" in plan.message and "\n" not in plan.message
+
+
+def test_an_input_bound_free_on_both_sides_is_no_bound(cartpole):
+    plan = plan_ocp(cartpole, 1.0, input_bounds=(-math.inf, math.inf))
+    assert plan.success and plan.J == pytest.approx(plan_ocp(cartpole, 1.0, method="shooting").J)
+
+
+def test_the_shooting_hand_over_is_refined_too(cartpole):
+    # |q_b| reaches its working limit in this fast motion: collocation hands the problem to
+    # multiple shooting, whose N = 100 plan misses the tight check; the retry doubles the
+    # shooting grid (it used to re-solve the same N = 100 problem every time)
+    plan = plan_ocp(cartpole, PI, 1.0, check_tol=1e-7)
+    assert plan.success, plan.message
+    assert "multiple shooting" in plan.discretisation and plan.n_grid == 200
+
+
+def test_a_failed_solve_keeps_its_last_iterate(cartpole):
+    plan = plan_ocp(cartpole, PI, 2.0, max_iter=1)
+    assert not plan.success and plan.status == "Maximum_Iterations_Exceeded"
+    assert plan.trajectory is not None and math.isfinite(plan.J)
+
+
+def test_the_estimate_refuses_a_non_plan():
+    with pytest.raises(TypeError, match="Plan"):
+        a_posteriori_error("x")

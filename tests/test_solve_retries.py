@@ -114,3 +114,33 @@ def test_hermite_simpson_bisects_while_an_excess_halves_then_leaves_it_to_solve(
     assert finer.refined(plan, shrunk).N == 200
     stuck = dataclasses.replace(found, excess={"input_bounds": 0.9 * finer.excess_before})
     assert finer.refined(plan, stuck) is None  # solve moves the bound inward instead
+
+
+@dataclasses.dataclass(frozen=True)
+class _Bulging:
+    """A ShapeBasis that ignores the problem's bound on |q_b|: its plans exceed any bound."""
+
+    name: str = "bulging"
+
+    def supports(self, problem):
+        return None
+
+    def solve(self, problem):
+        free = Problem(problem.model, problem.T, shift=problem.shift)
+        return dataclasses.replace(ShapeBasis(_beta_like, self.name).solve(free), bounds={})
+
+
+def test_an_inward_move_that_leaves_no_valid_problem_ends_the_retries(problem):
+    # the plan's |q_b| is far beyond the bound: moving the bound in by twice the excess
+    # would make it negative, which is no problem to solve; the failed check is the result
+    peak = solve(problem, ShapeBasis(_beta_like, "free")).qb_peak
+    bounded = Problem(problem.model, problem.T, shift=problem.shift, qb_bound=0.2 * peak)
+    plan = solve(bounded, _Bulging())
+    assert not plan.success and plan.status == "check failed"
+    assert "exceeds qb_bound" in plan.message and "moved inward" not in plan.message
+
+
+def test_check_time_sums_over_the_attempts(problem):
+    plan = solve(problem, _Recording(fixes=2))
+    one = solve(problem, _Recording(fixes=0))
+    assert plan.success and plan.check_time_s > one.check_time_s

@@ -136,7 +136,7 @@ def solve(
     why = method.supports(problem)
     if why:
         return failed_plan(problem, str(method.name), UNSUPPORTED, f"{method.name}: {why}")
-    spent, target, tightened, first_grid = 0.0, problem, False, None
+    spent, checked, target, tightened, first_grid = 0.0, 0.0, problem, False, None
     for attempt in range(retries + 1):
         plan = _attempt(problem, target, method)
         first_grid = plan.n_grid if first_grid is None else first_grid
@@ -144,6 +144,7 @@ def solve(
         if not (verify and plan.success):
             break
         found = check_plan(problem, plan, tol=tol)
+        checked += plan.check_time_s + found.seconds
         plan = judged(plan, found)
         if plan.success or plan.status != CHECK_STATUS or attempt == retries:
             break
@@ -151,7 +152,10 @@ def solve(
         if finer is not None:
             method = finer
         elif found.excess and target.bounded:
-            target, tightened = _tightened(problem, target, found.excess), True
+            tighter = _tightened(problem, target, found.excess)
+            if tighter is None:
+                break
+            target, tightened = tighter, True
         else:
             break
     if plan.n_grid != first_grid:
@@ -161,6 +165,8 @@ def solve(
     if tightened:
         note = " (bounds moved inward by twice their excess between nodes)"
         plan = dataclasses.replace(plan, message=plan.message + note)
+    if checked:
+        plan = dataclasses.replace(plan, check_time_s=checked)
     return dataclasses.replace(plan, solve_time_s=spent)
 
 
@@ -235,11 +241,12 @@ def failed_plan(problem: Problem, planner: str, status: str, message: str, **fie
 
 
 def _tightened(problem: Problem, target: Problem, excess: dict) -> Problem:
-    """``target`` with each exceeded bound moved inward by twice the excess measured."""
+    """``target`` with each exceeded bound moved inward by twice the excess measured, or
+    None where that leaves no valid problem."""
     opts = target.options()
 
     def inward(lo, hi, over):
-        scale = max(1.0, *(abs(b) for b in (lo, hi) if math.isfinite(b)))
+        scale = max([1.0, *(abs(b) for b in (lo, hi) if math.isfinite(b))])
         d = 2.0 * over * scale
         return (lo + d if math.isfinite(lo) else lo, hi - d if math.isfinite(hi) else hi)
 
@@ -251,7 +258,10 @@ def _tightened(problem: Problem, target: Problem, excess: dict) -> Problem:
         key = f"position_bounds[{name!r}]"
         if key in excess:
             opts["position_bounds"][name] = inward(*pair, excess[key])
-    return Problem(problem.model, problem.T, x0=problem.x0, xf=problem.xf, **opts)
+    try:
+        return Problem(problem.model, problem.T, x0=problem.x0, xf=problem.xf, **opts)
+    except InputError:  # the bounds would cross or shut out a boundary state: no retry
+        return None
 
 
 class _Options(tuple):

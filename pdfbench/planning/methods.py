@@ -392,6 +392,7 @@ class MultipleShooting(_RestToRestOCP):
     name: str = "ocp"
     solver_options: Mapping[str, object] | SolverOptions | None = None
     _what = "multiple shooting"
+    _max_N = 1000  # plan_shooting's largest N
 
     def solve(self, problem: Problem) -> Plan:
         """The OCP plan on this grid.

@@ -54,6 +54,7 @@ from ..validation import (
     InputError,
     InputTypeError,
     boolean,
+    instance,
     integer,
     lookup,
     positive,
@@ -94,6 +95,7 @@ __all__ = [
     "DEFAULT_N",
     "DEGREE",
     "CHECK_STEPS",
+    "MAX_INTERVALS",
     "ipopt_options",
     "options_note",
 ]
@@ -113,6 +115,9 @@ DEGREE = 7
 #: Least number of RK4 steps of the collocation plan's independent check (rounded up to a
 #: multiple of N, so that every step lies inside one interval of the piecewise input).
 CHECK_STEPS = 1024
+
+#: The finest grid plan_ocp's discretisations take (memory and time).
+MAX_INTERVALS = 100_000
 
 #: Initial guesses plan_ocp accepts.
 GUESSES = ("beta", "linear", "zero")
@@ -405,6 +410,7 @@ class _RestToRestOCP:
     """What the rest-to-rest OCP methods share: their options, support and refinement."""
 
     _what = "the OCP"
+    _max_N = MAX_INTERVALS
 
     def __post_init__(self) -> None:
         set_options(self)
@@ -438,17 +444,23 @@ class _RestToRestOCP:
         Returns
         -------
         A method of the same class or None
-            A new method with twice the intervals; this one is unchanged.
+            A new method with twice the intervals (None past the method's largest grid);
+            this one is unchanged.
         """
-        if check is not None and check.bounds_only:
+        n = 2 * (self.N or DEFAULT_N["collocation"])
+        if (check is not None and check.bounds_only) or n > self._max_N:
             return None
-        return dataclasses.replace(self, N=2 * (self.N or DEFAULT_N["collocation"]))
+        return dataclasses.replace(self, N=n)
 
 
 def _settle_ipopt_fields(method) -> None:
     """Validate the IPOPT fields a transcription method shares, in place (it is frozen)."""
     set_options(method)
     put = functools.partial(object.__setattr__, method)
+    if not isinstance(method.name, str):
+        raise InputTypeError(f"name must be a str, got {type(method.name).__name__}")
+    if not method.name.strip():
+        raise InputError("name must not be empty")
     if isinstance(method.guess, str):
         lookup(dict.fromkeys(GUESSES, True), method.guess, "guess")
     elif not isinstance(method.guess, Plan):
@@ -485,6 +497,9 @@ class Collocation(_RestToRestOCP):
         IPOPT's iteration limit.
     verbose : bool, default False
         Show IPOPT's log.
+    shooting_N : int, optional
+        Intervals of the multiple-shooting plan collocation hands an active bound on |q_b|
+        to (default ``max(DEFAULT_N["shooting"], N)``; ``refined`` doubles it).
     """
 
     N: int | None = None
@@ -495,13 +510,61 @@ class Collocation(_RestToRestOCP):
     tol: float = 1e-10
     max_iter: int = 1000
     verbose: bool = False
+    shooting_N: int | None = field(default=None, compare=False, repr=False)
     _what = "collocation"
 
     def __post_init__(self) -> None:
         _settle_ipopt_fields(self)
         if self.N is not None:
-            object.__setattr__(self, "N", integer(self.N, "N", 2, 100_000))
+            object.__setattr__(self, "N", integer(self.N, "N", 2, MAX_INTERVALS))
         object.__setattr__(self, "degree", integer(self.degree, "degree", 1, 12))
+        if self.shooting_N is not None:
+            object.__setattr__(
+                self, "shooting_N", integer(self.shooting_N, "shooting_N", 2, MAX_INTERVALS)
+            )
+
+    def supports(self, problem: Problem) -> str | None:
+        """None for a rest-to-rest effort problem without ``input_bounds``.
+
+        Parameters
+        ----------
+        problem : Problem
+            The problem.
+
+        Returns
+        -------
+        str or None
+            None, or one line saying why not.
+        """
+        if problem.input_bounds is not None:
+            return (
+                "collocation takes no input_bounds (with a bound on tau at its points it rings "
+                "on a bounded arc): use FirstOrderHold or MultipleShooting"
+            )
+        return super().supports(problem)
+
+    def refined(self, plan: Plan | None = None, check: Check | None = None):
+        """Twice the intervals, and twice the shooting grid where |q_b|'s bound handed over.
+
+        Parameters
+        ----------
+        plan : Plan, optional
+            The candidate that failed the check: where it is the multiple-shooting plan
+            collocation hands an active bound on |q_b| to, its grid is doubled too.
+        check : Check, optional
+            What the check found (see :meth:`_RestToRestOCP.refined`).
+
+        Returns
+        -------
+        Collocation or None
+            A new method; None where only a bound between the nodes fails, or past
+            ``MAX_INTERVALS``.
+        """
+        finer = super().refined(plan, check)
+        if finer is not None and plan is not None and _handed_over(plan):
+            n = 2 * plan.n_grid
+            finer = None if n > MAX_INTERVALS else dataclasses.replace(finer, shooting_N=n)
+        return finer
 
     def solve(self, problem: Problem) -> Plan:
         """The OCP candidate on this grid.
@@ -552,7 +615,7 @@ class FirstOrderHold(_RestToRestOCP):
         _settle_ipopt_fields(self)
         if isinstance(self.guess, Plan):  # a warm start fits collocation only
             object.__setattr__(self, "guess", "beta")
-        object.__setattr__(self, "N", integer(self.N, "N", 2, 100_000))
+        object.__setattr__(self, "N", integer(self.N, "N", 2, MAX_INTERVALS))
         object.__setattr__(self, "substeps", integer(self.substeps, "substeps", 1, 64))
 
     def solve(self, problem: Problem) -> Plan:
@@ -644,8 +707,9 @@ def plan_ocp(
         ``tol``).
     refine : int, default RETRIES
         Further solves after a candidate fails the check (0..8), each on twice the
-        intervals or with an exceeded bound moved inward; ``n_grid`` reports the grid
-        used; 0 never retries.
+        intervals (at most ``MAX_INTERVALS``) or with an exceeded bound moved inward;
+        ``n_grid`` reports the grid used; 0 never retries, not even for a bound on |q_b|
+        that the plan exceeds between the nodes.
     solver_options : Mapping[str, str | int | float | bool], optional
         Further IPOPT options (``{"max_iter": 3}``, ``{"mu_strategy": "monotone"}``),
         set over pdfbench's own (a value here wins, also over ``tol`` and ``max_iter``);
@@ -663,7 +727,7 @@ def plan_ocp(
     Raises
     ------
     InputError
-        Bad arguments (a ValueError), including ``N * 2**refine`` above 100000 intervals
+        Bad arguments (a ValueError), including ``N`` above ``MAX_INTERVALS``
         and an IPOPT option IPOPT refuses.
     InputTypeError
         An argument of the wrong type (a TypeError and a ValueError).
@@ -688,9 +752,6 @@ def plan_ocp(
     else:
         how = FirstOrderHold(N=DEFAULT_N[method] if N is None else N, substeps=substeps, **common)
     check_tol, refine = positive(check_tol, "check_tol"), integer(refine, "refine", 0, 8)
-    n = how.N or DEFAULT_N[method]
-    if n * 2**refine > 100_000:  # the finest grid refinement may reach: memory and time
-        raise InputError(f"N * 2**refine must be at most 100000, got {n} * 2**{refine}")
     problem = Problem(model, T, shift=shift, qb_bound=qb_bound, input_bounds=ib)
     plan = solve(problem, how, tol=check_tol, retries=refine)
     if how.solver_options:
@@ -732,7 +793,9 @@ def _outcome(problem: Problem, m, out: tuple, traj, J: float, N: int, disc: str,
         message += f"; the working limit is {working_limit(model, problem.qb_bound)[1]}"
     if ib is not None and status != INFEASIBLE_PROBLEM:
         message += f"; {_bound_text(model, ib)} may be too tight for this shift in this T"
-    return failed_plan(problem, m.name, status, message, **fields)
+    return candidate(
+        problem, m.name, traj, J, success=False, status=status, message=message, **fields, **kw
+    )  # the last iterate, for diagnosis
 
 
 def _colloc_candidate(problem: Problem, m: Collocation) -> Plan:
@@ -755,8 +818,8 @@ def _colloc_candidate(problem: Problem, m: Collocation) -> Plan:
     lbg = ubg = np.zeros(N * (4 * d + 4))
     P = np.r_[T, Js, Sx, np.asarray(model.pvec, dtype=float).ravel()]
     # The bound on |q_b| is left out of the first solve where the guess stays well inside
-    # it (bounds cost IPOPT two or three more iterations); it is added, and the problem
-    # solved again from that solution, only if the solution crosses it.
+    # it (bounds cost IPOPT two or three more iterations); a solution that crosses it
+    # hands the problem to multiple shooting (below).
     lazy = bp is not None and used != "linear" and used != "zero" and bp.qb_peak < 0.8 * qlim
     if not lazy:
         lbw[qrows], ubw[qrows] = -qlim / Sx[2], qlim / Sx[2]
@@ -800,13 +863,18 @@ def _colloc_bounds(
     return lbw, ubw, qrows
 
 
+def _handed_over(plan: Plan) -> bool:
+    """Whether a plan of :class:`Collocation` is the multiple-shooting one it handed to."""
+    return plan.discretisation.startswith("multiple shooting")
+
+
 def _shooting_instead(problem: Problem, m: Collocation, N: int, spent: float, iters: int) -> Plan:
     """The multiple-shooting candidate of ``problem``, after a collocation solve of
     ``spent`` s and ``iters`` iterations met the bound on |q_b| (the message says so)."""
     hold = FirstOrderHold(
-        N=max(DEFAULT_N["shooting"], N), name=m.name, solver_options=m.solver_options,
-        guess=m.guess if isinstance(m.guess, str) else "beta", tol=m.tol,
-        max_iter=m.max_iter, verbose=m.verbose,
+        N=m.shooting_N or max(DEFAULT_N["shooting"], N), name=m.name,
+        solver_options=m.solver_options, guess=m.guess if isinstance(m.guess, str) else "beta",
+        tol=m.tol, max_iter=m.max_iter, verbose=m.verbose,
     )  # fmt: skip
     plan = _hold_candidate(problem, hold)
     why = working_limit(problem.model, problem.qb_bound)[1]
@@ -841,6 +909,7 @@ def a_posteriori_error(plan: Plan, check: str = "cvodes") -> float:
         The signed estimate; NaN for a plan without a collocation trajectory or a
         simulation that fails.
     """
+    instance(plan, "plan", Plan, "a pdfbench Plan")
     lookup(dict.fromkeys(("rk4", "cvodes"), True), check, "check")
     tr = plan.trajectory
     if not isinstance(tr, _CollocationTrajectory) or not plan.J > 0:
@@ -1028,8 +1097,8 @@ def plan_ocp_sweep(
     """
     ss = vector(shifts, "shifts")
     warm_start = boolean(warm_start, "warm_start")
-    if options.get("method", "collocation") != "collocation":
-        raise InputError("plan_ocp_sweep needs method='collocation'")
+    if options.get("method") not in (None, "collocation") or options.get("input_bounds"):
+        raise InputError("plan_ocp_sweep needs method='collocation' (and no input_bounds)")
     plans, prev = [], None
     for s in ss:
         guess = prev if warm_start and prev is not None else options.get("guess", "beta")
@@ -1093,8 +1162,8 @@ def refinement_study(
         The continuous optimum to measure errors against (default: the Richardson limit
         of the finest three grids).
     check : {"rk4", "cvodes"}, optional
-        The plans' independent check (as :func:`plan_ocp`); it also sets the floor of
-        the a-posteriori estimate (about 5e-11 relative with either).
+        The integrator of :func:`a_posteriori_error` (default RK4); it sets the floor of
+        the estimate (about 5e-11 relative with either).
 
     Returns
     -------

@@ -192,7 +192,7 @@ def _excess(problem: Problem, x: np.ndarray, tau: np.ndarray) -> dict:
     for name, (lo, hi) in problem.position_bounds.items():
         checks.append((f"position_bounds[{name!r}]", x[:, 2 * model.coords.index(name)], lo, hi))
     for name, v, lo, hi in checks:
-        scale = max(1.0, *(abs(b) for b in (lo, hi) if math.isfinite(b)))
+        scale = max([1.0, *(abs(b) for b in (lo, hi) if math.isfinite(b))])
         over = max(float(np.max(v)) - hi, lo - float(np.min(v)), 0.0) / scale
         if over > BOUND_SLACK:
             out[name] = over
