@@ -272,8 +272,10 @@ def test_plan_ocp_refuses_bad_arguments_before_solving(data):
 
 
 def test_plan_ocp_grid_size_is_bounded():
-    with pytest.raises(InputError, match="2\\*\\*refine"):
-        plan_ocp(CARTPOLE, 1.0, N=100_000)  # with refine=2: 400000 intervals
+    with pytest.raises(InputError, match="N must"):
+        plan_ocp(CARTPOLE, 1.0, N=100_000)  # collocation: at most 25000 intervals
+    with pytest.raises(InputError, match="N must"):
+        plan_ocp(CARTPOLE, 1.0, N=200_000, method="shooting")
 
 
 @FAST

@@ -116,8 +116,9 @@ DEGREE = 7
 #: multiple of N, so that every step lies inside one interval of the piecewise input).
 CHECK_STEPS = 1024
 
-#: The finest grid plan_ocp's discretisations take (memory and time).
-MAX_INTERVALS = 100_000
+#: The finest grid of each of plan_ocp's discretisations, given or reached by refinement
+#: (memory and time: a collocation interval of degree 7 holds eight times the variables).
+MAX_INTERVALS = MappingProxyType({"collocation": 25_000, "shooting": 100_000})
 
 #: Initial guesses plan_ocp accepts.
 GUESSES = ("beta", "linear", "zero")
@@ -410,7 +411,7 @@ class _RestToRestOCP:
     """What the rest-to-rest OCP methods share: their options, support and refinement."""
 
     _what = "the OCP"
-    _max_N = MAX_INTERVALS
+    _max_N = MAX_INTERVALS["shooting"]
 
     def __post_init__(self) -> None:
         set_options(self)
@@ -480,7 +481,7 @@ class Collocation(_RestToRestOCP):
     Parameters
     ----------
     N : int, optional
-        Intervals (default ``DEFAULT_N["collocation"]``, 8; 2..100000).
+        Intervals (default ``DEFAULT_N["collocation"]``, 8; 2..25000).
     degree : int, default 7
         Collocation points per interval (1..12): J converges at order ``2 degree``.
     name : str, default "ocp"
@@ -512,16 +513,16 @@ class Collocation(_RestToRestOCP):
     verbose: bool = False
     shooting_N: int | None = field(default=None, compare=False, repr=False)
     _what = "collocation"
+    _max_N = MAX_INTERVALS["collocation"]
 
     def __post_init__(self) -> None:
         _settle_ipopt_fields(self)
         if self.N is not None:
-            object.__setattr__(self, "N", integer(self.N, "N", 2, MAX_INTERVALS))
+            object.__setattr__(self, "N", integer(self.N, "N", 2, self._max_N))
         object.__setattr__(self, "degree", integer(self.degree, "degree", 1, 12))
         if self.shooting_N is not None:
-            object.__setattr__(
-                self, "shooting_N", integer(self.shooting_N, "shooting_N", 2, MAX_INTERVALS)
-            )
+            n = integer(self.shooting_N, "shooting_N", 2, MAX_INTERVALS["shooting"])
+            object.__setattr__(self, "shooting_N", n)
 
     def supports(self, problem: Problem) -> str | None:
         """None for a rest-to-rest effort problem without ``input_bounds``.
@@ -563,7 +564,8 @@ class Collocation(_RestToRestOCP):
         finer = super().refined(plan, check)
         if finer is not None and plan is not None and _handed_over(plan):
             n = 2 * plan.n_grid
-            finer = None if n > MAX_INTERVALS else dataclasses.replace(finer, shooting_N=n)
+            fits = n <= MAX_INTERVALS["shooting"]
+            finer = dataclasses.replace(finer, shooting_N=n) if fits else None
         return finer
 
     def solve(self, problem: Problem) -> Plan:
@@ -615,7 +617,7 @@ class FirstOrderHold(_RestToRestOCP):
         _settle_ipopt_fields(self)
         if isinstance(self.guess, Plan):  # a warm start fits collocation only
             object.__setattr__(self, "guess", "beta")
-        object.__setattr__(self, "N", integer(self.N, "N", 2, MAX_INTERVALS))
+        object.__setattr__(self, "N", integer(self.N, "N", 2, self._max_N))
         object.__setattr__(self, "substeps", integer(self.substeps, "substeps", 1, 64))
 
     def solve(self, problem: Problem) -> Plan:
@@ -707,7 +709,7 @@ def plan_ocp(
         ``tol``).
     refine : int, default RETRIES
         Further solves after a candidate fails the check (0..8), each on twice the
-        intervals (at most ``MAX_INTERVALS``) or with an exceeded bound moved inward;
+        intervals (at most ``MAX_INTERVALS[method]``) or with an exceeded bound moved inward;
         ``n_grid`` reports the grid used; 0 never retries, not even for a bound on |q_b|
         that the plan exceeds between the nodes.
     solver_options : Mapping[str, str | int | float | bool], optional
@@ -727,7 +729,7 @@ def plan_ocp(
     Raises
     ------
     InputError
-        Bad arguments (a ValueError), including ``N`` above ``MAX_INTERVALS``
+        Bad arguments (a ValueError), including ``N`` above ``MAX_INTERVALS[method]``
         and an IPOPT option IPOPT refuses.
     InputTypeError
         An argument of the wrong type (a TypeError and a ValueError).
