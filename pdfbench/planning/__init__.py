@@ -3,8 +3,9 @@
 - ``problem``: the :class:`Problem` every method solves (rest-to-rest or a transfer);
 - ``core``: the :class:`Method` protocol and :func:`solve` (validate, solve, verify,
   retry, build the plan), which every planner goes through;
-- ``methods``: the built-in rest-to-rest methods :class:`ShapeBasis`, :class:`Collocation`,
-  :class:`MultipleShooting` (:class:`HermiteSimpson` is ``transfer``'s);
+- ``methods``: the built-in rest-to-rest methods :class:`ShapeBasis` and
+  :class:`MultipleShooting` (:class:`Collocation` and :class:`FirstOrderHold` are
+  ``ocp``'s, :class:`HermiteSimpson` is ``transfer``'s);
 - ``verifier``: the one independent check of any plan against its problem;
 - :mod:`.plan`: the frozen :class:`Plan` every planner returns;
 - :mod:`.limits`: shared argument checks and the working range of |q_b|;
@@ -26,8 +27,16 @@ from .check import check_final_state
 from .core import RETRIES, Method, solve
 from .feasibility import InputFit, input_fit, input_fit_table, with_input_limit
 from .limits import SINGULAR_MARGIN, validate_problem, working_limit
-from .methods import Collocation, MultipleShooting, ShapeBasis
-from .ocp import GUESSES, converged_cost, plan_ocp, refinement_study
+from .methods import MultipleShooting, ShapeBasis
+from .ocp import (
+    GUESSES,
+    Collocation,
+    FirstOrderHold,
+    a_posteriori_error,
+    converged_cost,
+    plan_ocp,
+    refinement_study,
+)
 from .plan import STATE_NAMES, Plan, Trajectory
 from .problem import COSTS, Problem, candidate
 from .registry import PLANNERS, SHARED_OPTIONS, register_planner, run_planner, verify_plan
@@ -54,6 +63,7 @@ __all__ = [
     "ShapeBasis",
     "Collocation",
     "MultipleShooting",
+    "FirstOrderHold",
     "HermiteSimpson",
     "verify",
     "check_plan",
@@ -69,6 +79,7 @@ __all__ = [
     "BetaBatch",
     "plan_ocp",
     "refinement_study",
+    "a_posteriori_error",
     "converged_cost",
     "GUESSES",
     "IPOPT_STATUS",

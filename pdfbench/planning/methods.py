@@ -1,7 +1,8 @@
-"""The built-in rest-to-rest methods: :class:`ShapeBasis`, :class:`Collocation`,
-:class:`MultipleShooting` (and :class:`~pdfbench.planning.HermiteSimpson`, which
-lives with its transcription). Each is a :class:`~pdfbench.planning.core.Method`;
-:func:`~pdfbench.planning.core.solve` verifies, retries and returns their plans.
+"""The built-in rest-to-rest methods :class:`ShapeBasis` and :class:`MultipleShooting`
+(:class:`~pdfbench.planning.Collocation`, :class:`~pdfbench.planning.FirstOrderHold` and
+:class:`~pdfbench.planning.HermiteSimpson` live with their transcriptions). Each is a
+:class:`~pdfbench.planning.core.Method`; :func:`~pdfbench.planning.core.solve` verifies,
+retries and returns their plans.
 """
 
 from __future__ import annotations
@@ -21,14 +22,14 @@ from . import rootfind
 from .core import failed_plan, options_of
 from .ipopt import SolverOptions
 from .limits import working_limit
-from .ocp import Collocation, _RestToRestOCP
+from .ocp import _RestToRestOCP
 from .plan import Plan
 from .problem import Problem, candidate
 from .shooting import plan_shooting
 from .status import NO_ROOT
 from .verifier import Check
 
-__all__ = ["ShapeBasis", "Collocation", "MultipleShooting"]
+__all__ = ["ShapeBasis", "MultipleShooting"]
 
 
 # -- ShapeBasis: q_b(t) = sum_j c_j shape_j(t / T) -----------------------------------------

@@ -487,11 +487,11 @@ class Collocation(_RestToRestOCP):
     name : str, default "ocp"
         Planner name of its plans.
     solver_options : Mapping[str, str | int | float | bool], optional
-        Further IPOPT options (see :func:`plan_ocp`), checked by IPOPT when the method is
-        made and stored as sorted ``(name, value)`` pairs.
+        Further IPOPT options (see :func:`~pdfbench.planning.plan_ocp`), checked by IPOPT
+        when the method is made and stored as sorted ``(name, value)`` pairs.
     guess : {"beta", "linear", "zero"} or Plan, default "beta"
         Initial guess, or a collocation plan of the same model and mesh to warm-start from
-        (see :func:`plan_ocp`).
+        (see :func:`~pdfbench.planning.plan_ocp`).
     tol : float, default 1e-10
         IPOPT's tolerance (on the problem scaled by the Beta plan's cost and amplitudes).
     max_iter : int, default 1000
@@ -553,7 +553,7 @@ class Collocation(_RestToRestOCP):
             The candidate that failed the check: where it is the multiple-shooting plan
             collocation hands an active bound on |q_b| to, its grid is doubled too.
         check : Check, optional
-            What the check found (see :meth:`_RestToRestOCP.refined`).
+            What the check found: with ``bounds_only``, None (``solve`` moves the bound).
 
         Returns
         -------
@@ -600,7 +600,7 @@ class FirstOrderHold(_RestToRestOCP):
     substeps : int, default 4
         RK4 steps per interval (1..64).
     name, solver_options, guess, tol, max_iter, verbose
-        As :class:`Collocation` (``guess`` a name only).
+        As :class:`~pdfbench.planning.Collocation` (``guess`` a name only).
     """
 
     N: int = 100
@@ -658,10 +658,10 @@ def plan_ocp(
     """Minimum-effort rest-to-rest plan by direct collocation (or multiple shooting) and IPOPT.
 
     ``solve(Problem(model, T, shift=shift, ...), Collocation(...))``, or
-    :class:`FirstOrderHold` for ``method="shooting"``: the method gives IPOPT's candidate,
-    the one verifier (:func:`~pdfbench.planning.check_plan`) judges it, and a plan that
-    fails the check is solved again on twice the intervals (or, where only a bound is
-    exceeded between the nodes, with that bound moved inward).
+    :class:`~pdfbench.planning.FirstOrderHold` for ``method="shooting"``: the method gives
+    IPOPT's candidate, the one verifier (:func:`~pdfbench.planning.check_plan`) judges it,
+    and a plan that fails the check is solved again on twice the intervals (or, where only
+    a bound is exceeded between the nodes, with that bound moved inward).
 
     Parameters
     ----------
@@ -724,7 +724,7 @@ def plan_ocp(
         ``planner="ocp"``, ``q_max=None``; ``status`` IPOPT's return status or
         ``"check failed"``; the message names the guess used and what the check found.
         The collocation trajectory keeps IPOPT's final-state multiplier for
-        :func:`a_posteriori_error`.
+        :func:`~pdfbench.planning.a_posteriori_error`.
 
     Raises
     ------
@@ -901,7 +901,7 @@ def a_posteriori_error(plan: Plan, check: str = "cvodes") -> float:
     Parameters
     ----------
     plan : Plan
-        A collocation plan of :func:`plan_ocp` (with its trajectory).
+        A collocation plan of :func:`~pdfbench.planning.plan_ocp` (with its trajectory).
     check : {"cvodes", "rk4"}, default "cvodes"
         The integrator of the simulation.
 
@@ -1085,7 +1085,7 @@ def plan_ocp_sweep(
     warm_start : bool, default True
         Start each solve from the previous solution (else from ``guess``).
     **options
-        Any keyword of :func:`plan_ocp` (collocation only).
+        Any keyword of :func:`~pdfbench.planning.plan_ocp` (collocation only).
 
     Returns
     -------
@@ -1095,7 +1095,7 @@ def plan_ocp_sweep(
     Raises
     ------
     InputError
-        Bad arguments, as :func:`plan_ocp`, or ``method="shooting"``.
+        Bad arguments, as :func:`~pdfbench.planning.plan_ocp`, or ``method="shooting"``.
     """
     ss = vector(shifts, "shifts")
     warm_start = boolean(warm_start, "warm_start")
@@ -1164,8 +1164,8 @@ def refinement_study(
         The continuous optimum to measure errors against (default: the Richardson limit
         of the finest three grids).
     check : {"rk4", "cvodes"}, optional
-        The integrator of :func:`a_posteriori_error` (default RK4); it sets the floor of
-        the estimate (about 5e-11 relative with either).
+        The integrator of :func:`~pdfbench.planning.a_posteriori_error` (default RK4); it
+        sets the floor of the estimate (about 5e-11 relative with either).
 
     Returns
     -------
