@@ -113,12 +113,13 @@ def test_quiet_by_default(cartpole, capfd):
 
 
 def test_coarse_grid_is_refined_until_the_check_passes(ballbot):
-    # 196.7 rad in 1.667 s: N = 100 converges but misses the target in the CVODES check
+    # 196.7 rad in 1.667 s: N = 100 converges, but its states miss the verifier's
+    # segment-wise replay of the full model; doubling the grid twice passes it
     coarse = plan_ocp(ballbot, 196.694, 1.667, refine=0, method="shooting")
-    assert not coarse.success and coarse.status == "Solve_Succeeded"
-    assert "refine N" in coarse.message
+    assert not coarse.success and coarse.status == "check failed"
+    assert "segment-wise simulation of the full model misses" in coarse.message
     fine = plan_ocp(ballbot, 196.694, 1.667, method="shooting")
-    assert fine.success and fine.n_grid == 200 and "refined to N = 200" in fine.message
+    assert fine.success and fine.n_grid == 400 and "refined to N = 400" in fine.message
     assert fine.residual_norm <= 1e-6 * 196.694
     with pytest.raises(ValueError, match="refine"):
         plan_ocp(ballbot, 1.0, refine=-1)
