@@ -101,12 +101,6 @@ def test_segments(cartpole):
     assert p.J == pytest.approx(2 * one.J, rel=1e-9)
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="known regression (session 10): plan_ocp under an active qb_bound moves the bound "
-    "inward by twice the excess between nodes, so at the smallest feasible T its J "
-    "(0.0406856) exceeds the feasible Beta remedy's (0.0406695)",
-)
 def test_compare_remedies_with_ocp(cartpole):
     df = compare_remedies(cartpole, 20 * PI, 10.0, qb_bound=0.3).set_index("remedy")
     assert not df.loc["single Beta shape", "success"]

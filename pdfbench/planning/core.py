@@ -152,7 +152,7 @@ def solve(
         if finer is not None:
             method = finer
         elif found.excess and target.bounded:
-            tighter = _tightened(problem, target, found.excess)
+            tighter = _tightened(problem, target, found.excess, _inward(method))
             if tighter is None:
                 break
             target, tightened = tighter, True
@@ -163,11 +163,23 @@ def solve(
             plan, message=f"{plan.message} (grid refined to N = {plan.n_grid})"
         )
     if tightened:
-        note = " (bounds moved inward by twice their excess between nodes)"
+        k = _inward(method)
+        times = "twice" if k == 2.0 else f"{k:g} times"
+        note = f" (bounds moved inward by {times} their excess between nodes)"
         plan = dataclasses.replace(plan, message=plan.message + note)
     if checked:
         plan = dataclasses.replace(plan, check_time_s=checked)
     return dataclasses.replace(plan, solve_time_s=spent)
+
+
+#: How far ``solve`` moves a bound a plan exceeds between its nodes, in units of the excess,
+#: for a method without its own ``inward`` attribute.
+INWARD = 2.0
+
+
+def _inward(method: Method) -> float:
+    k = getattr(method, "inward", INWARD)
+    return float(k) if isinstance(k, (int, float)) and 1.0 <= k <= 10.0 else INWARD
 
 
 def _refined(method: Method, plan: Plan, found):
@@ -240,14 +252,14 @@ def failed_plan(problem: Problem, planner: str, status: str, message: str, **fie
     )
 
 
-def _tightened(problem: Problem, target: Problem, excess: dict) -> Problem:
-    """``target`` with each exceeded bound moved inward by twice the excess measured, or
-    None where that leaves no valid problem."""
+def _tightened(problem: Problem, target: Problem, excess: dict, factor: float) -> Problem:
+    """``target`` with each exceeded bound moved inward by ``factor`` times the excess
+    measured, or None where that leaves no valid problem."""
     opts = target.options()
 
     def inward(lo, hi, over):
         scale = max([1.0, *(abs(b) for b in (lo, hi) if math.isfinite(b))])
-        d = 2.0 * over * scale
+        d = factor * over * scale
         return (lo + d if math.isfinite(lo) else lo, hi - d if math.isfinite(hi) else hi)
 
     if "qb_bound" in excess:

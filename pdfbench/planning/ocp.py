@@ -73,7 +73,7 @@ from .status import (
     NON_IPOPT_EXCEPTION,
     RESTORATION_FAILED,
 )
-from .verifier import Check
+from .verifier import BOUND_SLACK, Check
 
 if TYPE_CHECKING:
     import pandas as pd
@@ -408,9 +408,15 @@ def _rest_effort_only(problem: Problem, what: str) -> str | None:
 
 
 class _RestToRestOCP:
-    """What the rest-to-rest OCP methods share: their options, support and refinement."""
+    """What the rest-to-rest OCP methods share: their options, support and refinement.
+
+    ``inward``: where a plan exceeds a bound between its nodes, ``solve`` moves the bound
+    in by 1.05 times the excess (the hold's bulge past an active bound barely changes as
+    the bound moves, and a larger move costs J).
+    """
 
     _what = "the OCP"
+    inward = 1.05
     _max_N = MAX_INTERVALS["shooting"]
 
     def __post_init__(self) -> None:
@@ -841,6 +847,8 @@ def _colloc_candidate(problem: Problem, m: Collocation) -> Plan:
     J = 0.5 * (T / N) * float(np.sum(uc**2 * collocation_tables(d).weights[None, :]))
     lam_T = -sol["lam_x"].full().ravel()[mesh[-1]] * Js / Sx  # dJ*/dx(T), physical units
     traj = _CollocationTrajectory(model, T, xs, xc, uc, lam_T)
+    if qb_bound is not None and converged and _bulges(traj, T, qb_bound):
+        return _shooting_instead(problem, m, N, solve_time, iters)  # the bound is active
     return _outcome(problem, m, (status, iters, converged, solve_time, used), traj, J, N, disc)
 
 
@@ -863,6 +871,12 @@ def _colloc_bounds(
     lbw[mesh[0]] = ubw[mesh[0]] = 0.0
     lbw[mesh[-1]] = ubw[mesh[-1]] = np.array([shift, 0.0, 0.0, 0.0]) / Sx
     return lbw, ubw, qrows
+
+
+def _bulges(traj: _CollocationTrajectory, T: float, bound: float) -> bool:
+    """Whether |q_b| passes ``bound`` between the collocation points (the verifier's grid)."""
+    x, _ = traj.sample(np.linspace(0.0, T, 4001))
+    return float(np.max(np.abs(x[:, 2]))) > bound * (1.0 + BOUND_SLACK)
 
 
 def _handed_over(plan: Plan) -> bool:
