@@ -168,3 +168,32 @@ def test_the_singular_angle_of_a_new_set_survives_the_eviction_of_mapped_functio
     for n in range(2, core._MAPS_KEPT + 4):
         base.system.mapped(f, n)
         assert base.with_params(l=0.3 + n * 1e-3).qb_singular == base.qb_singular
+
+
+def test_parameter_sets_of_one_system_share_its_calls_without_mixing_them():
+    # Every parameter set of a system runs the same bound calls, each pointing them at its
+    # own parameters and tables first: interleaved plans, and plans in threads, must be
+    # the plans each set gives alone, all from the compiled calls (None: handed back).
+    from concurrent.futures import ThreadPoolExecutor
+
+    base = models.make("cartpole")
+    sets = [base.with_params(l=0.2 + 0.05 * i, mp=0.1 + 0.02 * i) for i in range(8)]
+    cases = [(m, s) for m in sets for s in (0.7, -1.3, 2.9)]
+
+    def fast(case):
+        return beta._fast_call(case[0], case[1], 4.0, None, True, 1e-6)
+
+    alone = [pdfbench.plan_beta(m, s, 4.0) for m, s in cases]
+    assert len({beta.fast_path(m).lib.verdict_call.call for m in sets}) == 1
+    interleaved = [fast(c) for c in cases[::-1]][::-1]
+    with ThreadPoolExecutor(4) as pool:
+        threaded = list(pool.map(fast, cases * 4))
+    for got in (
+        interleaved,
+        *(threaded[k : k + len(cases)] for k in range(0, 4 * len(cases), len(cases))),
+    ):
+        for a, b in zip(alone, got, strict=True):
+            assert a.success and b is not None and b.success
+            assert (a.q_max, a.J, a.params) == (b.q_max, b.J, b.params)
+            assert np.array_equal(a.residual, b.residual)
+    assert len({p.q_max for p in alone}) == len(cases)

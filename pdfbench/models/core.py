@@ -369,7 +369,14 @@ class PDFModel:
     @functools.cached_property
     def qb_singular(self) -> float | None:
         """Smallest singular ``|q_b|`` [rad] on ``[0, pi]``, or None (computed on first use)."""
-        return _first_zero(self.system, self.pvec)
+        return _first_zero(self.system, self.values)
+
+    @functools.cached_property
+    def values(self) -> np.ndarray:
+        """The parameter vector as a read-only float array, shape (n_p,)."""
+        v = np.array(self.pvec, dtype=float).ravel()
+        v.flags.writeable = False
+        return v
 
     @property
     def labels(self) -> Labels:
@@ -778,60 +785,54 @@ def _nonsmooth_ops(expr: ca.SX, fib: ca.SX) -> list[str]:
     return sorted(found)
 
 
-def _first_zero(system: System, p: ca.DM, span: float = math.pi, n: int = 4001) -> float | None:
+def _first_zero(system: System, p: np.ndarray, span: float = math.pi, n: int = 4001):
     """Smallest |q_b| <= span where c_f(q_b; p) changes sign or vanishes, to rounding.
 
     A grid of ``n`` points per side brackets the first sign change on each side (one
-    vectorised call); the Illinois method then shrinks each bracket to adjacent doubles,
-    one scalar call a step. Both are SX functions of the system built once
-    (``_coeff_functions``), the grid's trigonometry folded into constants, so a new
-    parameter set costs one scan and a few dozen scalar calls here.
+    vectorised call); bisection then shrinks both brackets at once to adjacent doubles (one
+    more call). Both are SX functions of the system built once, with their buffers
+    (:class:`_Search`), the grid's trigonometry folded into constants, so a new parameter
+    set costs two calls here.
     """
-    scan, at, grid = _coeff_functions(system, span, n)
-    pv = np.ascontiguousarray(np.asarray(p, dtype=float).ravel())
-    both = np.empty(2 * n)
-    _Into(scan, (pv,), both)()
-    q, v = np.zeros(1), np.zeros(1)
-    point = _Into(at, (q, pv), v)
-
-    def f(x: float) -> float:
-        q[0] = x
-        point()
-        return float(v[0])
-
-    found = []
-    for side, vals in ((1.0, both[:n]), (-1.0, both[n:])):
-        if vals[0] == 0.0:
-            raise InputError("the coefficient of q_f'' vanishes at the equilibrium q_b = 0")
-        hits = np.flatnonzero(np.sign(vals[1:]) != np.sign(vals[0]))
-        if hits.size:
-            i = hits[0]
-            g = functools.partial(lambda s, x: f(s * x), side)
-            found.append(_crossing(g, grid[i], grid[i + 1], vals[i], vals[i + 1]))
-    return min(found, default=None)
+    search = _coeff_functions(system, span, n)
+    with search.lock:
+        search.p[:] = p
+        search.scan()
+        both, grid, ends, ref, found = search.values, search.grid, search.ends, search.ref, []
+        for k, (side, vals) in enumerate(((1.0, both[:n]), (-1.0, both[n:]))):
+            if vals[0] == 0.0:
+                raise InputError("the coefficient of q_f'' vanishes at the equilibrium q_b = 0")
+            hits = np.flatnonzero(np.sign(vals[1:]) != np.sign(vals[0]))
+            i = hits[0] if hits.size else 0
+            ends[k], ends[2 + k], ref[k] = side * grid[i], side * grid[i + 1], np.sign(vals[0])
+            if hits.size:
+                found.append(k)
+        if not found:
+            return None
+        search.bisect()
+        return float(min(abs(search.out[k]) for k in found))
 
 
-def _crossing(f, a: float, b: float, fa: float, fb: float) -> float:
-    """The first double ``x`` in ``(a, b]`` whose sign of ``f`` differs from ``sign f(a)``.
+#: Bisection steps of :func:`_first_zero`: from a grid interval of at least 2**-12 rad
+#: (pi / 4000) to adjacent doubles takes at most 53 halvings above 2**-12 (a bracket next to
+#: 0, where doubles are denser, ends within 2**-64 of its width instead).
+_BISECTIONS = 64
 
-    Illinois' regula falsi on a bracket ``sign f(a) != sign f(b)`` (``f(b)`` may be 0),
-    down to adjacent doubles; a step that would not move inside the bracket bisects.
-    """
-    s0, kept = np.sign(fa), 0
-    for _ in range(400):
-        if math.nextafter(a, b) >= b:
-            break
-        c = b - fb * (b - a) / (fb - fa) if fb != fa else a + 0.5 * (b - a)
-        if not a < c < b:
-            c = a + 0.5 * (b - a)
-        fc = f(c)
-        if np.sign(fc) == s0:
-            a, fa = c, fc
-            fb, kept = (0.5 * fb if kept == -1 else fb), -1
-        else:
-            b, fb = c, fc
-            fa, kept = (0.5 * fa if kept == 1 else fa), 1
-    return b
+
+def _bisection(system: System) -> ca.Function:
+    """``(a (2,) ++ b (2,), sign c_f(a) (2,), p) -> b``: both brackets (``a`` nearer 0, of
+    either sign) halved ``_BISECTIONS`` times, keeping the sign change of c_f between them
+    and ``b`` the side whose sign differs from ``c_f(a)``'s; a halving that no longer moves
+    (adjacent doubles) leaves the bracket as it is."""
+    ab, s0, p = ca.SX.sym("ab", 4), ca.SX.sym("s0", 2), system.p
+    a, b = ab[:2].T, ab[2:].T
+    for _ in range(_BISECTIONS):
+        c = a + 0.5 * (b - a)
+        moves = ca.logic_and(c != a, c != b)
+        same = ca.sign(system.fiber_coeff(c, p)) == s0.T
+        a = ca.if_else(ca.logic_and(moves, same), c, a)
+        b = ca.if_else(ca.logic_and(moves, ca.logic_not(same)), c, b)
+    return ca.Function("coeff_bisect", [ab, s0, p], [b.T])
 
 
 class _Into:
@@ -856,17 +857,30 @@ class _Into:
         self._call()
 
 
-def _coeff_functions(system: System, span: float, n: int):
-    """``p -> c_f`` on the grid ``(0..span, 0..-span)``, ``(q_b, p) -> c_f`` and the grid
-    ``0..span``, cached together (the system's cache of maps evicts entries one by one)."""
+class _Search:
+    """The singular-angle search of one system (:func:`_first_zero`): its two functions
+    bound to buffers of its own, used under its lock."""
+
+    def __init__(self, system: System, span: float, n: int) -> None:
+        self.grid = np.linspace(0.0, span, n)
+        p = system.p
+        scan = ca.Function(
+            "coeff_scan", [p], [system.fiber_coeff(ca.DM(np.r_[self.grid, -self.grid]).T, p)]
+        )
+        self.p, self.values = np.zeros(p.numel()), np.empty(2 * n)
+        self.ends, self.ref, self.out = np.zeros(4), np.ones(2), np.empty(2)
+        self.scan = _Into(scan, (self.p,), self.values)
+        self.bisect = _Into(_bisection(system), (self.ends, self.ref, self.p), self.out)
+        self.lock = threading.Lock()
+
+
+def _coeff_functions(system: System, span: float, n: int) -> _Search:
+    """The system's :class:`_Search` on ``n`` points of ``[0, span]`` per side, cached (the
+    system's cache of maps evicts entries one by one)."""
     key = ("coeff", span, n)
     hit = system._maps.get(key)
     if hit is None:
-        grid = np.linspace(0.0, span, n)
-        p, q = system.p, ca.SX.sym("q_b")
-        scan = ca.Function("coeff_scan", [p], [system.fiber_coeff(ca.DM(np.r_[grid, -grid]).T, p)])
-        at = ca.Function("coeff_at", [q, p], [system.fiber_coeff(q, p)])
-        hit = system._maps[key] = (scan, at, grid)
+        hit = system._maps[key] = _Search(system, span, n)
     return hit
 
 

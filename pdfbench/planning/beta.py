@@ -373,9 +373,9 @@ def _fast_table(fast: native.FastBeta, T: float, qlim: float, past: int = 0) -> 
     hit = fast.tables.get(key)
     if hit is None or hit[1] <= past:
         n = _PREFIX if past == 0 else min(4 * (past - 1), _TABLE_POINTS)
-        g = (np.linspace(0.0, 1.0, _TABLE_POINTS + 1) * qlim * (1.0 - 1e-9))[: n + 1]
+        g = _UNIT[: n + 1] * qlim * (1.0 - 1e-9)
         vals, der = fast.scan(np.concatenate([-g[:0:-1], g]), T)
-        packed = _table_of(g, vals, der).packed
+        packed = rootfind.pack_table(g, vals[n:], vals[n::-1], der[n:], -der[n::-1])
         hit = fast.tables[key] = (fast.root(packed), g.size, packed)
         fast.tables.move_to_end(key)
         if len(fast.tables) > _TABLE_CACHE:
@@ -573,6 +573,8 @@ def _miss_message(model, nodes, res, shift, T, q_max, residual, tol, qlim, why):
 _TABLE_POINTS = 256  # q_max grid of the cached response table, per side
 _TABLE_CACHE = 64  # response tables (durations T) kept per model
 _PREFIX = 16  # points per side a new compiled table starts with (_fast_table)
+_UNIT = np.linspace(0.0, 1.0, _TABLE_POINTS + 1)  # the table's grid, in units of its limit
+_UNIT.flags.writeable = False
 
 
 def response_table(model: PDFModel, nodes: int, T: float, qlim: float) -> _Table:

@@ -536,6 +536,35 @@ class Call:
         # cycle would leave a dropped model's work arrays to the cyclic collector
         self.call.buffers = (self.arg, self.res, self.iw, self.w)
 
+    def point(self, inputs: dict[int, int], keep: object = None):
+        """This call with some input slots pointed at other buffers first, as a callable.
+
+        Parameters
+        ----------
+        inputs : dict of int to int
+            One or two input indices -> address of doubles, set before every call (a few
+            tens of ns each), so that one bound call serves every parameter set of a system.
+        keep : object, optional
+            What the addresses point into, held by the callable.
+
+        Returns
+        -------
+        callable
+            Runs the call (0 on success); hold the lock of the buffers around it.
+        """
+        arg, run, pairs = self.arg, self.call, tuple(inputs.items())
+        (i, a), (j, b) = pairs[0], pairs[-1]  # at most two slots: no loop on the hot path
+        if len(pairs) > 2:
+            raise ValueError(f"at most two input slots, got {len(pairs)}")
+
+        def call() -> int:
+            arg[i] = a
+            arg[j] = b
+            return run()
+
+        call.keep = keep
+        return call
+
 
 def _doubles(n: int) -> tuple[ctypes.Array, int]:
     buf = (ctypes.c_double * n)()
@@ -572,10 +601,32 @@ class Library:
         self.verdict = Generated(lib, "beta_verdict")
         self.root_batch = Generated(lib, f"beta_root_{TABLE_SIZES[-1]}x{CHUNK}")
         self.verdict_batch = Generated(lib, "beta_verdict_batch")
+        self._bind_shared()
+
+    def _bind_shared(self) -> None:
+        """One set of buffers and bound calls for every parameter set of the system.
+
+        A new parameter set then binds nothing: its calls point the parameter (and table)
+        slots of these at its own arrays (:meth:`Call.point`), which is what made its
+        first plan cost tens of microseconds more than a warm one.
+        """
+        d = ctypes.sizeof(ctypes.c_double)
+        self.x, xp = _doubles(4)
+        self.root_out, rp = _doubles(5)
+        self.verdict_out, vp = _doubles(7)
+        outs = [rp + i * d for i in range(5)]
+        self.root_calls = {m: self.root[m].bind([xp, xp + d, 0, 0], outs) for m in TABLE_SIZES}
+        self.verdict_call = self.verdict.bind(
+            [xp + 3 * d, xp + d, xp, xp + 2 * d, 0], [vp, vp + d, vp + 5 * d, vp + 6 * d]
+        )
+        self.scan_calls = {n: g.bind([0, 0, 0], [0, 0, 0]) for n, g in self.scan.items()}
+        #: Held around a call and the read of its outputs: every parameter set of the
+        #: system shares the buffers (re-entrant: a table is scanned inside a plan's hold).
+        self.lock = threading.RLock()
 
 
 class FastBeta:
-    """A system's library bound to one model's parameters, with preallocated buffers.
+    """A system's library seen from one model's parameters.
 
     Parameters
     ----------
@@ -587,30 +638,24 @@ class FastBeta:
     Attributes
     ----------
     x : ctypes array of 4 doubles
-        The inputs ``shift, T, check_tol, q_max`` of the calls.
+        The inputs ``shift, T, check_tol, q_max`` of the calls (the system's, shared).
     root_out : ctypes array of 5 doubles
         ``flag, q_max, iterations, lo, hi`` of the last root call.
     verdict_out : ctypes array of 7 doubles
         ``good, residual (4), qb_peak, input_peak`` of the last verdict call.
-    verdict : Call
-        The check of ``q_max = x[3]``.
+    verdict : callable
+        The check of ``q_max = x[3]`` at this model's parameters.
+    lock : threading.RLock
+        The system's: held around a call and the read of its outputs.
     """
 
     def __init__(self, lib: Library, params: np.ndarray) -> None:
         self.lib = lib
         self.params = np.ascontiguousarray(params, dtype=float).ravel()
         self.params_ptr = self.params.ctypes.data
-        self.x, xp = _doubles(4)
-        self.root_out, rp = _doubles(5)
-        self.verdict_out, vp = _doubles(7)
-        self._xp, self._rp = xp, rp
-        d = ctypes.sizeof(ctypes.c_double)
-        self.verdict = lib.verdict.bind(
-            [xp + 3 * d, xp + d, xp, xp + 2 * d, self.params_ptr],
-            [vp, vp + d, vp + 5 * d, vp + 6 * d],
-        ).call
-        #: Held around a call and the read of its outputs (threads share the buffers).
-        self.lock = threading.Lock()
+        self.x, self.root_out, self.verdict_out = lib.x, lib.root_out, lib.verdict_out
+        self.lock = lib.lock
+        self.verdict = lib.verdict_call.point({4: self.params_ptr})
         self.tables: OrderedDict = OrderedDict()
         self.limit: tuple[float, str] | None = None  # the working limit without a bound
         self.templates: tuple[dict, dict] = ({}, {})  # the planner's shared Plan fields
@@ -633,11 +678,8 @@ class FastBeta:
         callable
             Runs ``beta_root_<m>`` on ``shift = x[0]``, ``T = x[1]`` into :attr:`root_out`.
         """
-        d, xp, rp = ctypes.sizeof(ctypes.c_double), self._xp, self._rp
-        gen = self.lib.root[packed.size // rootfind.ROWS]
-        return gen.bind(
-            [xp, xp + d, packed.ctypes.data, self.params_ptr], [rp + i * d for i in range(5)]
-        ).call
+        call = self.lib.root_calls[packed.size // rootfind.ROWS]
+        return call.point({2: packed.ctypes.data, 3: self.params_ptr}, keep=packed)
 
     def scan(self, qs: np.ndarray, T: float) -> tuple[np.ndarray, np.ndarray]:
         """``q_f(T; q)`` and ``d q_f(T)/dq`` at every ``q`` of ``qs``, in one call.
@@ -655,8 +697,11 @@ class FastBeta:
         """
         qs = np.ascontiguousarray(qs, dtype=float)
         vals, ders, t = np.empty(qs.size), np.empty(qs.size), np.array([T], dtype=float)
-        ins = [qs.ctypes.data, t.ctypes.data, self.params_ptr]
-        self.lib.scan[qs.size].bind(ins, [vals.ctypes.data, 0, ders.ctypes.data]).call()
+        call = self.lib.scan_calls[qs.size]
+        with self.lock:
+            call.arg[0], call.arg[1], call.arg[2] = qs.ctypes.data, t.ctypes.data, self.params_ptr
+            call.res[0], call.res[2] = vals.ctypes.data, ders.ctypes.data
+            call.call()
         return vals, ders
 
     def batch(
@@ -756,7 +801,7 @@ def build(model: PDFModel, residual: Bound) -> FastBeta | str:
         lib = libs.get(where)
         if lib is None:
             lib = libs[where] = _library(model.system, residual.fn, cc)
-    return lib if isinstance(lib, str) else FastBeta(lib, np.asarray(model.pvec, dtype=float))
+    return lib if isinstance(lib, str) else FastBeta(lib, model.values)
 
 
 def _library(system: System, residual: ca.Function, cc: str) -> Library | str:

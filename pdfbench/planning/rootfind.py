@@ -50,7 +50,7 @@ FLAGS = {
 _EPS = float(np.finfo(float).eps)
 
 
-def pack_table(g, vpos, vneg, dpos, dneg, runmax) -> np.ndarray:
+def pack_table(g, vpos, vneg, dpos, dneg) -> np.ndarray:
     """A response table as :func:`root_function` reads it: nine rows of ``g.size`` doubles.
 
     Parameters
@@ -58,19 +58,23 @@ def pack_table(g, vpos, vneg, dpos, dneg, runmax) -> np.ndarray:
     g, vpos, vneg, dpos, dneg : ndarray, shape (m,)
         Grid of ``|q_max|`` [rad] from 0, ``q_f(T; +g)``, ``q_f(T; -g)`` and their
         derivatives along ``|q_max|``.
-    runmax : callable
-        ``runmax(side, shift_sign)``: the running maximum of ``shift_sign * q_f(T; side g)``
-        (non-finite values as -inf), monotone, which the bracket search counts.
 
     Returns
     -------
     ndarray, shape (9 m,)
-        ``g, vpos, vneg, dpos, dneg`` then the running maxima of (side, shift sign) =
-        (+, +), (+, -), (-, +), (-, -).
+        ``g, vpos, vneg, dpos, dneg`` then the running maxima of ``shift_sign *
+        q_f(T; side g)`` (non-finite values as -inf, monotone: what the bracket search
+        counts) for (side, shift sign) = (+, +), (+, -), (-, +), (-, -).
     """
-    rows = [g, vpos, vneg, dpos, dneg]
-    rows += [runmax(a, b) for a in (1.0, -1.0) for b in (1.0, -1.0)]
-    return np.ascontiguousarray(np.concatenate(rows), dtype=float)
+    m = g.size
+    out = np.empty((ROWS, m))
+    out[0], out[1], out[2], out[3], out[4] = g, vpos, vneg, dpos, dneg
+    run = out[5:].reshape(2, 2, m)
+    run[:, 0] = out[1:3]
+    np.negative(out[1:3], out=run[:, 1])
+    run[~np.isfinite(run)] = -np.inf
+    np.maximum.accumulate(run, axis=2, out=run)
+    return out.ravel()
 
 
 @dataclass(frozen=True)
@@ -91,9 +95,7 @@ class Table:
         """The table as :func:`pdfbench.planning.rootfind.root_function` reads it."""
         cache = self.__dict__.setdefault("_derived", {})
         if "packed" not in cache:
-            cache["packed"] = pack_table(
-                self.g, self.vpos, self.vneg, self.dpos, self.dneg, self.runmax
-            )
+            cache["packed"] = pack_table(self.g, self.vpos, self.vneg, self.dpos, self.dneg)
         return cache["packed"]
 
     @property
@@ -104,15 +106,6 @@ class Table:
         if "packed_dm" not in cache:
             cache["packed_dm"] = ca.DM(self.packed)
         return cache["packed_dm"]
-
-    def runmax(self, side: float, shift_sign: float) -> np.ndarray:
-        """Running max of shift_sign * q_f(T; side * a) along a: monotone, for searchsorted."""
-        key = (side, shift_sign)
-        cache = self.__dict__.setdefault("_derived", {})
-        if key not in cache:
-            vals = self.vpos if side > 0 else self.vneg
-            cache[key] = np.maximum.accumulate(finite_side(vals, shift_sign))
-        return cache[key]
 
 
 def table_of(g: np.ndarray, vals: np.ndarray, der: np.ndarray) -> Table:
