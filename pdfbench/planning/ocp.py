@@ -73,7 +73,7 @@ from .status import (
     NON_IPOPT_EXCEPTION,
     RESTORATION_FAILED,
 )
-from .verifier import BOUND_SLACK, Check
+from .verifier import BOUND_SLACK, DENSE_SAMPLES, Check
 
 if TYPE_CHECKING:
     import pandas as pd
@@ -875,7 +875,7 @@ def _colloc_bounds(
 
 def _bulges(traj: _CollocationTrajectory, T: float, bound: float) -> bool:
     """Whether |q_b| passes ``bound`` between the collocation points (the verifier's grid)."""
-    x, _ = traj.sample(np.linspace(0.0, T, 4001))
+    x, _ = traj.sample(np.linspace(0.0, T, DENSE_SAMPLES))
     return float(np.max(np.abs(x[:, 2]))) > bound * (1.0 + BOUND_SLACK)
 
 

@@ -37,7 +37,15 @@ from .plan import Plan, breakpoints
 from .problem import Problem
 from .status import CHECK_FAILED
 
-__all__ = ["Check", "check_plan", "verify", "judged", "BOUND_SLACK", "CHECK_STATUS"]
+__all__ = [
+    "Check",
+    "check_plan",
+    "verify",
+    "judged",
+    "BOUND_SLACK",
+    "CHECK_STATUS",
+    "DENSE_SAMPLES",
+]
 
 #: Relative slack on a bound (rounding, not discretisation): ``|v| <= b (1 + BOUND_SLACK)``.
 BOUND_SLACK = 1e-9
@@ -47,7 +55,8 @@ BOUND_SLACK = 1e-9
 CHECK_STATUS = CHECK_FAILED
 
 _STEPS = (16, 64, 256)  # RK4 steps per segment of the successive attempts
-_DENSE = 4001  # samples of the bound checks (and of the cost check of a bounded problem)
+#: Samples of the bound checks (and of the cost check of a bounded problem) on [0, T].
+DENSE_SAMPLES = 4001
 _DENSE_COST = 1001  # samples of the cost check of a problem without bounds
 
 
@@ -224,7 +233,7 @@ def check_plan(problem: Problem, plan: Plan, *, segments: int = 20, tol: float =
         nan = np.full(4, math.nan)
         return Check(False, why, math.nan, nan, math.nan, math.nan, {}, math.nan, math.nan, 0, 0.0)
     model, lim = problem.model, tol * problem.scale
-    t = np.linspace(0.0, plan.T, _DENSE if problem.bounded else _DENSE_COST)
+    t = np.linspace(0.0, plan.T, DENSE_SAMPLES if problem.bounded else _DENSE_COST)
     x, u = plan.sample(t)
     u = np.asarray(u, dtype=float).ravel()
     tau = _tau(model, x, u)

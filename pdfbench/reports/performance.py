@@ -262,23 +262,33 @@ def _limit_why(b: pd.DataFrame) -> list[str]:
 
 
 def _why(b: pd.DataFrame, wide: pd.DataFrame) -> list[str]:
-    """The measured decomposition behind a missed target."""
+    """The measured decomposition behind a missed target (only what was measured)."""
     out = []
     ocp = b[b["case"] == "ocp"].set_index(["system", "shift_pi"])
     for (system, k), r in wide.iterrows():
-        check = r.get("beta", float("nan")) - r.get("beta_unverified", float("nan"))
-        ipopt = ocp.loc[(system, k), "solve_time_s"] if (system, k) in ocp.index else float("nan")
-        out.append(
-            f"- {system} {num(k, '.0f')}pi: plan_beta {us(r.get('beta'), '.0f', unit=True)} "
-            f"end to end, of which its independent check {us(check, '.0f', unit=True)}; "
-            f"unverified {us(r.get('beta_unverified'), '.0f', unit=True)}, where one call of "
-            f"the residual as a CasADi Function (the reference path) costs "
-            f"{us(r.get('residual_eval'), '.1f', unit=True)}; "
-            f"plan_ocp {ms(r.get('ocp'), '.1f', unit=True)} end to end (median), IPOPT's own "
-            f"solve time {ms(ipopt, '.1f', unit=True)} in its last timed call (the rest is its "
-            "independent "
-            "check and set-up)."
+        beta, unv, res = (
+            r.get(c, float("nan")) for c in ("beta", "beta_unverified", "residual_eval")
         )
+        ipopt = ocp.loc[(system, k), "solve_time_s"] if (system, k) in ocp.index else float("nan")
+        parts = []
+        if pd.notna(beta):
+            parts.append(
+                f"plan_beta {us(beta, '.0f', unit=True)} end to end, of which its independent "
+                f"check {us(beta - unv, '.0f', unit=True)}; unverified {us(unv, '.0f', unit=True)}"
+            )
+        if pd.notna(res):
+            parts.append(
+                f"one call of the residual as a CasADi Function (the reference path) costs "
+                f"{us(res, '.1f', unit=True)}"
+            )
+        if pd.notna(r.get("ocp")):
+            parts.append(
+                f"plan_ocp {ms(r.get('ocp'), '.1f', unit=True)} end to end (median), IPOPT's "
+                f"own solve time {ms(ipopt, '.1f', unit=True)} in its last timed call (the rest "
+                "is its independent check and set-up)"
+            )
+        if parts:
+            out.append(f"- {system} {num(k, '.0f')}pi: " + "; ".join(parts) + ".")
     return out
 
 
