@@ -27,7 +27,8 @@ Example ``pyproject.toml`` of a plugin package::
 
 from __future__ import annotations
 
-from collections.abc import Callable, Iterator, Mapping
+import operator
+from collections.abc import Callable, Mapping
 
 from .models import SYSTEMS as BUILTIN_SYSTEMS
 from .models import PDFModel
@@ -35,6 +36,7 @@ from .models.systems import SYSTEM_LOOKUP
 from .planning.registry import (
     PLANNER_GROUP,
     PLANNERS,
+    RegistryView,
     _name,
     load_entry_points,
     planner_source,
@@ -115,37 +117,10 @@ def _systems() -> dict[str, tuple[Callable[..., PDFModel], str]]:
     return _SYSTEMS
 
 
-class _SystemView(Mapping):
-    """Read-only view: system name -> factory (built-ins, registered, installed)."""
-
-    def __getitem__(self, name: str) -> Callable[..., PDFModel]:
-        systems = _systems()
-        if isinstance(name, str) and name not in systems:
-            warn_broken(SYSTEM_GROUP, name)
-        return systems[name][0]
-
-    def __iter__(self) -> Iterator[str]:
-        systems = _systems()
-        warn_broken(SYSTEM_GROUP)  # a listing: say what is missing from it
-        return iter(list(systems))
-
-    def __len__(self) -> int:
-        return len(_systems())
-
-    def __contains__(self, name: object) -> bool:
-        systems = _systems()
-        if isinstance(name, str) and name not in systems:
-            warn_broken(SYSTEM_GROUP, name)
-        return name in systems
-
-    def __repr__(self) -> str:
-        systems = _systems()
-        warn_broken(SYSTEM_GROUP)
-        return f"SYSTEMS({', '.join(systems)})"
-
-
 #: System name -> factory: the built-ins, then registered and installed plugins.
-SYSTEMS: Mapping[str, Callable[..., PDFModel]] = _SystemView()
+SYSTEMS: Mapping[str, Callable[..., PDFModel]] = RegistryView(
+    _systems, SYSTEM_GROUP, "SYSTEMS", operator.itemgetter(0)
+)
 
 if SYSTEM_LOOKUP[-1] is not SYSTEMS:
     SYSTEM_LOOKUP.append(SYSTEMS)  # pdfbench.models.make now finds plugin systems too

@@ -395,19 +395,7 @@ class MultipleShooting(_RestToRestOCP):
     _what = "multiple shooting"
     _max_N = 1000  # plan_shooting's largest N
 
-    def solve(self, problem: Problem) -> Plan:
-        """The OCP plan on this grid.
-
-        Parameters
-        ----------
-        problem : Problem
-            The problem.
-
-        Returns
-        -------
-        Plan
-            A candidate plan (``success`` means converged; :func:`solve` verifies it).
-        """
+    def _candidate(self, problem: Problem) -> Plan:
         return plan_shooting(
             problem.model, problem.shift, problem.T, N=self.N, degree=self.degree,
             qb_bound=problem.qb_bound, input_bounds=problem.input_bounds,

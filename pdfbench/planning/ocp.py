@@ -459,6 +459,21 @@ class _RestToRestOCP:
             return None
         return dataclasses.replace(self, N=n)
 
+    def solve(self, problem: Problem) -> Plan:
+        """The OCP candidate on this grid (its transcription's ``_candidate``).
+
+        Parameters
+        ----------
+        problem : Problem
+            The problem.
+
+        Returns
+        -------
+        Plan
+            A candidate plan (``success`` means converged; :func:`solve` verifies it).
+        """
+        return self._candidate(problem)
+
 
 def _settle_ipopt_fields(method) -> None:
     """Validate the IPOPT fields a transcription method shares, in place (it is frozen)."""
@@ -574,19 +589,7 @@ class Collocation(_RestToRestOCP):
             finer = dataclasses.replace(finer, shooting_N=n) if fits else None
         return finer
 
-    def solve(self, problem: Problem) -> Plan:
-        """The OCP candidate on this grid.
-
-        Parameters
-        ----------
-        problem : Problem
-            The problem.
-
-        Returns
-        -------
-        Plan
-            A candidate plan (``success`` means converged; :func:`solve` verifies it).
-        """
+    def _candidate(self, problem: Problem) -> Plan:
         return _colloc_candidate(problem, self)
 
 
@@ -626,19 +629,7 @@ class FirstOrderHold(_RestToRestOCP):
         object.__setattr__(self, "N", integer(self.N, "N", 2, self._max_N))
         object.__setattr__(self, "substeps", integer(self.substeps, "substeps", 1, 64))
 
-    def solve(self, problem: Problem) -> Plan:
-        """The OCP candidate on this grid.
-
-        Parameters
-        ----------
-        problem : Problem
-            The problem.
-
-        Returns
-        -------
-        Plan
-            A candidate plan (``success`` means converged; :func:`solve` verifies it).
-        """
+    def _candidate(self, problem: Problem) -> Plan:
         return _hold_candidate(problem, self)
 
 

@@ -36,6 +36,7 @@ import dataclasses
 import hashlib
 import inspect
 import math
+import operator
 import pickle
 import sys
 import threading
@@ -329,37 +330,54 @@ def _entry(name: object) -> _Entry:
     return lookup(entries, name, "planner")
 
 
-class _PlannerView(Mapping):
-    """Read-only view of the registry: name -> planner function (plugins loaded on use)."""
+class RegistryView(Mapping):
+    """Read-only, live view of a registry: name -> value (plugins loaded on use).
 
-    def __getitem__(self, name: str) -> Callable[..., Plan]:
-        entries = _entries()
+    Parameters
+    ----------
+    entries : callable
+        Returns the registry's dict (loading the plugins of ``group`` first).
+    group : str
+        The entry-point group; a name asked for but missing warns about its broken plugins.
+    label : str
+        The view's name in its repr.
+    value : callable
+        An entry -> the value the view gives for it.
+    """
+
+    def __init__(self, entries: Callable[[], dict], group: str, label: str, value) -> None:
+        self._entries, self._group, self._label, self._value = entries, group, label, value
+
+    def __getitem__(self, name: str):
+        entries = self._entries()
         if isinstance(name, str) and name not in entries:
-            warn_broken(PLANNER_GROUP, name)
-        return entries[name].fn
+            warn_broken(self._group, name)
+        return self._value(entries[name])
 
     def __iter__(self) -> Iterator[str]:
-        entries = _entries()
-        warn_broken(PLANNER_GROUP)  # a listing: say what is missing from it
+        entries = self._entries()
+        warn_broken(self._group)  # a listing: say what is missing from it
         return iter(list(entries))
 
     def __len__(self) -> int:
-        return len(_entries())
+        return len(self._entries())
 
     def __contains__(self, name: object) -> bool:
-        entries = _entries()
+        entries = self._entries()
         if isinstance(name, str) and name not in entries:
-            warn_broken(PLANNER_GROUP, name)
+            warn_broken(self._group, name)
         return name in entries
 
     def __repr__(self) -> str:
-        entries = _entries()
-        warn_broken(PLANNER_GROUP)
-        return f"PLANNERS({', '.join(entries)})"
+        entries = self._entries()
+        warn_broken(self._group)
+        return f"{self._label}({', '.join(entries)})"
 
 
 #: Planner name -> planning function: the built-ins, then registered and installed plugins.
-PLANNERS: Mapping[str, Callable[..., Plan]] = _PlannerView()
+PLANNERS: Mapping[str, Callable[..., Plan]] = RegistryView(
+    _entries, PLANNER_GROUP, "PLANNERS", operator.attrgetter("fn")
+)
 
 register_planner("beta", plan_beta, self_checked=True, source="pdfbench")
 register_planner("ocp", plan_ocp, self_checked=True, source="pdfbench")
