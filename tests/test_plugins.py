@@ -277,3 +277,16 @@ def test_tables_refuse_planners_not_led_by_the_two(site, tmp_path):
     assert "--planners must include beta and ocp" in out.stderr
     out = cli(site, "tables", "--planners", "beta,ocp,polly", "--out", str(tmp_path))
     assert out.returncode == 2 and "unknown planner 'polly'" in out.stderr
+
+
+def test_a_self_checked_planner_returning_no_plan_fails_cleanly_on_any_arguments(cartpole):
+    # run_planner validates nothing for a self-checked planner: whatever it was given, a
+    # non-Plan is a failed Plan, not an error raised after the planner ran.
+    def junk(m, s, T, *, qb_bound=None, verbose=False):
+        return None
+
+    pdfbench.register_planner("junk_checked", junk, self_checked=True, replace=True)
+    for shift, qb in ((1.0, None), (math.nan, None), (1.0, -1.0)):
+        p = run_planner("junk_checked", cartpole, shift, 10.0, qb_bound=qb)
+        assert isinstance(p, Plan) and not p.success and p.status == "not a plan"
+        assert "not a pdfbench Plan" in p.message

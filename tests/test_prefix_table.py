@@ -50,3 +50,28 @@ def test_a_small_shift_needs_only_the_leading_part_and_a_large_one_grows_it():
     p = plan_beta(m, 20 * math.pi)  # |q_max| is about 0.3 of the working limit
     assert p.success and abs(p.q_max) > fast.limit[0] / 16
     assert fast.tables[key][1] > beta._PREFIX + 1
+
+
+@pytest.mark.parametrize("name", ["cartpole", "upright_ballbot"])
+def test_a_grown_table_scans_only_its_new_points_and_is_the_whole_scan(name):
+    # Each level adds points to the part before it; the grown table must be, bit for bit,
+    # the table one scan of all its points gives, and that scan the CasADi residual's.
+    m = _fresh(name, 7)
+    fast = beta.fast_path(m)
+    if isinstance(fast, str):
+        pytest.skip(f"no compiled fast path here: {fast}")
+    T, qlim = 3.0, fast.limit[0]
+    grown = [beta._fast_table(fast, T, qlim, past)[2] for past in (0, 17, 33, 65, 129)]
+    sizes = [p.size // 9 for p in grown]
+    assert sizes == [17, 33, 65, 129, 257]
+    g = beta._UNIT * qlim * (1.0 - 1e-9)
+    qs = np.concatenate([-g[:0:-1], g])
+    vals, der = fast.scan(qs, T)  # 513 points: one call of the largest scan
+    whole = beta.rootfind.pack_table(g, vals[256:], vals[256::-1], der[256:], -der[256::-1])
+    np.testing.assert_array_equal(grown[-1], whole)
+    ref = np.asarray(beta._scan_fn(m, 32, qs.size)(qs.reshape(1, -1), T)[0]).ravel()
+    np.testing.assert_array_equal(vals, ref)
+    for n in (1, 5, 34, 96, 200):  # sizes no scan has: largest calls that fit, then padded
+        part_vals, part_der = fast.scan(qs[:n], T)
+        np.testing.assert_array_equal(part_vals, vals[:n])
+        np.testing.assert_array_equal(part_der, der[:n])

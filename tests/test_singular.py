@@ -48,3 +48,34 @@ def test_qb_singular_is_none_without_a_zero_and_same_in_threads():
     with ThreadPoolExecutor(4) as pool:
         threaded = list(pool.map(lambda s: s.qb_singular, fresh))
     assert threaded == serial
+
+
+def _zero_next_to_equilibrium_models():
+    import casadi as ca
+
+    from pdfbench.models import from_lagrangian
+
+    q, dq = ca.SX.sym("q", 2), ca.SX.sym("dq", 2)
+    s = {k: ca.SX.sym(k) for k in "ab"}
+    kin = 2.5 * dq[0] ** 2 + (s["b"] * ca.cos(q[1]) + s["a"] * ca.sin(q[1])) * dq[0] * dq[1]
+    kin += 1.5 * dq[1] ** 2
+    m = from_lagrangian(
+        "tilted", kin, -9.81 * ca.cos(q[1]), q, dq, (1.0, 0.0), params={"a": 1.0, "b": 1.0},
+        symbols=s,
+    )  # fmt: skip
+    yield from (m.with_params(a=1e12, b=b) for b in (1e-12, 3e-12, 1e-6))
+    # a ballbot whose zero is 1e-7 rad from the equilibrium
+    yield make("ballbot").with_params(l=(8 / 3 + 1) * 0.2 / math.cos(1e-7))
+
+
+def test_a_zero_in_the_first_grid_interval_is_found_to_adjacent_doubles():
+    # The bisection from the first grid interval [0, pi/4000] needs more halvings than
+    # one call makes when the zero is tiny (1e-24 here): the result must still be the
+    # first double past the sign change, not a point 40x beyond it.
+    for mm in _zero_next_to_equilibrium_models():
+        z = mm.qb_singular
+        assert z is not None and 0.0 < z < 1e-6
+        c0 = float(mm.fiber_coeff(0.0))
+        below = np.nextafter(z, 0.0)
+        assert any(np.sign(float(mm.fiber_coeff(side * z))) != np.sign(c0) for side in (1, -1))
+        assert all(np.sign(float(mm.fiber_coeff(side * below))) == np.sign(c0) for side in (1, -1))

@@ -809,21 +809,28 @@ def _first_zero(system: System, p: np.ndarray, span: float = math.pi, n: int = 4
                 found.append(k)
         if not found:
             return None
-        search.bisect()
-        return float(min(abs(search.out[k]) for k in found))
+        for _ in range(_BISECTION_CALLS):
+            search.bisect()
+            search.ends[:] = search.out
+            a, b = search.ends[:2], search.ends[2:]
+            if all(np.nextafter(a[k], b[k]) == b[k] for k in found):
+                break
+        return float(min(abs(search.ends[2 + k]) for k in found))
 
 
-#: Bisection steps of :func:`_first_zero`: from a grid interval of at least 2**-12 rad
-#: (pi / 4000) to adjacent doubles takes at most 53 halvings above 2**-12 (a bracket next to
-#: 0, where doubles are denser, ends within 2**-64 of its width instead).
+#: Halvings per call of the bisection of :func:`_first_zero`: from a grid interval (pi /
+#: 4000) to adjacent doubles is at most 53 of them unless the zero is in the first interval,
+#: next to 0, where doubles are denser; there the calls repeat, at most
+#: :data:`_BISECTION_CALLS` times (enough to reach the subnormals).
 _BISECTIONS = 64
+_BISECTION_CALLS = 20
 
 
 def _bisection(system: System) -> ca.Function:
-    """``(a (2,) ++ b (2,), sign c_f(a) (2,), p) -> b``: both brackets (``a`` nearer 0, of
-    either sign) halved ``_BISECTIONS`` times, keeping the sign change of c_f between them
-    and ``b`` the side whose sign differs from ``c_f(a)``'s; a halving that no longer moves
-    (adjacent doubles) leaves the bracket as it is."""
+    """``(a (2,) ++ b (2,), sign c_f(a) (2,), p) -> a ++ b``: both brackets (``a`` nearer 0,
+    of either sign) halved ``_BISECTIONS`` times, keeping the sign change of c_f between
+    them and ``b`` the side whose sign differs from ``c_f(a)``'s; a halving that no longer
+    moves (adjacent doubles) leaves the bracket as it is."""
     ab, s0, p = ca.SX.sym("ab", 4), ca.SX.sym("s0", 2), system.p
     a, b = ab[:2].T, ab[2:].T
     for _ in range(_BISECTIONS):
@@ -832,7 +839,7 @@ def _bisection(system: System) -> ca.Function:
         same = ca.sign(system.fiber_coeff(c, p)) == s0.T
         a = ca.if_else(ca.logic_and(moves, same), c, a)
         b = ca.if_else(ca.logic_and(moves, ca.logic_not(same)), c, b)
-    return ca.Function("coeff_bisect", [ab, s0, p], [b.T])
+    return ca.Function("coeff_bisect", [ab, s0, p], [ca.vertcat(a.T, b.T)])
 
 
 class _Into:
@@ -868,7 +875,7 @@ class _Search:
             "coeff_scan", [p], [system.fiber_coeff(ca.DM(np.r_[self.grid, -self.grid]).T, p)]
         )
         self.p, self.values = np.zeros(p.numel()), np.empty(2 * n)
-        self.ends, self.ref, self.out = np.zeros(4), np.ones(2), np.empty(2)
+        self.ends, self.ref, self.out = np.zeros(4), np.ones(2), np.empty(4)
         self.scan = _Into(scan, (self.p,), self.values)
         self.bisect = _Into(_bisection(system), (self.ends, self.ref, self.p), self.out)
         self.lock = threading.Lock()

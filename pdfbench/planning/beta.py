@@ -361,26 +361,43 @@ def _fast_table(fast: native.FastBeta, T: float, qlim: float, past: int = 0) -> 
     """The packed response table of (T, qlim) for the compiled root search, or a leading part.
 
     A new (T, qlim) gets the first ``_PREFIX`` points of each side; a part of more than
-    ``past`` points (``past`` the size of one a plan was beyond the reach of) has 4x as
-    many intervals, at most the whole table. The bracket the search finds on a part is
+    ``past`` points (``past`` the size of one a plan was beyond the reach of) has twice as
+    many intervals, at most the whole table, and scans only the points it adds
+    (:func:`_extended`). The bracket the search finds on a part is
     the one it finds on the whole table whenever the part holds it, since the running
     maxima of a part are prefixes of the whole table's; where it does not, the search
-    hands the plan back and :func:`_fast_plan` asks for more. Most plans need a sixteenth
-    of the table (|q_max| within a sixteenth of the working limit), so a new parameter
-    set costs that much.
+    hands the plan back and :func:`_fast_plan` asks for more. A new parameter set or
+    duration scans about twice the points its plan's ``|q_max|`` needs (at least a
+    sixteenth of the table), never a point twice.
     """
     key = (T, qlim)
     hit = fast.tables.get(key)
     if hit is None or hit[1] <= past:
-        n = _PREFIX if past == 0 else min(4 * (past - 1), _TABLE_POINTS)
+        n = _PREFIX if past == 0 else min(2 * (past - 1), _TABLE_POINTS)
         g = _UNIT[: n + 1] * qlim * (1.0 - 1e-9)
-        vals, der = fast.scan(np.concatenate([-g[:0:-1], g]), T)
-        packed = rootfind.pack_table(g, vals[n:], vals[n::-1], der[n:], -der[n::-1])
+        packed = _extended(fast, T, g, None if hit is None else hit[2])
         hit = fast.tables[key] = (fast.root(packed), g.size, packed)
         fast.tables.move_to_end(key)
         if len(fast.tables) > _TABLE_CACHE:
             fast.tables.popitem(last=False)
     return hit
+
+
+def _extended(fast: native.FastBeta, T: float, g: np.ndarray, part: np.ndarray | None):
+    """The packed table on the grid ``g``, scanning only the points ``part`` (a packed
+    table on a leading part of ``g``) does not hold: a point's values do not depend on the
+    scan that computes them, so the table is the one a whole scan gives, bit for bit."""
+    m = 0 if part is None else part.size // rootfind.ROWS
+    new = g[m:] if m else g[1:]
+    vals, der = fast.scan(np.concatenate([-new[::-1], [0.0] * (m == 0), new]), T)
+    k = new.size
+    if m == 0:
+        rows = vals[k:], vals[k::-1], der[k:], -der[k::-1]
+    else:
+        old = part.reshape(rootfind.ROWS, m)
+        fresh = vals[k:], vals[k - 1 :: -1], der[k:], -der[k - 1 :: -1]
+        rows = [np.concatenate([old[1 + i], fresh[i]]) for i in range(4)]
+    return rootfind.pack_table(g, *rows)
 
 
 def _whole_table(fast: native.FastBeta, T: float, qlim: float) -> tuple:

@@ -143,8 +143,9 @@ BUILD_WAIT_S = 900.0
 LOCK_WAIT_S = 60.0
 
 #: Sizes of the response tables the root functions read, points per row: a new (model, T)
-#: starts on the first, and a plan the first cannot bracket goes on to the next.
-TABLE_SIZES = (17, 65, 257)
+#: starts on the first, and a plan a table cannot bracket goes on to the next (each twice
+#: the intervals of the one before, scanning only the points it adds).
+TABLE_SIZES = (17, 33, 65, 129, 257)
 #: Shifts per call of the generated batch functions (a batch is cut into such chunks).
 CHUNK = 256
 
@@ -682,12 +683,16 @@ class FastBeta:
         return call.point({2: packed.ctypes.data, 3: self.params_ptr}, keep=packed)
 
     def scan(self, qs: np.ndarray, T: float) -> tuple[np.ndarray, np.ndarray]:
-        """``q_f(T; q)`` and ``d q_f(T)/dq`` at every ``q`` of ``qs``, in one call.
+        """``q_f(T; q)`` and ``d q_f(T)/dq`` at every ``q`` of ``qs``.
+
+        The scans of the library are serial maps of one residual, so a point's values do not
+        depend on the scan that computes them: any number of points is covered by the
+        largest scans that fit, the rest by the smallest one, padded.
 
         Parameters
         ----------
         qs : ndarray, shape (n,)
-            Amplitudes [rad], n = 2 m - 1 for m in :data:`TABLE_SIZES`.
+            Amplitudes [rad], any n >= 1.
         T : float
             Duration [s].
 
@@ -695,14 +700,23 @@ class FastBeta:
         -------
         vals, ders : ndarray, shape (n,)
         """
-        qs = np.ascontiguousarray(qs, dtype=float)
-        vals, ders, t = np.empty(qs.size), np.empty(qs.size), np.array([T], dtype=float)
-        call = self.lib.scan_calls[qs.size]
+        qs = np.ascontiguousarray(qs, dtype=float).ravel()
+        sizes = sorted(self.lib.scan_calls, reverse=True)
+        n, small = qs.size, sizes[-1]
+        buf = np.zeros(n + small)  # room for the padded last call
+        buf[:n] = qs
+        vals, ders, t = np.empty(buf.size), np.empty(buf.size), np.array([T], dtype=float)
         with self.lock:
-            call.arg[0], call.arg[1], call.arg[2] = qs.ctypes.data, t.ctypes.data, self.params_ptr
-            call.res[0], call.res[2] = vals.ctypes.data, ders.ctypes.data
-            call.call()
-        return vals, ders
+            at = 0
+            while at < n:
+                size = next((k for k in sizes if k <= n - at), small)
+                call = self.lib.scan_calls[size]
+                call.arg[0], call.arg[1] = buf[at:].ctypes.data, t.ctypes.data
+                call.arg[2] = self.params_ptr
+                call.res[0], call.res[2] = vals[at:].ctypes.data, ders[at:].ctypes.data
+                call.call()
+                at += size
+        return vals[:n], ders[:n]
 
     def batch(
         self, shifts: np.ndarray, T: float, packed: np.ndarray, verify: bool, tol: float

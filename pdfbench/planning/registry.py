@@ -50,7 +50,7 @@ from ..fingerprint import code_fingerprint
 from ..models import PDFModel, pdf_model
 from ..validation import InputError, InputTypeError, boolean, lookup, positive, real
 from .beta import plan_beta
-from .core import Method, failed_plan, solve
+from .core import Method, solve
 from .ocp import plan_ocp
 from .plan import Plan, with_bounds
 from .problem import Problem
@@ -572,9 +572,22 @@ def run_planner(
     problem = None if entry.self_checked else Problem(model, T, shift=shift, qb_bound=qb_bound)
     plan = entry.fn(model, shift, T, qb_bound=qb_bound, verbose=verbose)
     if not isinstance(plan, Plan):
-        problem = problem or Problem(model, T, shift=shift, qb_bound=qb_bound)
-        what = f"planner {name!r} returned {type(plan).__name__}, not a pdfbench Plan"
-        return failed_plan(problem, name, NOT_A_PLAN, what, solve_time_s=math.nan)
+        # by hand, not from a Problem: a self-checked planner's arguments were never
+        # validated here, and a failed Plan is the answer whatever they are
+        failed = Plan.failed(
+            message=f"planner {name!r} returned {type(plan).__name__}, not a pdfbench Plan",
+            status=NOT_A_PLAN,
+            planner=name,
+            model=model,
+            shift=float(shift),
+            T=float(T),
+            q_max=None,
+            solve_time_s=math.nan,
+            iterations=0,
+            n_grid=0,
+            discretisation="",
+        )
+        return with_bounds(failed, qb_bound=None if qb_bound is None else float(qb_bound))
     if entry.self_checked:
         return plan
     return with_bounds(verify(problem, plan), **problem.bounds)

@@ -272,10 +272,12 @@ def _why(b: pd.DataFrame, wide: pd.DataFrame) -> list[str]:
         ipopt = ocp.loc[(system, k), "solve_time_s"] if (system, k) in ocp.index else float("nan")
         parts = []
         if pd.notna(beta):
-            parts.append(
-                f"plan_beta {us(beta, '.0f', unit=True)} end to end, of which its independent "
-                f"check {us(beta - unv, '.0f', unit=True)}; unverified {us(unv, '.0f', unit=True)}"
-            )
+            parts.append(f"plan_beta {us(beta, '.0f', unit=True)} end to end")
+            if pd.notna(unv):
+                parts[-1] += (
+                    f", of which its independent check {us(beta - unv, '.0f', unit=True)}; "
+                    f"unverified {us(unv, '.0f', unit=True)}"
+                )
         if pd.notna(res):
             parts.append(
                 f"one call of the residual as a CasADi Function (the reference path) costs "
