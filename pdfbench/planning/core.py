@@ -14,7 +14,7 @@ A method is any object with
   the retry to :func:`solve` (a bound moved inward) or ends it. A ``refined()`` without
   arguments is called without them;
 - optionally ``inward`` (a number in [1, 10]): how far :func:`solve` moves a bound the
-  check finds exceeded between nodes, in units of the excess (default :data:`INWARD`, 2;
+  check finds exceeded between nodes, in units of the excess (default ``INWARD``, 2;
   the OCP methods take 1.05, since their solver holds the moved bound at every node).
 
 :func:`solve` validates, times, runs the one independent check
