@@ -437,7 +437,7 @@ def _fast_plan(fast, model, shift, T, qlim, verify, check_tol) -> Plan | None:
     """The plan from the compiled functions, or None where the reference path must decide."""
     hit = fast.tables.get((T, qlim)) or _fast_table(fast, T, qlim)
     x, out = fast.x, fast.root_out
-    with fast.lock:  # one set of buffers per model: the calls and their reads, for one thread
+    with fast.lock:  # one set of buffers per system: the calls and their reads, one thread
         x[0], x[1] = shift, T
         while True:
             t0 = _clock()
