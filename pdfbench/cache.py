@@ -28,7 +28,7 @@ from collections.abc import Callable, Hashable
 from pathlib import Path
 from typing import TypeVar
 
-from .models.core import Bound
+from .models.core import BUILD_LOCK, Bound
 
 __all__ = [
     "compiled",
@@ -69,6 +69,9 @@ def _evict(limit: int) -> None:
             per_model.pop(key, None)
 
 
+_MISSING = object()
+
+
 def compiled(model: object, builder: Callable[..., R], *args: Hashable) -> R:
     """``builder(model, *args)``, computed once per (model, builder, args).
 
@@ -95,11 +98,17 @@ def compiled(model: object, builder: Callable[..., R], *args: Hashable) -> R:
     try:
         out = per_model[key]
     except KeyError:
-        out = per_model[key] = builder(model, *args)
-        _RECENT[(id(model), key)] = weakref.ref(model)
-        _evict(_limit())
-        return out
-    _RECENT.move_to_end((id(model), key))
+        with BUILD_LOCK:  # one build at a time (CasADi is not thread-safe), and one per key
+            out = per_model.get(key, _MISSING)
+            if out is _MISSING:
+                out = per_model[key] = builder(model, *args)
+                _RECENT[(id(model), key)] = weakref.ref(model)
+                _evict(_limit())
+            return out
+    try:
+        _RECENT.move_to_end((id(model), key))
+    except KeyError:  # evicted by another thread since the lookup: used once more, kept
+        pass
     return out
 
 

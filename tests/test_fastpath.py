@@ -245,3 +245,17 @@ def test_threads_share_a_model_safely(twins):
         q = plan_beta(fast, float(s))
         assert (p.q_max, p.J, p.shift) == (q.q_max, q.J, q.shift)
         np.testing.assert_array_equal(p.residual, q.residual)
+
+
+def test_a_batch_entry_planned_again_after_its_check_costs_its_final_q_max(twins):
+    # On the reference path, an entry whose check misses is planned again by plan_beta
+    # (finer quadrature): its J must be that plan's, not the first q_max's (found in
+    # review: 62 of 192 batches differed from the compiled path in J alone).
+    from pdfbench.planning.shape import beta_cost
+
+    _, ref = twins["cartpole"]
+    s = 333.09474181830404
+    b = plan_beta_batch(ref, [s], 10.0, verify=True)
+    p = plan_beta(ref, s, 10.0)
+    assert b.q_max[0] == p.q_max
+    assert b.J[0] == p.J == beta_cost(p.q_max, 10.0)

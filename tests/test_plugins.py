@@ -290,3 +290,20 @@ def test_a_self_checked_planner_returning_no_plan_fails_cleanly_on_any_arguments
         p = run_planner("junk_checked", cartpole, shift, 10.0, qb_bound=qb)
         assert isinstance(p, Plan) and not p.success and p.status == "not a plan"
         assert "not a pdfbench Plan" in p.message
+
+
+def test_a_self_checked_planner_returning_no_plan_with_arguments_that_are_no_numbers(cartpole):
+    # what is not a number (or not a model) is the caller's error, said as Problem says it
+    pdfbench.register_planner(
+        "junk_checked2", lambda m, s, T, *, qb_bound=None, verbose=False: None,
+        self_checked=True, replace=True,
+    )  # fmt: skip
+    bad = [
+        ((cartpole, "abc", 10.0), {}),
+        ((cartpole, None, 10.0), {}),
+        ((cartpole, 1.0, 10.0), {"qb_bound": "big"}),
+        (("cartpole", 1.0, 10.0), {}),
+    ]
+    for args, kw in bad:
+        with pytest.raises(InputError):
+            run_planner("junk_checked2", *args, **kw)

@@ -141,6 +141,11 @@ class Bound:
         return evaluate_columns(self._system.mapped(self.fn, n), *args, p)
 
 
+#: Held while pdfbench builds a CasADi function (a map, a search, a cached builder of
+#: :mod:`pdfbench.cache`): CasADi's symbolic core is not thread-safe, and two threads
+#: building at once crashed the process. Re-entrant: builders build their parts under it.
+BUILD_LOCK = threading.RLock()
+
 #: Mapped functions a system keeps (per function and column count), oldest dropped first.
 _MAPS_KEPT = 64
 
@@ -211,9 +216,12 @@ class System:
         key = (id(fn), n, how)
         hit = self._maps.get(key)
         if hit is None or hit[0] is not fn:  # an id can be reused once fn is gone
-            hit = self._maps[key] = (fn, fn.map(n, *how) if how else fn.map(n))
-            if len(self._maps) > _MAPS_KEPT:
-                self._maps.pop(next(iter(self._maps)))
+            with BUILD_LOCK:
+                hit = self._maps.get(key)
+                if hit is None or hit[0] is not fn:
+                    hit = self._maps[key] = (fn, fn.map(n, *how) if how else fn.map(n))
+                    if len(self._maps) > _MAPS_KEPT:
+                        self._maps.pop(next(iter(self._maps)))
         return hit[1]
 
     def symbolic(self) -> PDFModel:
@@ -887,7 +895,10 @@ def _coeff_functions(system: System, span: float, n: int) -> _Search:
     key = ("coeff", span, n)
     hit = system._maps.get(key)
     if hit is None:
-        hit = system._maps[key] = _Search(system, span, n)
+        with BUILD_LOCK:
+            hit = system._maps.get(key)
+            if hit is None:
+                hit = system._maps[key] = _Search(system, span, n)
     return hit
 
 

@@ -166,16 +166,15 @@ def plan_beta_batch(
         p = plan_beta(model, float(s[i]), T, qb_bound=qb_bound, nodes=nodes, verify=False)
         ok[i], msgs[i], q[i] = p.success, p.message, p.q_max
     q[~ok] = np.nan
-    J = beta_cost(q, T)
     solve_time = time.perf_counter() - t0
     resid = np.full((s.size, 4), np.nan)
     check_time = 0.0
-    if verify:
+    if verify:  # a plan that misses is planned again: J is the cost of the final q_max
         opts = dict(qb_bound=qb_bound, nodes=nodes, check_steps=check_steps, check_tol=check_tol)
         ok, resid, check_time = _verify(model, s, q, T, ok, msgs, opts)
     else:
         msgs = [m if m != "converged" else "converged (unverified)" for m in msgs]
-    return BetaBatch(ok, tuple(msgs), s, q, J, resid, T, solve_time, check_time)
+    return BetaBatch(ok, tuple(msgs), s, q, beta_cost(q, T), resid, T, solve_time, check_time)
 
 
 def _verify(model, s, q, T, ok, msgs, opts):

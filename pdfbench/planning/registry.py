@@ -50,7 +50,7 @@ from ..fingerprint import code_fingerprint
 from ..models import PDFModel, pdf_model
 from ..validation import InputError, InputTypeError, boolean, lookup, positive, real
 from .beta import plan_beta
-from .core import Method, solve
+from .core import Method, failed_plan, solve
 from .ocp import plan_ocp
 from .plan import Plan, with_bounds
 from .problem import Problem
@@ -374,6 +374,31 @@ class RegistryView(Mapping):
         return f"{self._label}({', '.join(entries)})"
 
 
+def _not_a_plan(name: str, plan: object, model, shift, T, qb_bound) -> Plan:
+    """The failed Plan of a planner that returned ``plan``, not a Plan.
+
+    A self-checked planner's arguments were never validated here: numbers the Problem
+    refuses (NaN, a negative bound) still give the failed Plan; what is not a number or
+    not a model at all is the caller's error, raised as the Problem raises it.
+    """
+    what = f"planner {name!r} returned {type(plan).__name__}, not a pdfbench Plan"
+    try:
+        problem = Problem(model, T, shift=shift, qb_bound=qb_bound)
+    except InputError as refused:
+        try:
+            numbers = float(shift), float(T), None if qb_bound is None else float(qb_bound)
+            model = pdf_model(model)
+        except (TypeError, ValueError):
+            raise refused from None
+        failed = Plan.failed(
+            message=what, status=NOT_A_PLAN, planner=name, model=model, shift=numbers[0],
+            T=numbers[1], q_max=None, solve_time_s=math.nan, iterations=0, n_grid=0,
+            discretisation="",
+        )  # fmt: skip
+        return with_bounds(failed, qb_bound=numbers[2])
+    return failed_plan(problem, name, NOT_A_PLAN, what, solve_time_s=math.nan)
+
+
 #: Planner name -> planning function: the built-ins, then registered and installed plugins.
 PLANNERS: Mapping[str, Callable[..., Plan]] = RegistryView(
     _entries, PLANNER_GROUP, "PLANNERS", operator.attrgetter("fn")
@@ -572,22 +597,7 @@ def run_planner(
     problem = None if entry.self_checked else Problem(model, T, shift=shift, qb_bound=qb_bound)
     plan = entry.fn(model, shift, T, qb_bound=qb_bound, verbose=verbose)
     if not isinstance(plan, Plan):
-        # by hand, not from a Problem: a self-checked planner's arguments were never
-        # validated here, and a failed Plan is the answer whatever they are
-        failed = Plan.failed(
-            message=f"planner {name!r} returned {type(plan).__name__}, not a pdfbench Plan",
-            status=NOT_A_PLAN,
-            planner=name,
-            model=model,
-            shift=float(shift),
-            T=float(T),
-            q_max=None,
-            solve_time_s=math.nan,
-            iterations=0,
-            n_grid=0,
-            discretisation="",
-        )
-        return with_bounds(failed, qb_bound=None if qb_bound is None else float(qb_bound))
+        return _not_a_plan(name, plan, model, shift, T, qb_bound)
     if entry.self_checked:
         return plan
     return with_bounds(verify(problem, plan), **problem.bounds)
