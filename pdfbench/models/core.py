@@ -841,13 +841,16 @@ def _bisection(system: System) -> ca.Function:
     moves (adjacent doubles) leaves the bracket as it is."""
     ab, s0, p = ca.SX.sym("ab", 4), ca.SX.sym("s0", 2), system.p
     a, b = ab[:2].T, ab[2:].T
-    for _ in range(_BISECTIONS):
-        c = a + 0.5 * (b - a)
-        moves = ca.logic_and(c != a, c != b)
-        same = ca.sign(system.fiber_coeff(c, p)) == s0.T
-        a = ca.if_else(ca.logic_and(moves, same), c, a)
-        b = ca.if_else(ca.logic_and(moves, ca.logic_not(same)), c, b)
-    return ca.Function("coeff_bisect", [ab, s0, p], [ca.vertcat(a.T, b.T)])
+    c = a + 0.5 * (b - a)
+    moves = ca.logic_and(c != a, c != b)
+    same = ca.sign(system.fiber_coeff(c, p)) == s0.T
+    a = ca.if_else(ca.logic_and(moves, same), c, a)
+    b = ca.if_else(ca.logic_and(moves, ca.logic_not(same)), c, b)
+    step = ca.Function("coeff_halve", [ab, s0, p], [ca.vertcat(a.T, b.T)])
+    out = ab
+    for _ in range(_BISECTIONS):  # inlined by CasADi: a few ms, where SX built here took 25
+        out = step(out, s0, p)
+    return ca.Function("coeff_bisect", [ab, s0, p], [out])
 
 
 class _Into:
