@@ -6,13 +6,16 @@ benchmarks/summarize.py turns the JSON into records and renders results/performa
 
 import math
 import os
+import shutil
 import subprocess
 import sys
+from pathlib import Path
 
 import numpy as np
 import pytest
 from competitors import python_control_ocp, solve_bvp_beta
 
+import pdfbench
 from pdfbench import models, plan_beta, plan_beta_batch, plan_ocp
 from pdfbench.cache import clear
 from pdfbench.planning.beta import _fast_table, fast_backend, fast_path, residual_function
@@ -286,9 +289,38 @@ def test_first_plan(benchmark, system):
 CLI = [sys.executable, "-m", "pdfbench", "plan", "--system", "cartpole", "--shift", "6pi"]
 
 
-def test_cold_cli(benchmark):
-    """`pdfbench plan --system cartpole --shift 6pi` as a fresh process (user cache filled)."""
+@pytest.fixture(scope="module")
+def bytecode(tmp_path_factory):
+    """Two private bytecode folders (``PYTHONPYCACHEPREFIX``): ``cached`` holds every module
+    the command imports, as an installed Python and ``pip install .`` leave them; ``sources``
+    the same without pdfbench's own, which a fresh process then compiles from source (an
+    editable install where ``PYTHONDONTWRITEBYTECODE`` is set)."""
+    root = tmp_path_factory.mktemp("bytecode")
+    cached, sources = root / "cached", root / "sources"
+    env = {**os.environ, "PYTHONPYCACHEPREFIX": str(cached)}
+    env.pop("PYTHONDONTWRITEBYTECODE", None)
+    subprocess.run(CLI, check=True, capture_output=True, env=env)  # fills both caches
+    shutil.copytree(cached, sources)
+    package = Path(pdfbench.__file__).resolve().parent
+    shutil.rmtree(sources / package.relative_to(package.anchor))
+    return cached, sources
+
+
+def _fresh_process(benchmark, case, prefix):
     benchmark.group = "cold-start"
-    benchmark.extra_info.update(system="cartpole", case="cold_cli")
-    subprocess.run(CLI, check=True, capture_output=True)
-    benchmark.pedantic(subprocess.run, (CLI,), {"check": True, "capture_output": True}, rounds=7)
+    benchmark.extra_info.update(system="cartpole", case=case)
+    env = {**os.environ, "PYTHONPYCACHEPREFIX": str(prefix), "PYTHONDONTWRITEBYTECODE": "1"}
+    benchmark.pedantic(
+        subprocess.run, (CLI,), {"check": True, "capture_output": True, "env": env}, rounds=7
+    )
+
+
+def test_cold_cli(benchmark, bytecode):
+    """`pdfbench plan --system cartpole --shift 6pi` as a fresh process (user cache filled),
+    its bytecode compiled, as an install leaves it."""
+    _fresh_process(benchmark, "cold_cli", bytecode[0])
+
+
+def test_cold_cli_sources(benchmark, bytecode):
+    """The same fresh process compiling pdfbench's own sources as it imports them."""
+    _fresh_process(benchmark, "cold_cli_sources", bytecode[1])

@@ -4,6 +4,7 @@ finding reversed and the sentence changes with it."""
 import dataclasses
 from pathlib import Path
 
+import pandas as pd
 import pytest
 
 from pdfbench.harness.records import load
@@ -274,3 +275,15 @@ def test_reproduction_claims_follow_records(rec):
     rp["tables"] = tabs
     md2 = _text(reproduction.render(rp))
     assert md2.count("| **does not hold** |") == 0 and (n_fail > 0) == (md != md2)
+
+
+@pytest.mark.fast
+def test_cold_start_sentence_follows_records():
+    b = pd.DataFrame(
+        {"case": ["cold_cli", "cold_cli_sources", "cold_cli"], "median_s": [0.3, 0.45, 0.3]}
+    )
+    text = " ".join(performance._cold_start(b))
+    assert "300.0 ms" in text and "450.0 ms" in text and "1.50 times" in text
+    b.loc[1, "median_s"] = 0.9
+    assert "3.00 times" in " ".join(performance._cold_start(b))
+    assert performance._cold_start(b[b["case"] == "cold_cli"]) == []

@@ -588,6 +588,33 @@ def _limits_section(lim: pd.DataFrame) -> list[str]:
     ]
 
 
+def _cold_start(b: pd.DataFrame) -> list[str]:
+    """The fresh process with and without pdfbench's bytecode, where both were measured.
+
+    Parameters
+    ----------
+    b : pandas.DataFrame
+        The ``bench`` record.
+
+    Returns
+    -------
+    list of str
+        Markdown lines; none unless both cases are in the record.
+    """
+    med = b.groupby("case")["median_s"].median()
+    if not {"cold_cli", "cold_cli_sources"} <= set(med.index):
+        return []
+    cached, sources = med["cold_cli"], med["cold_cli_sources"]
+    return [
+        f"The fresh process (`cold_cli`) runs with its modules' bytecode compiled, as an "
+        f"installed Python and `pip install .` leave it: {ms(cached, '.1f', unit=True)}. "
+        f"Compiling pdfbench's own sources as it imports them (`cold_cli_sources`: an editable "
+        f"install where `PYTHONDONTWRITEBYTECODE` is set) takes "
+        f"{ms(sources, '.1f', unit=True)}, {num(sources / cached, '.2f')} times as long.",
+        "",
+    ]
+
+
 def _bounds_section(bnd: pd.DataFrame) -> list[str]:
     """The accuracy and reuse bounds with their worst measured case.
 
@@ -707,6 +734,7 @@ def render(records: RecordSet) -> dict[str, str]:
         *_batch_section(b),
         *_targets_section(tgt),
         *_limits_section(lim),
+        *_cold_start(b),
         *_bounds_section(bound_table(records)),
         *_ocp_section(b, cfg.get("ocp_cases", ())),
         *_where_time_goes(b, lim, tgt),

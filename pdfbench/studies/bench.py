@@ -111,7 +111,8 @@ CONFIG = MappingProxyType(
                 "unit": "ms",
             },
             {
-                "target": "`pdfbench plan --system cartpole --shift 6pi`, a fresh process",
+                "target": "`pdfbench plan --system cartpole --shift 6pi`, a fresh process "
+                "(bytecode compiled, as an install leaves it)",
                 "case": "cold_cli",
                 "per_plan": False,
                 "threshold_s": 0.5,
