@@ -42,27 +42,32 @@ def test_unknown_executor_kind_is_refused():
         scaling.compute(_small((("mpi", 2),)), False)
 
 
-#: Synthetic median wall times [s] per (study, kind, workers), and the cases per study. The
-#: 2-worker pool is listed before its 1-worker baseline: the order must not matter.
+#: Synthetic wall times [s] of each round per (study, kind, workers), and the cases per
+#: study. The 2-worker pool is listed before its 1-worker baseline: the order must not
+#: matter. The rounds drift (the machine slows down and speeds up): the efficiency pairs
+#: the runs of a round, which the ratio of the medians would not.
 WALLS = {
-    ("ocp_plans", "serial", 1): 10.0,
-    ("ocp_plans", "processes", 2): 6.0,
-    ("ocp_plans", "processes", 1): 10.0,
-    ("ocp_plans", "dask", 1): 12.0,
-    ("ocp_plans", "dask", 2): 7.5,
-    ("optima", "serial", 1): 4.0,
-    ("optima", "processes", 2): 2.5,
-    ("optima", "processes", 1): 4.0,
-    ("optima", "dask", 1): 5.0,
-    ("optima", "dask", 2): 2.5,
+    ("ocp_plans", "serial", 1): [10.0, 10.0, 10.0],
+    ("ocp_plans", "processes", 2): [6.0, 12.0, 3.0],
+    ("ocp_plans", "processes", 1): [10.0, 20.0, 5.0],
+    ("ocp_plans", "dask", 1): [12.0, 12.0, 12.0],
+    ("ocp_plans", "dask", 2): [7.5, 7.5, 7.5],
+    ("optima", "serial", 1): [4.0, 4.0, 4.0],
+    ("optima", "processes", 2): [2.5, 2.5, 2.5],
+    ("optima", "processes", 1): [4.0, 4.0, 4.0],
+    ("optima", "dask", 1): [5.0, 10.0, 2.0],
+    ("optima", "dask", 2): [2.5, 4.0, 2.0],
 }
+MEDIAN = {key: sorted(w)[1] for key, w in WALLS.items()}
 CASES = {"ocp_plans": 600, "optima": 16}
-#: Derived by hand: efficiency = T(1 worker of the kind) / (n T(n workers)); NaN for serial.
+#: Derived by hand: the median over the rounds of T(1 worker of the kind) / (n T(n workers))
+#: in the same round; NaN for serial.
 EFFICIENCY = {
-    ("ocp_plans", "processes", 2): 10.0 / (2 * 6.0),  # 0.8333
+    ("ocp_plans", "processes", 2): 10.0 / (2 * 6.0),  # every round 0.8333
     ("ocp_plans", "dask", 2): 12.0 / (2 * 7.5),  # 0.8
     ("optima", "processes", 2): 4.0 / (2 * 2.5),  # 0.8
-    ("optima", "dask", 2): 5.0 / (2 * 2.5),  # 1.0
+    # rounds 1.0, 1.25, 0.5: median 1.0 (the medians' ratio, 5 / (2 x 2.5), is also 1.0)
+    ("optima", "dask", 2): 1.0,
 }
 
 
@@ -71,13 +76,16 @@ def _synthetic(monkeypatch, differ=()) -> RecordSet:
     a CPU time of a tenth of the wall), then the records as the study writes them."""
     calls = []
 
-    def timed(study, kind, workers, repeat, dask_config=None):
-        key = (study["name"], kind, workers)
-        calls.append((key, repeat))
-        n = CASES[study["name"]]
-        J = [0.5 + i + (1e-15 if key in differ else 0.0) for i in range(n)]
-        df = pd.DataFrame({"J": J, "success": [True] * n, "other": [float(len(calls))] * n})
-        return df, WALLS[key], WALLS[key] / 10
+    def timed(study, kind, counts, repeat, dask_config=None):
+        out = {}
+        for workers in counts:
+            key = (study["name"], kind, workers)
+            calls.append((key, repeat))
+            n = CASES[study["name"]]
+            J = [0.5 + i + (1e-15 if key in differ else 0.0) for i in range(n)]
+            df = pd.DataFrame({"J": J, "success": [True] * n, "other": [float(len(calls))] * n})
+            out[workers] = df, WALLS[key], [w / 10 for w in WALLS[key]]
+        return out
 
     monkeypatch.setattr(scaling, "_timed", timed)
     executors = (("serial", 1), ("processes", 2), ("processes", 1), ("dask", 1), ("dask", 2))
@@ -92,7 +100,7 @@ def _synthetic(monkeypatch, differ=()) -> RecordSet:
 def test_efficiency_throughput_and_overhead_from_synthetic_walls(monkeypatch):
     s = _synthetic(monkeypatch)["scaling"]
     by = s.set_index(["study", "kind", "workers"])
-    for key, wall in WALLS.items():
+    for key, wall in MEDIAN.items():
         row = by.loc[key]
         assert row["wall_s"] == wall and row["cases"] == CASES[key[0]]
         assert row["client_cpu_s"] == pytest.approx(wall / 10)
@@ -103,9 +111,21 @@ def test_efficiency_throughput_and_overhead_from_synthetic_walls(monkeypatch):
             assert row["efficiency"] == pytest.approx(EFFICIENCY.get(key, 1.0), rel=1e-12)
     assert by.loc[("ocp_plans", "processes", 2), "throughput"] == pytest.approx(100.0)
     assert by.loc[("ocp_plans", "dask", 2), "per_case_s"] == pytest.approx(7.5 / 600)
+    # the ratio of the medians would be 10 / (2 x 6) as well; a drifting pair shows the rule
     ov = overhead(s[s["study"] == "ocp_plans"])
     assert ov["workers"].tolist() == [1, 2]
     assert ov["overhead_s"].tolist() == pytest.approx([2.0 / 600, 1.5 / 600])  # dask - pool
+
+
+@pytest.mark.fast
+def test_efficiency_pairs_the_runs_of_a_round():
+    # a baseline measured slow in one round and fast in another: the medians' ratio is
+    # 20 / (2 x 6) = 1.67 (more than linear), each round's own ratio 0.8
+    walls = {1: [8.0, 20.0, 40.0], 2: [5.0, 6.0, 25.0]}
+    assert scaling._efficiency("processes", 2, walls) == pytest.approx(0.8)
+    assert scaling._efficiency("processes", 1, walls) == 1.0
+    assert math.isnan(scaling._efficiency("serial", 1, walls))
+    assert math.isnan(scaling._efficiency("dask", 2, {2: [1.0]}))
 
 
 @pytest.mark.fast

@@ -355,8 +355,11 @@ def render(records: RecordSet) -> dict[str, str]:
         "Each study runs on every executor, started and warmed up by one untimed run, then "
         f"timed over fresh in-memory stores (median of {cfg['repeat']} runs). Machine: "
         f"{prov.get('cpu', '?')}, {prov.get('cores', '?')} cores; versions in "
-        "`manifest.json`, entry `scaling`. The parallel efficiency is the throughput with "
-        "n workers over n times the throughput of the same executor kind with one worker.",
+        "`manifest.json`, entry `scaling`. The executors of one kind are timed in "
+        "alternating rounds, one run on each per round, in the reverse order of the round "
+        "before. The parallel efficiency is the throughput with n workers over n times the "
+        "throughput of the same executor kind with one worker in the same round: the "
+        "median of those ratios.",
         "",
         *_dask_settings(cfg),
         "Every executor gave "

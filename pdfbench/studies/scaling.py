@@ -3,9 +3,11 @@
 Two planning studies (light OCP plans and heavy converged optima over a grid of shifts)
 run on every executor of the configuration, each already started and warmed up by one
 untimed run of the same cases (workers import pdfbench and compile their CasADi
-functions once), then timed over fresh in-memory stores (the median of a few runs).
-From the wall times follow the throughput, the parallel efficiency (throughput with n
-workers over n times that with one, per study and executor kind) and the per-case
+functions once), then timed over fresh in-memory stores (the median of a few runs). The
+executors of one kind run in alternating rounds (1, 2, 2, 1, 1, ... workers), each round
+one run on each. From the wall times follow the throughput, the parallel efficiency
+(throughput with n workers over n times that with one, per study and executor kind, the
+median over the rounds of each round's ratio) and the per-case
 overhead of the Dask path against local processes with as many workers. Every run's
 numbers are compared with the serial run's: where a case runs must not change a number.
 
@@ -117,22 +119,63 @@ def _start(kind: str, workers: int, dask_config: Mapping | None = None):
 
 
 def _timed(
-    study: dict, kind: str, workers: int, repeat: int, dask_config: Mapping | None = None
-) -> tuple[pd.DataFrame, float, float]:
-    ex, cluster = _start(kind, workers, dask_config)
+    study: dict,
+    kind: str,
+    counts: tuple[int, ...],
+    repeat: int,
+    dask_config: Mapping | None = None,
+) -> dict[int, tuple[pd.DataFrame, list[float], list[float]]]:
+    """Time ``study`` on one executor of ``kind`` per worker count, in alternating runs.
+
+    Every executor is started and warmed up first; then each round runs the study once on
+    each of them, in the reverse order of the previous round, so that the runs a ratio
+    compares are minutes apart at most (this machine's speed drifts by more than the
+    effect measured, over minutes).
+
+    Returns
+    -------
+    dict
+        workers -> (the last run's cases, the wall time of each round [s], this process's
+        CPU time of each round [s]).
+    """
+    started = {n: _start(kind, n, dask_config) for n in counts}
     try:
-        space.run(study, executor=ex, progress=False)  # warm-up: imports, compilation
-        walls, cpus = [], []
+        out = {}
+        for n, (ex, _) in started.items():
+            space.run(study, executor=ex, progress=False)  # warm-up: imports, compilation
+            out[n] = (None, [], [])
+        order = list(counts)
         for _ in range(repeat):
-            c0, t0 = time.process_time(), time.perf_counter()
-            df = space.run(study, executor=ex, progress=False)
-            walls.append(time.perf_counter() - t0)
-            cpus.append(time.process_time() - c0)
+            for n in order:
+                c0, t0 = time.process_time(), time.perf_counter()
+                df = space.run(study, executor=started[n][0], progress=False)
+                wall, cpu = time.perf_counter() - t0, time.process_time() - c0
+                out[n] = (df, [*out[n][1], wall], [*out[n][2], cpu])
+            order.reverse()
+        return out
     finally:
-        ex.shutdown()
-        if cluster is not None:
-            cluster.close()
-    return df, statistics.median(walls), statistics.median(cpus)
+        for ex, cluster in started.values():
+            ex.shutdown()
+            if cluster is not None:
+                cluster.close()
+
+
+def _groups(executors) -> dict[str, tuple[int, ...]]:
+    """Executor kind -> its worker counts, in the configuration's order."""
+    groups: dict[str, tuple[int, ...]] = {}
+    for kind, workers in executors:
+        if kind not in _KINDS:
+            raise InputError(f"unknown executor kind {kind!r} (known: {', '.join(_KINDS)})")
+        groups[kind] = (*groups.get(kind, ()), workers)
+    return groups
+
+
+def _efficiency(kind: str, n: int, walls: Mapping[int, list[float]]) -> float:
+    """The median over the rounds of ``T_1 / (n T_n)``: throughput with n workers over n
+    times that with one, each round's pair measured side by side; NaN without a baseline."""
+    if kind == "serial" or 1 not in walls:
+        return float("nan")
+    return statistics.median(a / (n * b) for a, b in zip(walls[1], walls[n], strict=True))
 
 
 def compute(config: Mapping = CONFIG, show_progress: bool = True) -> dict[str, pd.DataFrame]:
@@ -150,40 +193,36 @@ def compute(config: Mapping = CONFIG, show_progress: bool = True) -> dict[str, p
     dict[str, pandas.DataFrame]
         ``{"scaling": one row per study and executor}``: ``study``, ``kind``,
         ``workers``, ``cases``,
-        ``wall_s`` (median), ``per_case_s``, ``throughput`` [cases/s], ``efficiency`` (against
-        the same kind with one worker; NaN for serial), ``client_cpu_s`` (median CPU time
+        ``wall_s`` (median), ``per_case_s``, ``throughput`` [cases/s], ``efficiency`` (the
+        median over alternating rounds of the throughput with n workers over n times that
+        of the same kind with one worker in the same round; NaN for serial),
+        ``client_cpu_s`` (median CPU time
         of this process per run, all its threads: the store, the client and, for Dask, the
         scheduler of the LocalCluster; on a machine with one core per worker it is taken
         from the workers), ``same_numbers`` (the compared columns equal the first run's).
     """
-    for kind, _ in config["executors"]:
-        if kind not in _KINDS:
-            raise InputError(f"unknown executor kind {kind!r} (known: {', '.join(_KINDS)})")
+    groups = _groups(config["executors"])
     rows, first = [], {}
-    jobs = [(s, e) for s in config["studies"] for e in config["executors"]]
-    for s, (kind, workers) in progress(jobs, "scaling", enabled=show_progress):
-        df, wall, cpu = _timed(
-            _study(s), kind, workers, config["repeat"], config.get("dask_config")
-        )
-        numbers = df[list(config["compare"])].reset_index(drop=True)
-        first.setdefault(s["name"], numbers)
-        rows.append(
-            {
-                "study": s["name"],
-                "kind": kind,
-                "workers": workers,
-                "cases": len(df),
-                "wall_s": wall,
-                "per_case_s": wall / len(df),
-                "throughput": len(df) / wall,
-                "client_cpu_s": cpu,
-                "same_numbers": bool(numbers.equals(first[s["name"]])),
-            }
-        )
-    out = pd.DataFrame(rows)
-    one = out[out["workers"] == 1].drop_duplicates(["study", "kind"])
-    one = one.set_index(["study", "kind"])["throughput"]
-    base = [one.get((st, k), float("nan")) for st, k in zip(out["study"], out["kind"], strict=True)]
-    out["efficiency"] = out["throughput"] / (out["workers"] * pd.Series(base, index=out.index))
-    out.loc[out["kind"] == "serial", "efficiency"] = float("nan")
-    return {"scaling": out}
+    jobs = [(s, kind) for s in config["studies"] for kind in groups]
+    for s, kind in progress(jobs, "scaling", enabled=show_progress):
+        runs = _timed(_study(s), kind, groups[kind], config["repeat"], config.get("dask_config"))
+        walls = {n: r[1] for n, r in runs.items()}
+        for workers, (df, wall_list, cpu_list) in runs.items():
+            numbers = df[list(config["compare"])].reset_index(drop=True)
+            first.setdefault(s["name"], numbers)
+            wall = statistics.median(wall_list)
+            rows.append(
+                {
+                    "study": s["name"],
+                    "kind": kind,
+                    "workers": workers,
+                    "cases": len(df),
+                    "wall_s": wall,
+                    "per_case_s": wall / len(df),
+                    "throughput": len(df) / wall,
+                    "client_cpu_s": statistics.median(cpu_list),
+                    "same_numbers": bool(numbers.equals(first[s["name"]])),
+                    "efficiency": _efficiency(kind, workers, walls),
+                }
+            )
+    return {"scaling": pd.DataFrame(rows)}
