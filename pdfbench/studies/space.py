@@ -71,12 +71,12 @@ from ..harness.executors import executor as make_executor
 from ..harness.progress import counter
 from ..harness.store import MEASURED, Store, case_key, case_version, is_retried
 from ..harness.sweep import planner_options
-from ..models import SYSTEMS as BUILTIN
 from ..models import make
 from ..parsing import parse_shift, parse_shifts
 from ..planning import PLANNERS, converged_cost, plan_beta, run_planner
 from ..planning.limits import MAX_SHIFT, T_RANGE
 from ..planning.registry import planner_code, planner_exit_message, system_code
+from ..plugins import SYSTEMS
 from ..validation import InputError, lookup
 from .control import CONTROL_DEFAULTS, end_facts
 
@@ -139,7 +139,7 @@ def _value(axis: str, v, where: str):
         if not isinstance(v, str):
             raise InputError(f"{where}: a planner is a name, got {v!r}")
         if v != OPTIMUM:
-            lookup(PLANNERS, v, "planner")
+            lookup({**PLANNERS, OPTIMUM: None}, v, "planner")
         return v
     if axis == "adaptation":
         if not isinstance(v, bool):
@@ -190,7 +190,7 @@ def _option(study: Mapping, key: str, default) -> float:
 
 def _grid_values(axis: str, v, where: str) -> list:
     if axis == "shift" and isinstance(v, str) and ":" in v:
-        return [_round(s) for s in parse_shifts(v)]
+        return [_value(axis, float(s), where) for s in parse_shifts(v)]
     if axis in _VECTORS:
         single = isinstance(v, list) and not any(isinstance(x, list) for x in v)
         vals = [v] if single else v
@@ -227,9 +227,15 @@ def _normal(axis: str, b, where: str) -> dict:
         raise InputError(f"{where}: normal needs [mean, std], got {b!r}")
     if axis in ("planners", "adaptation"):
         raise InputError(f"{where}: {axis} cannot be drawn from a normal; give a list")
-    mean, std = (_value(axis, x, where) for x in b)
-    if np.any(np.asarray(std) < 0):
-        raise InputError(f"{where}: normal needs std >= 0, got {b!r}")
+    mean = _value(axis, b[0], where)
+    # the spread is not a value of the axis: only finite and >= 0 (0 draws the mean)
+    spread = b[1] if isinstance(b[1], list) else [b[1]]
+    std = [_round(_number(x, where)) for x in spread]
+    std = std if isinstance(b[1], list) else std[0]
+    if not np.all(np.isfinite(std)) or np.any(np.asarray(std) < 0):
+        raise InputError(f"{where}: normal needs a finite std >= 0, got {b!r}")
+    if np.shape(std) != np.shape(mean):
+        raise InputError(f"{where}: normal needs a std of the mean's shape, got {b!r}")
     return {"normal": [mean, std]}
 
 
@@ -291,7 +297,13 @@ def config_of(data: Mapping, name: str) -> dict:
         known = ", ".join(sorted(_STUDY_KEYS[kind]))
         raise InputError(f"[study] unknown key {sorted(unknown)[0]!r} (known: {known})")
     system = study.get("system")
-    lookup(BUILTIN, system, "system")
+    if isinstance(system, str) and ":" in system:
+        raise InputError(
+            f"[study] system {system!r}: a study's workers build its system by name, so a "
+            "study names a registered one; install FILE.py's factory as a plugin (entry "
+            "point group 'pdfbench.systems', see the own-system tutorial)"
+        )
+    lookup(SYSTEMS, system, "system")
     cfg = {"name": study.get("name", name), "kind": kind, "system": system}
     if not isinstance(cfg["name"], str) or not _NAME.fullmatch(cfg["name"]):
         raise InputError(
@@ -304,6 +316,8 @@ def config_of(data: Mapping, name: str) -> dict:
     else:
         K, x0, t_end = CONTROL_DEFAULTS.get(system, ((5.0,) * 4, (0.0,) * 4, 15.0))
         cfg["K"] = _value("x0", study.get("K", list(K)), "[study] K")
+        if min(cfg["K"]) <= 0:
+            raise InputError(f"[study] K must hold positive numbers, got {cfg['K']!r}")
         cfg["gamma"] = _option(study, "gamma", 1.0)
         cfg["settle_s"] = _option(study, "settle_s", 5.0)
         cfg["t_end"] = _option(study, "t_end", t_end)
@@ -326,11 +340,28 @@ def config_of(data: Mapping, name: str) -> dict:
     if both:
         raise InputError(f"axis {sorted(both)[0]!r} is in both [grid] and [sample]")
     _check_param_names(cfg)
-    if kind == "planning" and "planners" not in {*cfg["grid"], *cfg["sample"]}:
+    axes = {*cfg["grid"], *cfg["sample"]}
+    if kind == "planning" and "planners" not in axes:
         raise InputError("a planning study needs planners (e.g. planners = ['beta'])")
+    if kind == "control" and "T" in axes and "shift" not in axes:
+        raise InputError(
+            "a control study's T is the duration of the plan it tracks: give a shift axis "
+            "too, or set [study] t_end for regulation"
+        )
+    if kind == "planning" and cfg["qb_bound"] is not None and OPTIMUM in _planners_of(cfg):
+        raise InputError(
+            f"[study] qb_bound: planner {OPTIMUM!r} is the unbounded converged optimum and "
+            "takes no bound; drop it from planners or drop qb_bound"
+        )
     if kind == "planning" and "shift" not in {*cfg["grid"], *cfg["sample"]}:
         raise InputError("a planning study needs shift (e.g. shift = '0:20pi:11')")
     return cfg
+
+
+def _planners_of(cfg: Mapping) -> list:
+    """Every planner a planning study names, in [grid] or drawn in [sample]."""
+    grid, drawn = cfg["grid"].get("planners", []), cfg["sample"].get("planners", {})
+    return [*grid, *drawn.get("choice", [])]
 
 
 def _check_param_names(cfg: Mapping) -> None:
