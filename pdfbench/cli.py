@@ -19,7 +19,7 @@ import re
 import sys
 import warnings
 from collections.abc import Iterator, Sequence
-from contextlib import contextmanager, redirect_stderr, redirect_stdout
+from contextlib import contextmanager, nullcontext, redirect_stderr, redirect_stdout
 from pathlib import Path
 
 # Only the standard library here: building the parser (``--help``, ``--version``) must not
@@ -873,11 +873,13 @@ def _c_flush() -> None:
 def solver_output(verbose: bool) -> Iterator[None]:
     """Route what solvers print at the C level while a solve runs.
 
-    With ``verbose``, file descriptor 1 goes to 2 (and ``sys.stdout`` to ``sys.stderr``),
-    so that logs such as IPOPT's land on stderr and stdout keeps only our own output (one
-    JSON object with ``--json``). Without it, file descriptor 2 goes to ``/dev/null``,
-    ``sys.stderr`` to a discarded buffer and Python warnings are ignored, which silences
-    solver dumps (CasADi, CVODES) and keeps stderr to our own one-line messages.
+    File descriptor 1 goes to 2 (and ``sys.stdout`` to ``sys.stderr``) in either mode, so
+    that logs such as IPOPT's land on stderr and stdout keeps only our own output (one JSON
+    object with ``--json``), also when ``--solver-option print_level=5`` asks IPOPT for its
+    log without ``--verbose``. Without ``verbose``, file descriptor 2 then goes to
+    ``/dev/null``, ``sys.stderr`` to a discarded buffer and Python warnings are ignored,
+    which silences solver dumps (CasADi, CVODES) and keeps stderr to our own one-line
+    messages; what a solver prints on stdout still reaches stderr.
 
     Parameters
     ----------
@@ -889,40 +891,47 @@ def solver_output(verbose: bool) -> Iterator[None]:
     None
         While the descriptors are redirected; they are restored on exit, exceptions included.
     """
+    _flush_all()
+    saved = []
+    try:
+        saved = [(fd, os.dup(fd)) for fd in (1, 2)]
+        os.dup2(2, 1)
+        if not verbose:
+            null = os.open(os.devnull, os.O_WRONLY)
+            os.dup2(null, 2)
+            os.close(null)
+    except OSError:  # a closed descriptor: nothing to redirect
+        for _, copy_ in saved:
+            os.close(copy_)
+        saved = []
+    # CasADi's Python bindings print through sys.stdout / sys.stderr, not the descriptors
+    # (IPOPT's log among them): stdout goes to the stderr we were given, not to fd 2 as now
+    err = sys.stderr
+    if not verbose and saved:
+        err = os.fdopen(os.dup(saved[1][1]), "w", buffering=1, closefd=True)
+    quiet = redirect_stderr(io.StringIO()) if not verbose else nullcontext()
+    try:
+        with warnings.catch_warnings(), redirect_stdout(err), quiet:
+            if not verbose:
+                warnings.simplefilter("ignore")
+            yield
+    finally:
+        if err is not sys.stderr:
+            err.close()
+        if saved:
+            _flush_all()
+            for fd, copy_ in saved:
+                os.dup2(copy_, fd)
+                os.close(copy_)
+
+
+def _flush_all() -> None:
     for f in (sys.stdout, sys.stderr):
         try:
             f.flush()
         except Exception:
             pass
     _c_flush()
-    fd = 1 if verbose else 2
-    try:
-        saved = os.dup(fd)
-        if verbose:
-            os.dup2(2, 1)
-        else:
-            null = os.open(os.devnull, os.O_WRONLY)
-            os.dup2(null, 2)
-            os.close(null)
-    except OSError:  # a closed descriptor: nothing to redirect
-        saved = None
-    # CasADi's Python bindings print through sys.stdout / sys.stderr, not the descriptors
-    py = redirect_stdout(sys.stderr) if verbose else redirect_stderr(io.StringIO())
-    try:
-        with warnings.catch_warnings(), py:
-            if not verbose:
-                warnings.simplefilter("ignore")
-            yield
-    finally:
-        if saved is not None:
-            for f in (sys.stdout, sys.stderr):
-                try:
-                    f.flush()
-                except Exception:
-                    pass
-            _c_flush()
-            os.dup2(saved, fd)
-            os.close(saved)
 
 
 def _jsonable(obj):

@@ -183,6 +183,22 @@ def test_verbose_json_log_on_stderr():
     assert "Ipopt" in r.stderr
 
 
+@pytest.mark.parametrize(
+    "planner, option",
+    [("ocp", "print_level=5"), ("transfer", "sb=no"), ("transfer", "print_level=4")],
+)
+def test_a_solver_log_asked_for_by_option_goes_to_stderr_not_into_json(planner, option):
+    # the user's options go over pdfbench's print_level=0, sb=yes: the log (or the banner)
+    # they ask for must still leave stdout to the one JSON object
+    r = run(
+        "plan", "--system", "cartpole", "--shift", "2pi", "--planner", planner, "--json",
+        "--solver-option", option,
+    )  # fmt: skip
+    assert r.returncode == 0, r.stderr
+    assert json.loads(r.stdout)["success"]
+    assert "Ipopt" in r.stderr or "iter" in r.stderr  # the banner, or the log's table
+
+
 def test_version():
     from pdfbench import __version__
 
