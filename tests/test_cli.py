@@ -196,7 +196,7 @@ def test_a_solver_log_asked_for_by_option_goes_to_stderr_not_into_json(planner, 
     )  # fmt: skip
     assert r.returncode == 0, r.stderr
     assert json.loads(r.stdout)["success"]
-    assert "Ipopt" in r.stderr or "iter" in r.stderr  # the banner, or the log's table
+    assert "ipopt" in r.stderr.lower()  # the banner, or the log
 
 
 def test_version():
