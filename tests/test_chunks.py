@@ -44,7 +44,10 @@ def _work(config: dict) -> dict:
 
 
 class _Recorder(SerialExecutor):
-    """Runs in this process and records what each task held; ``bad`` kills its task."""
+    """Runs in this process and records what each task held; ``bad`` kills its task. It
+    stands for a pool: the engine chunks its cases."""
+
+    in_process = False
 
     def __init__(self, bad=None, timeout=None):
         super().__init__()
@@ -218,3 +221,40 @@ def test_a_study_with_invalid_draws_succeeds_in_its_exit_status_and_its_json(tmp
     assert main([*args, "--no-figures"]) == 0
     res = json.loads(capsys.readouterr().out)
     assert res["success"] and not res["all_succeeded"] and 0 < res["succeeded"] < 12
+
+
+_CRASH = """
+import os, sys, time
+sys.path.insert(0, {tests!r})
+import test_chunks as t
+from pdfbench.harness.executors import SerialExecutor
+from pdfbench.harness.store import Store
+
+def work(config):
+    if config["shift"] == 12.0:
+        os._exit(139)  # the process dies as a segfaulting planner would take it
+    return t._work(config)
+
+with Store({store!r}) as st:
+    t.compute_cases(
+        st, SerialExecutor(), t._cases(20),
+        submit=lambda e, c: e.submit(work, c.config),
+        submit_many=lambda e, cs: e.submit(t.run_chunk, work, [c.config for c in cs]),
+        commit=lambda c, r: st.finish(c.key, c.config, r, None),
+        fresh_after=None, in_flight=1, bar=t.counter(20, "crash", enabled=False),
+    )
+"""
+
+
+def test_a_case_that_kills_the_process_loses_no_finished_case(tmp_path):
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    store = tmp_path / "s.sqlite"
+    code = _CRASH.format(tests=str(Path(__file__).parent), store=str(store))
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
+    assert r.returncode == 139, r.stderr
+    with Store(store) as st:
+        done = sorted(st.frame()["shift"].tolist())
+    assert done == [float(i) for i in range(12)]  # every case before the crash, committed

@@ -289,7 +289,13 @@ def compute_cases(
     Exception
         What a case's computation raised (the same release applies).
     """
-    chunker = _Chunker(submit_many is not None and getattr(ex, "timeout", None) is None)
+    chunker = _Chunker(
+        submit_many is not None
+        and getattr(ex, "timeout", None) is None
+        # in this process a task costs nothing to send, and a case that kills the process
+        # would take a whole chunk of finished results with it: one case per commit
+        and not getattr(ex, "in_process", False)
+    )
     pending, waiting, inflight = list(todo)[::-1], [], {}
     done_count = [0]
 

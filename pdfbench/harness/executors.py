@@ -98,6 +98,9 @@ class SerialExecutor(cf.Executor):
     Submitting returns a future that is already done (holding the result or exception).
     """
 
+    #: Cases run in the calling process: the engine commits each as it finishes.
+    in_process = True
+
     def submit(self, fn, /, *args, **kwargs) -> cf.Future:
         """Run ``fn(*args, **kwargs)`` now.
 
