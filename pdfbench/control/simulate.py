@@ -59,6 +59,16 @@ SIM_FIELDS = {
 SIM_ARRAYS = {"t": 1, "x": 2, "x_ref": 2, "u": 1, "input": 1, "dhat": 3}
 
 
+def _freeze(fields: dict) -> None:
+    """Make the arrays among ``fields`` read-only, copying any another owner could write."""
+    for name, a in fields.items():
+        if isinstance(a, np.ndarray) and a.flags.writeable:
+            if a.base is not None or not a.flags.owndata:
+                a = a.copy()
+            a.flags.writeable = False
+            fields[name] = a
+
+
 @dataclass(frozen=True, eq=False)
 class SimResult:
     """Closed-loop (or open-loop) simulation of the full nonlinear plant.
@@ -119,6 +129,13 @@ class SimResult:
     controller: str
     converged: bool = False
     tol: np.ndarray = field(default_factory=lambda: np.full(4, math.nan))
+
+    def __post_init__(self) -> None:
+        _freeze(self.__dict__)  # a frozen value: its arrays too
+
+    def __setstate__(self, state: dict) -> None:
+        self.__dict__.update(state)
+        _freeze(self.__dict__)  # unpickled arrays are new and writable
 
     def to_frame(self) -> pd.DataFrame:
         """The run as a table.

@@ -461,8 +461,9 @@ def _fast_plan(fast, model, shift, T, qlim, verify, check_tol) -> Plan | None:
                 return None
     if verify:
         residual = np.array((r0, r1, r2, r3))
+        residual.flags.writeable = False  # as Plan keeps its arrays
     else:
-        residual, qb_peak, in_peak = _NO_RESIDUAL.copy(), abs(q), math.nan
+        residual, qb_peak, in_peak = _NO_RESIDUAL, abs(q), math.nan  # read-only: shared
     if _DIRECT:  # the fields set in place (see _DIRECT)
         plan = _NEW(Plan)
         fields = plan.__dict__

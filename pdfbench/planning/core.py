@@ -33,7 +33,7 @@ import math
 import time
 from typing import Protocol, runtime_checkable
 
-from ..validation import InputError, InputTypeError, instance, integer
+from ..validation import InputError, InputTypeError, boolean, instance, integer, positive
 from .ipopt import ipopt_options
 from .plan import Plan
 from .problem import Problem
@@ -127,7 +127,7 @@ def solve(
     InputTypeError
         ``problem`` is not a Problem or ``method`` lacks the protocol.
     InputError
-        ``retries`` out of range.
+        ``retries`` out of range, or ``tol`` not a finite positive number.
     """
     instance(problem, "problem", Problem, "a pdfbench Problem")
     if not isinstance(method, Method):
@@ -136,6 +136,7 @@ def solve(
             f"{type(method).__name__}"
         )
     retries = integer(retries, "retries", 0, 8)
+    verify, tol = boolean(verify, "verify"), positive(tol, "tol")
     why = method.supports(problem)
     if why:
         return failed_plan(problem, str(method.name), UNSUPPORTED, f"{method.name}: {why}")

@@ -155,6 +155,12 @@ class Plan:
             object.__setattr__(self, "x0", ZERO_STATE)
         if self.xf is None:
             object.__setattr__(self, "xf", rest_target(self.shift))
+        for name in _ARRAYS:  # a frozen value: its arrays too (a caller's array is copied)
+            a = getattr(self, name)
+            if isinstance(a, np.ndarray) and a.flags.writeable:
+                a = a.copy()
+                a.flags.writeable = False
+                object.__setattr__(self, name, a)
 
     def __getstate__(self) -> dict:
         state = dict(self.__dict__)
@@ -166,6 +172,9 @@ class Plan:
         state = dict(state)
         state["params"] = MappingProxyType(dict(state["params"]))
         state["bounds"] = MappingProxyType(dict(state.get("bounds", {})))
+        for name in _ARRAYS:  # unpickled arrays are new and writable
+            if isinstance(state.get(name), np.ndarray):
+                state[name].flags.writeable = False
         self.__dict__.update(state)
 
     @property
@@ -470,6 +479,8 @@ class Plan:
 
 #: The rest state x = 0 (read-only, shared by every rest-to-rest plan).
 ZERO_STATE = np.zeros(4)
+#: Plan's array fields, read-only as the plan is frozen.
+_ARRAYS = ("residual", "x0", "xf")
 ZERO_STATE.flags.writeable = False
 
 
@@ -534,7 +545,9 @@ def rest_target(shift: float) -> np.ndarray:
     ndarray, shape (4,)
         The final state.
     """
-    return np.array((float(shift), 0.0, 0.0, 0.0))
+    out = np.array((float(shift), 0.0, 0.0, 0.0))
+    out.flags.writeable = False
+    return out
 
 
 def _num(v: float) -> float | None:
