@@ -230,3 +230,29 @@ def test_report_verify_recomputes_a_sample_and_names_a_forgery(tmp_path):
     assert found["verified"] and found["checked"] >= 3 and "tables" not in found["unchecked"]
     assert lone.returncode == 1, lone_out + lone_err
     assert "mismatch: tables/table1" in lone_out and "J_beta" in lone_out
+
+
+def test_the_commit_is_the_running_packages_own_checkout_or_unknown(tmp_path, monkeypatch):
+    # found by a new user: an installed pdfbench recorded the HEAD of the folder it ran in
+    from pdfbench.harness import provenance
+
+    def git(cwd, *args):
+        return subprocess.run(["git", *args], cwd=cwd, check=True, capture_output=True,
+                              text=True).stdout.strip()  # fmt: skip
+
+    repo = tmp_path / "other"
+    (repo / "venv" / "site-packages").mkdir(parents=True)
+    git(repo, "init", "-q")
+    (repo / "a.txt").write_text("a")
+    git(repo, "add", "a.txt")
+    git(repo, "-c", "user.name=t", "-c", "user.email=t@t", "commit", "-qm", "x")
+    installed = repo / "venv" / "site-packages" / "pdfbench"
+    shutil.copytree(ROOT / "pdfbench", installed, ignore=shutil.ignore_patterns("__pycache__"))
+    monkeypatch.setattr(provenance, "PACKAGE_ROOT", installed)
+    monkeypatch.chdir(repo)  # run from some clone, installed inside another's folder
+    prov = provenance.provenance()
+    assert prov["commit"] == "unknown" and prov["dirty"] is None
+    assert prov["source_fingerprint"] == provenance.source_fingerprint()
+    if (ROOT / ".git").exists():  # a clone of its own (not an unpacked sdist)
+        monkeypatch.setattr(provenance, "PACKAGE_ROOT", ROOT / "pdfbench")
+        assert provenance.provenance()["commit"] == git(ROOT, "rev-parse", "HEAD")

@@ -97,17 +97,28 @@ def source_fingerprint(extra: Iterable[str | os.PathLike] = ()) -> str:
 
 
 def _git(*args: str) -> str | None:
-    # The package's own checkout first; an installed copy (site-packages) is in none, and
-    # then the working folder (where a study is run from the checkout) is asked.
-    for cwd in (PACKAGE_ROOT.parent, Path.cwd()):
-        try:
-            out = subprocess.run(
-                ["git", *args], cwd=cwd, capture_output=True, text=True, timeout=10, check=True
-            )
-        except (OSError, subprocess.SubprocessError):
-            continue
-        return out.stdout.strip()
-    return None
+    """``git ARGS`` in the checkout the running package was imported from, else None.
+
+    Only a package that is the top level of its work tree (a clone, installed editable or
+    run in place) has a commit: an installed copy (site-packages, even inside some clone,
+    such as a virtual environment in one) and the folder a command runs from are not
+    the code that ran, so they are never asked; ``source_fingerprint`` names the code.
+    """
+    root = PACKAGE_ROOT.parent
+    top = _run_git(root, "rev-parse", "--show-toplevel")
+    if top is None or Path(top).resolve() != root.resolve():
+        return None
+    return _run_git(root, *args)
+
+
+def _run_git(cwd: Path, *args: str) -> str | None:
+    try:
+        out = subprocess.run(
+            ["git", *args], cwd=cwd, capture_output=True, text=True, timeout=10, check=True
+        )
+    except (OSError, subprocess.SubprocessError):
+        return None
+    return out.stdout.strip()
 
 
 def ipopt_version() -> str:
@@ -154,9 +165,11 @@ def provenance(extra: Iterable[str | os.PathLike] = ()) -> dict:
     Returns
     -------
     dict
-        ``pdfbench``, ``commit``, ``dirty`` (the computing sources differ from the
-        commit), ``source_fingerprint``, ``python``, one entry per recorded package,
-        ``ipopt``, ``cpu``, ``cores``, ``date`` (UTC, ISO 8601).
+        ``pdfbench``, ``commit`` (of the clone the package runs from; ``"unknown"`` for
+        an installed copy), ``dirty`` (the computing sources differ from the commit; None
+        without one), ``source_fingerprint`` (of the code that ran, installed or not),
+        ``python``, one entry per recorded package, ``ipopt``, ``cpu``, ``cores``,
+        ``date`` (UTC, ISO 8601).
     """
     extra = list(extra)
     commit = _git("rev-parse", "HEAD")
