@@ -816,8 +816,13 @@ def _load_planner(spec: str, option: str = "--planner") -> str:
     fn = getattr(module, func, None)
     if fn is None:
         raise UsageError(f"{option}: {where!r} defines no {func!r}")
-    if not callable(fn):
-        raise UsageError(f"{option}: {spec!r} is not a function")
+    from .planning.core import Method
+
+    if not callable(fn) and not isinstance(fn, Method):
+        raise UsageError(
+            f"{option}: {spec!r} is neither a planner function nor a method (name, "
+            "supports, solve)"
+        )
     name = re.sub(r"[^a-z0-9_-]", "_", func.lower()).strip("_-") or "planner"
     if name in PLANNER_NAMES:
         raise UsageError(f"{option}: {spec!r} would replace the built-in planner {name!r}")
@@ -1152,8 +1157,10 @@ def _describe(plan, model) -> str:
         f"  {'success' if plan.success else 'FAILED'}: {plan.message}",
         f"  J = {plan.J:.9g}   ({_cost_text(plan)})",
     ]
-    if plan.q_max is not None:
+    if plan.q_max is not None and plan.planner == "beta":
         lines.append(f"  q_max = {plan.q_max:.9g} rad")
+    elif plan.q_max is not None:  # a shape basis: the coefficient of its first shape
+        lines.append(f"  amplitude of the first shape = {plan.q_max:.9g}")
     lines += [
         f"  solver: {plan.status}, {plan.iterations} iterations, {plan.discretisation}",
         f"  solve time {plan.solve_time_s * 1e3:.3f} ms, check {plan.check_time_s * 1e3:.3f} ms",

@@ -155,6 +155,26 @@ def test_system_and_planner_files_on_plan(files):
     assert json.loads(r.stdout)["J"] == json.loads(ref.stdout)["J"]
 
 
+def test_a_method_object_in_a_file_is_a_planner(files):
+    # the docs say a Method registers as it is: so does one named on the command line
+    (files / "myshape.py").write_text(
+        "from pdfbench.planning import ShapeBasis\n\n"
+        "poly = ShapeBasis(lambda s: s**2 * (1 - s) ** 2 * (2 * s - 1), name='poly')\n"
+        "number = 3\n"
+    )
+    r = run("plan", "--system", "cartpole", "--shift", "1", "--planner", "myshape.py:poly",
+            "--json", cwd=files)  # fmt: skip
+    assert r.returncode == 0, r.stderr
+    out = json.loads(r.stdout)
+    assert out["planner"] == "poly" and out["success"]
+    text = run("plan", "--system", "cartpole", "--shift", "1", "--planner", "myshape.py:poly",
+               cwd=files).stdout  # fmt: skip
+    assert "amplitude of the first shape" in text and "q_max" not in text
+    bad = run("plan", "--system", "cartpole", "--shift", "1", "--planner", "myshape.py:number",
+              cwd=files)  # fmt: skip
+    assert bad.returncode == 2 and "neither a planner function nor a method" in bad.stderr
+
+
 def test_system_and_planner_files_on_sweep_any_order(files):
     r = run(
         "sweep", "--system", "mysys.py:factory", "--shifts", "0:2pi:3",
