@@ -1494,7 +1494,7 @@ def _cmd_report(args) -> int:
     if args.json:
         _print_json({"written": [str(p) for p in paths]})
         return 0
-    print(f"rendered {len(paths)} files under {args.out}")
+    print(f"rendered {len(paths)} file{'' if len(paths) == 1 else 's'} under {args.out}")
     return 0
 
 
@@ -1566,7 +1566,8 @@ def _control_report(args, model, ctrl, res, x0, t_end) -> int:
         print(f"{model.name}: {res.controller}")
         print(f"  A - B G* K eigenvalues: {np.round(ctrl.eigs, 3).tolist()}")
         print(f"  {'success' if res.success else 'FAILED'}: {res.message}")
-        print(f"  x(t_end = {t_end:g} s) = {np.round(res.final_state, 6).tolist()}")
+        shown = (np.round(res.final_state, 6) + 0.0).tolist()  # + 0.0: no "-0.0"
+        print(f"  x(t_end = {t_end:g} s) = {shown}")
         print(
             f"  ||x(t_end) - target|| = {res.final_norm:.3g}, max |{model.input_name}| = "
             f"{res.peak_input:.3g} {model.input_unit}, max |dhat| = {res.dhat_peak:.3g}"
