@@ -95,7 +95,8 @@ def working_limit(model: PDFModel, qb_bound: float | None) -> tuple[float, str]:
             (
                 SINGULAR_MARGIN * model.qb_singular,
                 f"{SINGULAR_MARGIN:g} x the singularity of the partial feedback linearisation at "
-                f"|{qb}| = {model.qb_singular:.6g} rad (a qb_bound, --qb-bound on the command line, goes closer)",
+                f"|{qb}| = {model.qb_singular:.6g} rad (a qb_bound, --qb-bound on the command "
+                "line, goes closer)",
             )
         )
     if qb_bound is not None:
