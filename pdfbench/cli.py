@@ -820,8 +820,7 @@ def _load_planner(spec: str, option: str = "--planner") -> str:
 
     if not callable(fn) and not isinstance(fn, Method):
         raise UsageError(
-            f"{option}: {spec!r} is neither a planner function nor a method (name, "
-            "supports, solve)"
+            f"{option}: {spec!r} is neither a planner function nor a method (name, supports, solve)"
         )
     name = re.sub(r"[^a-z0-9_-]", "_", func.lower()).strip("_-") or "planner"
     if name in PLANNER_NAMES:

@@ -223,3 +223,27 @@ def test_a_study_whose_every_draw_is_invalid_still_renders(tmp_path):
     assert (df["status"] == "invalid").all()
     text = report.render(RecordSet("none", {"none": df}, cfg, {}))["none.md"]
     assert "No case is valid" in text
+
+
+def _gap_study(gaps_by_mp: dict) -> pd.DataFrame:
+    rows = []
+    for mp, gap in gaps_by_mp.items():
+        for planner, J in (("beta", 2.0 * (1.0 + gap)), ("optimum", 2.0)):
+            rows.append({"system": "cartpole", "planner": planner, "params.mp": mp, "T": 10.0,
+                         "shift": 1.0, "J": J, "success": True, "status": "ok"})  # fmt: skip
+    return pd.DataFrame(rows)
+
+
+@pytest.mark.fast
+def test_the_gap_trend_verdict_tells_a_flat_gap_from_rounding():
+    # found by a new user: a gap constant to 1e-15 was called "not monotone in params.mp"
+    from pdfbench.reports.space import _beta_lines
+
+    def text(gaps):
+        return " ".join(_beta_lines(_gap_study(gaps)))
+
+    flat = text({0.5: 3.7e-4, 1.0: 3.7e-4 + 2e-16, 2.0: 3.7e-4 - 1e-16})
+    assert "does not change with params.mp" in flat and "not monotone" not in flat
+    assert "grows with params.mp" in text({0.5: 1e-4, 1.0: 2e-4, 2.0: 3e-4})
+    assert "falls as params.mp grows" in text({0.5: 3e-4, 1.0: 2e-4, 2.0: 1e-4})
+    assert "not monotone in params.mp" in text({0.5: 1e-4, 1.0: 3e-4, 2.0: 2e-4})

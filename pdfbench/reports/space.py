@@ -340,6 +340,11 @@ def _planners_lines(df: pd.DataFrame, gaps: pd.DataFrame) -> list[str]:
     ]
 
 
+#: Gaps (J_beta / J_opt - 1) closer than this are not told apart: the accuracy the
+#: converged optimum and the OCP are held to (1e-9 relative in J, results/performance.md).
+_FLAT = 1e-9
+
+
 def _beta_lines(df: pd.DataFrame) -> list[str]:
     """The Beta planner's gap to the optimum over the varied parameter."""
     gaps = gap_frame(df)
@@ -350,6 +355,22 @@ def _beta_lines(df: pd.DataFrame) -> list[str]:
     summary = summary.reset_index()
     trend = summary["max"].to_numpy()
     rising, falling = bool(np.all(np.diff(trend) >= 0)), bool(np.all(np.diff(trend) <= 0))
+    spread = float(np.ptp(trend)) if trend.size else 0.0
+    shape = verdict(
+        rising,
+        f"The largest gap grows with {by[0]} over the studied values.",
+        verdict(
+            falling,
+            f"The largest gap falls as {by[0]} grows over the studied values.",
+            f"The largest gap is not monotone in {by[0]}.",
+        ),
+    )
+    if trend.size > 1 and spread <= _FLAT:
+        shape = (
+            f"The largest gap does not change with {by[0]} over the studied values (its "
+            f"spread, {num(spread, '.2g')}, is below the {num(_FLAT, 'g')} the optima are "
+            "told apart by)."
+        )
     return [
         "Relative gap of the Beta planner to the converged optimum, "
         "J_beta / J_opt - 1 [%], over the shifts where both solved:",
@@ -366,15 +387,7 @@ def _beta_lines(df: pd.DataFrame) -> list[str]:
             {"median": pct, "max": pct, "n": "d", "argmax": _G},
         ),
         "",
-        verdict(
-            rising,
-            f"The largest gap grows with {by[0]} over the studied values.",
-            verdict(
-                falling,
-                f"The largest gap falls as {by[0]} grows over the studied values.",
-                f"The largest gap is not monotone in {by[0]}.",
-            ),
-        ),
+        shape,
         f"Overall largest gap: {pct(gaps.loc[gaps['ok'], 'gap'].max())} %; both planners solved "
         f"{num(int(gaps['ok'].sum()), 'd')} of {num(len(gaps), 'd')} points.",
         "",
