@@ -66,15 +66,17 @@ def from_lagrangian(
     name : str
         System name.
     T_kin, V : casadi.SX
-        Kinetic and potential energy [J], expressions of ``q`` and ``dq`` with the
-        parameter values already substituted.
+        Kinetic and potential energy [J], expressions of ``q`` and ``dq`` and of the
+        parameter symbols of ``symbols`` (or, without it, with the parameter values
+        already substituted).
     q, dq : casadi.SX, shape (2,)
         Symbols ``(q_f, q_b)`` and their rates, as passed to ``T_kin`` and ``V``.
     B : tuple of float, length 2
         Generalised force of a unit input on ``(q_f, q_b)``: ``(0, 1)`` for a torque on the
         base, ``(1, 0)`` on the fiber, ``(-1, 1)`` for a motor between the two bodies.
     params, param_units : Mapping, optional
-        Recorded on the model (for reports); the expressions must already use them.
+        The parameter values (and their units, for reports): the values of the symbols
+        of ``symbols``, or the values the expressions already use.
     coords, coord_units : tuple of str
         Names and units of ``(q_f, q_b)``.
     input_name, input_unit : str
