@@ -111,6 +111,18 @@ def test_store_round_trip_and_schema(tmp_path):
     con.close()
 
 
+def test_a_multi_line_message_is_stored_on_one_line(tmp_path):
+    # a plugin's exception text spanning lines split the CSV records of a study
+    with Store(tmp_path / STORE_NAME) as s:
+        cfg = _config()
+        key = case_key(cfg)
+        s.finish(key, cfg, _row(message="error: ValueError: first\n  second\r\nthird"), None)
+        got = s.results([key])[key]
+        frame = s.frame()
+    assert got["message"] == "error: ValueError: first second third"
+    assert frame["message"].tolist() == [got["message"]]
+
+
 def test_claims_block_live_processes_and_are_taken_over(tmp_path):
     path = tmp_path / STORE_NAME
     key = case_key(_config())

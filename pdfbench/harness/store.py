@@ -686,7 +686,9 @@ def _to_sql(value, kind: str):
         if isinstance(value, float) and math.isnan(value):
             return None
         return int(value)
-    return str(value)
+    text = str(value)
+    # one row, one line: a plugin's multi-line message would split a CSV record
+    return " ".join(text.split()) if "\n" in text or "\r" in text else text
 
 
 def _from_sql(rec: dict) -> dict:
