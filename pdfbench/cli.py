@@ -1596,6 +1596,8 @@ def _cmd_control(args) -> int:
             return _control_untrackable(args, model, ref)
     x0 = args.x0 or ((0.0,) * 4 if ref is not None else defaults[1])
     t_end = args.t_end or (ref.T + 5.0 if ref is not None else defaults[2])
+    if not 1e-6 <= t_end <= 1e9:  # the controller's time scale is t_end: name the option
+        raise UsageError(f"--t-end must be in [1e-06, 1e+09] s, got {t_end:g}")
     ctrl = fat_controller(
         model,
         K,

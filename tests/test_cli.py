@@ -117,6 +117,14 @@ def test_bad_input_exit_2_one_line(args, word):
     assert len(lines) == 1 and "Traceback" not in r.stderr and word in lines[0]
 
 
+@pytest.mark.parametrize("t_end", ["1e-9", "2e9"])
+def test_control_names_the_t_end_it_was_given(t_end):
+    # it named the controller's t_scale, an option the user never gave
+    r = run("control", "--system", "cartpole", "--t-end", t_end)
+    lines = r.stderr.strip().splitlines()
+    assert r.returncode == 2 and len(lines) == 1 and "--t-end must be in" in lines[0]
+
+
 @pytest.mark.parametrize(
     "args, word",
     [
