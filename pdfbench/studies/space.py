@@ -376,6 +376,12 @@ def _check_param_names(cfg: Mapping) -> None:
                     f"[{section}] params.{name}: unknown parameter {name!r} for "
                     f"{cfg['system']} (known: {', '.join(known)})"
                 )
+            if name is not None and section == "grid":  # a written value: the file's error
+                for v in cfg[section][axis]:
+                    try:
+                        _model(cfg["system"], {name: v})
+                    except InputError as e:
+                        raise InputError(f"[grid] params.{name}: {e}") from None
 
 
 def _out_of_range(point: Mapping, drawn: frozenset, config: Mapping) -> str | None:
