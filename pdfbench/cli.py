@@ -422,13 +422,17 @@ def _transfer_options(sp) -> None:
     """``plan``'s options of ``--planner transfer``, in their own help section."""
     tr = sp.add_argument_group("--planner transfer (any states, full dynamics, limits)")
     tr.add_argument(
-        "--x0", type=_vector, default=None, help="initial state q_f,dq_f,q_b,dq_b (default 0)"
+        "--x0",
+        type=_vector,
+        default=None,
+        help="initial state q_f,dq_f,q_b,dq_b, with --xf (without both: rest to rest from 0 "
+        "by --shift)",
     )
     tr.add_argument(
         "--xf",
         type=_vector,
         default=None,
-        help="final state q_f,dq_f,q_b,dq_b (default SHIFT,0,0,0)",
+        help="final state q_f,dq_f,q_b,dq_b, with --x0 (without both: SHIFT,0,0,0)",
     )
     tr.add_argument(
         "--cost",
