@@ -144,3 +144,12 @@ def test_check_time_sums_over_the_attempts(problem):
     plan = solve(problem, _Recording(fixes=2))
     one = solve(problem, _Recording(fixes=0))
     assert plan.success and plan.check_time_s > one.check_time_s
+
+
+def test_the_extra_attempt_is_for_a_bound_only(problem, monkeypatch):
+    # a candidate that misses its cost after the last retry is not given one more attempt
+    calls = []
+    orig = _Recording.solve
+    monkeypatch.setattr(_Recording, "solve", lambda self, pr: calls.append(1) or orig(self, pr))
+    assert not solve(problem, _Recording(fixes=3), retries=2).success
+    assert len(calls) == 3

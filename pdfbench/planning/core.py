@@ -111,7 +111,9 @@ def solve(
     retries : int, default RETRIES
         Further attempts after a candidate fails the check (0 .. 8): the method's
         ``refined(plan, check)``, or where it gives None and the check found a bound
-        exceeded between nodes, the problem's bounds moved inward by twice the excess.
+        exceeded between nodes, the problem's bounds moved inward by twice the excess. A
+        candidate that after these still fails only by a bound between its nodes gets one
+        attempt more, with that bound moved inward.
 
     Returns
     -------
@@ -141,7 +143,7 @@ def solve(
     if why:
         return failed_plan(problem, str(method.name), UNSUPPORTED, f"{method.name}: {why}")
     spent, checked, target, tightened, first_grid = 0.0, 0.0, problem, False, None
-    for attempt in range(retries + 1):
+    for attempt in range(retries + 2):
         plan = _attempt(problem, target, method)
         first_grid = plan.n_grid if first_grid is None else first_grid
         spent += plan.solve_time_s if math.isfinite(plan.solve_time_s) else 0.0
@@ -150,12 +152,15 @@ def solve(
         found = check_plan(problem, plan, tol=tol)
         checked += plan.check_time_s + found.seconds
         plan = judged(plan, found)
-        if plan.success or plan.status != CHECK_STATUS or attempt == retries:
+        if plan.success or plan.status != CHECK_STATUS or attempt > retries:
             break
-        finer = _refined(method, plan, found)
+        # past the refinements, a plan that misses only a bound between its nodes gets one
+        # attempt more with the bound moved inward: a finer grid shrinks that excess only
+        # by a power of h (a bounded transfer at N = 800 still exceeded by 3e-8)
+        finer = _refined(method, plan, found) if attempt < retries else None
         if finer is not None:
             method = finer
-        elif found.excess and target.bounded:
+        elif found.excess and target.bounded and (attempt < retries or found.bounds_only):
             tighter = _tightened(problem, target, found.excess, _inward(method))
             if tighter is None:
                 break
