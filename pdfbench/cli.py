@@ -614,7 +614,10 @@ def _add_study(sub) -> argparse.ArgumentParser:
 def _add_report(sub) -> argparse.ArgumentParser:
     """``report``: re-render (or check, or verify) from the records."""
     sp = _command(
-        sub, "report", "re-render every report and figure from the records, solving nothing"
+        sub,
+        "report",
+        "re-render every report and figure from the records (the shipped studies and any "
+        "`pdfbench study` written to the folder), solving nothing",
     )
     _results_option(sp)
     sp.add_argument(

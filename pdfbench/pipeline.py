@@ -18,7 +18,9 @@ from .harness.files import write_atomic
 from .harness.progress import progress
 from .harness.provenance import CHECKOUT_ROOT, source_fingerprint
 from .harness.records import audit, check_writable, load, load_manifest, save
-from .reports import FIGURES, REPORTS
+from .reports import FIGURES, REPORTS, Report
+from .reports.space import render as space_render
+from .reports.space import space_figures
 from .studies import STUDIES
 from .validation import InputError, lookup
 
@@ -88,10 +90,11 @@ def rendered(results: str | os.PathLike, touched: Iterable[str] | None = None) -
         Destination -> Markdown.
     """
     root = Path(results)
-    have = set(load_manifest(root))
+    manifest = load_manifest(root)
+    have = set(manifest)
     touched = None if touched is None else set(touched)
     out: dict[Path, str] = {}
-    for rep in REPORTS.values():
+    for rep in [*REPORTS.values(), *_user_studies(manifest).values()]:
         if not set(rep.needs) <= have:
             continue
         if touched is not None and not touched & set(rep.needs):
@@ -132,11 +135,26 @@ def render(
     root = Path(results)
     paths = [write_atomic(p, text) for p, text in rendered(root, touched).items()]
     if figures:
-        have = set(load_manifest(root))
-        for name, fn in FIGURES.items():
-            if name in have and (touched is None or name in set(touched)):
+        manifest = load_manifest(root)
+        draw = {**FIGURES, **dict.fromkeys(_user_studies(manifest), space_figures)}
+        for name, fn in draw.items():
+            if name in manifest and (touched is None or name in set(touched)):
                 paths += fn(load(root, name), root / FIGURE_DIR)
     return paths
+
+
+def _user_studies(manifest: dict) -> dict[str, Report]:
+    """The reports of ``pdfbench study`` record sets no shipped report reads (a user's own
+    study file): each is rendered as ``pdfbench study`` renders it."""
+    known = {n for rep in REPORTS.values() for n in rep.needs}
+    out = {}
+    for name, entry in manifest.items():
+        cfg = entry.get("config") if isinstance(entry, dict) else None
+        if name in known or not isinstance(cfg, dict):
+            continue
+        if cfg.get("kind") in ("planning", "control") and cfg.get("name") == name:
+            out[name] = Report((name,), space_render)
+    return out
 
 
 def stale(results: str | os.PathLike) -> list[Path]:

@@ -247,3 +247,25 @@ def test_the_gap_trend_verdict_tells_a_flat_gap_from_rounding():
     assert "grows with params.mp" in text({0.5: 1e-4, 1.0: 2e-4, 2.0: 3e-4})
     assert "falls as params.mp grows" in text({0.5: 3e-4, 1.0: 2e-4, 2.0: 1e-4})
     assert "not monotone in params.mp" in text({0.5: 1e-4, 1.0: 3e-4, 2.0: 2e-4})
+
+
+def test_report_renders_and_checks_a_users_own_study(tmp_path, capsys):
+    # found by a new user: `pdfbench report` rendered 0 files for their study's folder and
+    # --check called a deleted report current
+    from pdfbench.cli import main
+
+    f = tmp_path / "mine.toml"
+    f.write_text(
+        '[study]\nkind = "planning"\nsystem = "cartpole"\n[grid]\nshift = "pi:2pi:2"\n'
+        'planners = ["beta"]\n'
+    )
+    out = tmp_path / "o"
+    assert main(["study", str(f), "--out", str(out), "--no-progress"]) == 0
+    text = (out / "mine.md").read_text()
+    (out / "mine.md").unlink()
+    capsys.readouterr()
+    assert main(["report", "--check", "--out", str(out)]) == 1
+    assert "mine.md" in capsys.readouterr().out
+    assert main(["report", "--out", str(out), "--no-figures"]) == 0
+    assert (out / "mine.md").read_text() == text
+    assert main(["report", "--check", "--out", str(out)]) == 0
