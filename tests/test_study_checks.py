@@ -80,3 +80,25 @@ def test_the_cli_exits_2(tmp_path, capsys):
     err = capsys.readouterr().err.strip()
     assert "'optimum' is the unbounded" in err and "\n" not in err
     assert not (tmp_path / "o").exists()
+
+
+def test_the_optimum_records_its_solves_time_not_the_solvers_build(monkeypatch):
+    # found by a new user: a worker's first optimum recorded ~25 s of building as solve time
+    import dataclasses
+
+    from pdfbench import models, plan_beta
+    from pdfbench.planning import ocp
+    from pdfbench.numerics import richardson
+
+    base = plan_beta(models.cartpole(), 1.0)
+    fake = {200: (0.25, 1.0), 400: (0.5, 1.001)}
+
+    def plan_ocp(model, shift, T, *, method, N, refine):
+        seconds, J = fake[N]
+        return dataclasses.replace(base, J=J, solve_time_s=seconds)
+
+    monkeypatch.setattr(ocp, "plan_ocp", plan_ocp)
+    got = ocp.converged_optimum(models.cartpole(), 1.0)
+    assert got.solve_time_s == 0.75 and got.success
+    assert got.J == richardson(1.0, 1.001, 2.0, ocp.ORDER)
+    assert ocp.converged_cost(models.cartpole(), 1.0) == (got.J, True)

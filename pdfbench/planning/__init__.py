@@ -34,6 +34,7 @@ from .ocp import (
     FirstOrderHold,
     a_posteriori_error,
     converged_cost,
+    converged_optimum,
     plan_ocp,
     refinement_study,
 )
@@ -81,6 +82,7 @@ __all__ = [
     "refinement_study",
     "a_posteriori_error",
     "converged_cost",
+    "converged_optimum",
     "GUESSES",
     "IPOPT_STATUS",
     "check_final_state",

@@ -42,7 +42,7 @@ import time
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 from types import MappingProxyType
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, NamedTuple
 
 import casadi as ca
 import numpy as np
@@ -86,6 +86,7 @@ __all__ = [
     "plan_ocp_sweep",
     "refinement_study",
     "converged_cost",
+    "converged_optimum",
     "collocation_tables",
     "PiecewisePolynomialInput",
     "GUESSES",
@@ -1233,6 +1234,36 @@ def converged_cost(model: PDFModel, shift: float, T: float = 10.0) -> tuple[floa
     success : bool
         Both solves succeeded.
     """
+    return converged_optimum(model, shift, T)[:2]
+
+
+class Optimum(NamedTuple):
+    """:func:`converged_optimum`'s result."""
+
+    J: float  #: extrapolated optimal cost
+    success: bool  #: both solves succeeded
+    solve_time_s: float  #: the two solves' own time [s] (building the solvers excluded)
+
+
+def converged_optimum(model: PDFModel, shift: float, T: float = 10.0) -> Optimum:
+    """:func:`converged_cost` with the time its two solves took.
+
+    Parameters
+    ----------
+    model : PDFModel
+        The system.
+    shift : float
+        Desired fiber shift.
+    T : float, default 10.0
+        Duration [s].
+
+    Returns
+    -------
+    Optimum
+        ``J``, ``success`` and ``solve_time_s`` (the plans' own solve times: a first call
+        in a process also builds both solvers, which is not solving).
+    """
     a = plan_ocp(model, shift, T, method="shooting", N=200, refine=0)
     b = plan_ocp(model, shift, T, method="shooting", N=400, refine=0)
-    return richardson(a.J, b.J, 2.0, ORDER), a.success and b.success
+    J = richardson(a.J, b.J, 2.0, ORDER)
+    return Optimum(J, a.success and b.success, a.solve_time_s + b.solve_time_s)

@@ -73,7 +73,7 @@ from ..harness.store import MEASURED, Store, case_key, case_version, is_retried
 from ..harness.sweep import planner_options
 from ..models import make
 from ..parsing import parse_shift, parse_shifts
-from ..planning import PLANNERS, converged_cost, plan_beta, run_planner
+from ..planning import PLANNERS, converged_optimum, plan_beta, run_planner
 from ..planning.limits import MAX_SHIFT, T_RANGE
 from ..planning.registry import planner_code, planner_exit_message, system_code
 from ..plugins import SYSTEMS
@@ -566,14 +566,14 @@ def expand(cfg: Mapping) -> list[_Case]:
 def _planning_case(c: Mapping) -> dict:
     model = _model(c["system"], c["params"])
     if c["planner"] == OPTIMUM:
-        t0 = time.perf_counter()
-        J, ok = converged_cost(model, c["shift"], c["T"])
+        # the solves' own time: a worker's first optimum also builds both solvers (~25 s)
+        J, ok, seconds = converged_optimum(model, c["shift"], c["T"])
         return {
             "success": bool(ok),
             "message": "converged optimum (Richardson N = 200, 400)",
             "status": "ok" if ok else "failed",
             "J": float(J),
-            "solve_time_s": time.perf_counter() - t0,
+            "solve_time_s": seconds,
         }
     plan = run_planner(c["planner"], model, c["shift"], c["T"], qb_bound=c["options"]["qb_bound"])
     return {
