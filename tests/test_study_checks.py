@@ -87,8 +87,8 @@ def test_the_optimum_records_its_solves_time_not_the_solvers_build(monkeypatch):
     import dataclasses
 
     from pdfbench import models, plan_beta
-    from pdfbench.planning import ocp
     from pdfbench.numerics import richardson
+    from pdfbench.planning import ocp
 
     base = plan_beta(models.cartpole(), 1.0)
     fake = {200: (0.25, 1.0), 400: (0.5, 1.001)}
