@@ -688,8 +688,14 @@ def _add_control(sub) -> argparse.ArgumentParser:
         "--track-shift",
         type=_shift_arg,
         default=None,
-        help="track a Beta plan of this shift (feedforward + FAT feedback; default "
+        help="track a plan of this shift (feedforward + FAT feedback; default "
         "regulate to the origin)",
+    )
+    sp.add_argument(
+        "--track-planner",
+        default=None,
+        help="the planner of the tracked plan with --track-shift: a registered planner or "
+        "FILE.py:FUNC (default beta)",
     )
     sp.add_argument(
         "--T",
@@ -1554,7 +1560,7 @@ def _control_untrackable(args, model, ref) -> int:
     return 1
 
 
-def _control_report(args, model, ctrl, res, x0, t_end) -> int:
+def _control_report(args, model, ctrl, res, x0, t_end, ref=None) -> int:
     """Print a closed-loop simulation's result; exit 0 if it converged, else 1."""
     import numpy as np
 
@@ -1566,10 +1572,13 @@ def _control_report(args, model, ctrl, res, x0, t_end) -> int:
             x0=list(x0),
             eigs=[[e.real, e.imag] for e in ctrl.eigs],
             tracking_shift=args.track_shift,
+            tracking_planner=None if ref is None else ref.planner,
         )
         _print_json(out)
     else:
         print(f"{model.name}: {res.controller}")
+        if ref is not None:
+            print(f"  tracking the {ref.planner} plan of shift {ref.shift:g} in T = {ref.T:g} s")
         print(f"  A - B G* K eigenvalues: {np.round(ctrl.eigs, 3).tolist()}")
         print(f"  {'success' if res.success else 'FAILED'}: {res.message}")
         shown = (np.round(res.final_state, 6) + 0.0).tolist()  # + 0.0: no "-0.0"
@@ -1578,7 +1587,7 @@ def _control_report(args, model, ctrl, res, x0, t_end) -> int:
             f"  ||x(t_end) - target|| = {res.final_norm:.3g}, max |{model.input_name}| = "
             f"{res.peak_input:.3g} {model.input_unit}, max |dhat| = {res.dhat_peak:.3g}"
         )
-        print(f"  {'converged' if converged else 'NOT converged'}: {res.message}")
+        print(f"  {'converged' if converged else 'NOT converged'}")  # the message is above
     return 0 if converged else 1
 
 
@@ -1589,6 +1598,9 @@ def _cmd_control(args) -> int:
 
     if args.T is not None and args.track_shift is None:
         raise UsageError("--T sets the duration of the tracked plan: it needs --track-shift")
+    if args.track_planner is not None and args.track_shift is None:
+        raise UsageError("--track-planner plans the tracked motion: it needs --track-shift")
+    planner = _load_planner(args.track_planner or "beta", "--track-planner")
     model = _load_system(args.system, parse_params(args.param))
     plant = model
     if args.plant_param:
@@ -1597,8 +1609,9 @@ def _cmd_control(args) -> int:
     K = args.K or defaults[0]
     ref = None
     if args.track_shift is not None:
+        T = 10.0 if args.T is None else args.T
         with solver_output(args.verbose):
-            ref = plan_beta(model, args.track_shift, 10.0 if args.T is None else args.T)
+            ref = run_planner(planner, model, args.track_shift, T, verbose=args.verbose)
         if not ref.success:
             return _control_untrackable(args, model, ref)
     x0 = args.x0 or ((0.0,) * 4 if ref is not None else defaults[1])
@@ -1628,7 +1641,7 @@ def _cmd_control(args) -> int:
             reference=ref,
             tol=TOL if args.tol is None else args.tol,
         )
-    return _control_report(args, model, ctrl, res, x0, t_end)
+    return _control_report(args, model, ctrl, res, x0, t_end, ref)
 
 
 #: Factories loaded from ``FILE.py:FACTORY`` specs in this process, by spec.

@@ -216,6 +216,21 @@ def test_cli_control_tracking_and_divergence():
     assert r.returncode == 1 and "NOT converged" in r.stdout
 
 
+def test_control_tracks_the_plan_of_the_planner_it_is_given():
+    # found by a new user: only a Beta plan could be tracked from the command line
+    r = run("control", "--system", "cartpole", "--track-shift", "2pi", "--track-planner", "ocp",
+            "--json")  # fmt: skip
+    assert r.returncode == 0, r.stderr
+    out = json.loads(r.stdout)
+    assert out["tracking_planner"] == "ocp" and out["converged"]
+    assert out["final_state"][0] == pytest.approx(2 * math.pi, abs=0.01)
+    text = run("control", "--system", "cartpole", "--track-shift", "2pi").stdout
+    assert "tracking the beta plan of shift 6.28319" in text
+    assert "converged: converged" not in text
+    bad = run("control", "--system", "cartpole", "--track-planner", "ocp")
+    assert bad.returncode == 2 and "needs --track-shift" in bad.stderr
+
+
 @pytest.mark.parametrize(
     "args, word",
     [
