@@ -269,3 +269,18 @@ def test_report_renders_and_checks_a_users_own_study(tmp_path, capsys):
     assert main(["report", "--out", str(out), "--no-figures"]) == 0
     assert (out / "mine.md").read_text() == text
     assert main(["report", "--check", "--out", str(out)]) == 0
+
+
+def test_a_study_whose_beta_plans_all_fail_draws_no_empty_heatmap(tmp_path):
+    # found in review: an empty gap grid leaked matplotlib warnings onto stderr
+    import warnings
+
+    from pdfbench.reports.space import space_figures
+
+    df = _gap_study({0.5: 1e-4})
+    df.loc[df["planner"] == "beta", ["J", "success"]] = [float("nan"), False]
+    cfg = {"name": "x", "kind": "planning"}
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        paths = space_figures(RecordSet("x", {"x": df}, cfg, {}), tmp_path)
+    assert not any(p.name == "x_gap.png" for p in paths)

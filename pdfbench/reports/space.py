@@ -458,7 +458,7 @@ def render(records: RecordSet) -> dict[str, str]:
 
 def _heatmap(gaps: pd.DataFrame, param: str, path: Path, xlabel: str) -> Path:
     plt = _fig._plt()
-    grid = gaps.pivot_table(index=param, columns="shift", values="gap")
+    grid = gaps.pivot_table(index=param, columns="shift", values="gap").map(percent)
     fig, ax = plt.subplots()
     shifts, values = grid.columns.to_numpy(), grid.index.to_numpy()
     im = ax.imshow(grid.to_numpy(), aspect="auto", origin="lower", interpolation="nearest")
@@ -466,7 +466,7 @@ def _heatmap(gaps: pd.DataFrame, param: str, path: Path, xlabel: str) -> Path:
     ax.set_yticks(np.arange(len(values)), [num(v, _G) for v in values])
     ax.set_xlabel(xlabel)
     ax.set_ylabel(param)
-    ax.set_title("Beta planner: J_beta / J_opt - 1")
+    ax.set_title("Beta planner: J_beta / J_opt - 1 [%]")
     fig.colorbar(im, ax=ax)
     return _fig.save(fig, path)
 
@@ -497,7 +497,8 @@ def _sample_figure(df: pd.DataFrame, gaps: pd.DataFrame, path: Path) -> Path:
         for name, g in gaps.groupby("planner", sort=False):
             d = g.dropna(subset=["gap"])
             d = d[d["gap"] > 0]  # the best planner's own zeros have no logarithm
-            ax.scatter(d[col], d["gap"].map(percent), label=name, **_fig.SCATTER)
+            if len(d):  # a planner with no point on the log axis gets no legend entry
+                ax.scatter(d[col], d["gap"].map(percent), label=name, **_fig.SCATTER)
         ax.set_xscale("linear")
         ax.set_yscale("log")
         ax.set_xlabel(col.split(".", 1)[1])
@@ -554,10 +555,9 @@ def space_figures(records: RecordSet, out: str | os.PathLike) -> list[Path]:
             paths.append(_planners_figure(df, gaps, folder / f"{name}_planners.png"))
         if sample:
             paths.append(_sample_figure(df, gaps, folder / f"{name}_sample.png"))
-        if {_BETA, _OPTIMUM} <= set(df["planner"]):
+        gap = gap_frame(df) if {_BETA, _OPTIMUM} <= set(df["planner"]) else None
+        if gap is not None and gap["gap"].notna().any():  # no gap at all: nothing to draw
             param = (_varied(df) or ["T"])[0]
-            paths.append(
-                _heatmap(gap_frame(df), param, folder / f"{name}_gap.png", _shift_label(df))
-            )
+            paths.append(_heatmap(gap, param, folder / f"{name}_gap.png", _shift_label(df)))
         return paths
     return [_errors(df, folder / f"{name}_final_error.png")]
