@@ -11,6 +11,7 @@ from types import MappingProxyType
 
 import pandas as pd
 
+from ..cache import clear
 from ..harness.progress import progress
 from ..harness.sweep import DEFAULT_REPEAT, solve_row
 from ..models import make
@@ -235,8 +236,9 @@ def compute(config: Mapping = CONFIG, show_progress: bool = True) -> dict[str, p
     dict[str, pandas.DataFrame]
         Record name (``table1``, ...) -> :func:`paper_table` of that system.
     """
-    return {
-        config["records"][s]: paper_table(
+    out = {}
+    for s in config["systems"]:
+        out[config["records"][s]] = paper_table(
             s,
             config["T"],
             config["repeat"],
@@ -246,8 +248,10 @@ def compute(config: Mapping = CONFIG, show_progress: bool = True) -> dict[str, p
             config["extra_planners"],
             config["variants"].get(s),
         )
-        for s in config["systems"]
-    }
+        # no system shares another's solvers (hundreds of MB for the upright ballbot):
+        # dropped here, the process holds one system's at a time, not all six
+        clear()
+    return out
 
 
 def recompute(record: str, row: Mapping, config: Mapping) -> dict[str, float]:
