@@ -18,6 +18,7 @@ from .harness.files import write_atomic
 from .harness.progress import progress
 from .harness.provenance import CHECKOUT_ROOT, source_fingerprint
 from .harness.records import audit, check_writable, load, load_manifest, save
+from .cache import clear
 from .reports import FIGURES, REPORTS, Report
 from .reports.space import render as space_render
 from .reports.space import space_figures
@@ -71,6 +72,7 @@ def reproduce(
         frames = st.compute(st.config, show_progress)
         save(root, st.name, frames, st.config, extra_sources=st.sources)
         written += [root / "records" / f"{n}.csv" for n in frames]
+        clear()  # each study builds what it needs: the process holds one study's solvers
     return written + render(root, touched=names, figures=figures)
 
 
