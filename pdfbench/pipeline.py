@@ -14,11 +14,11 @@ from pathlib import Path
 
 import numpy as np
 
+from .cache import clear
 from .harness.files import write_atomic
 from .harness.progress import progress
 from .harness.provenance import CHECKOUT_ROOT, source_fingerprint
 from .harness.records import audit, check_writable, load, load_manifest, save
-from .cache import clear
 from .reports import FIGURES, REPORTS, Report
 from .reports.space import render as space_render
 from .reports.space import space_figures
