@@ -146,10 +146,36 @@ def test_check_time_sums_over_the_attempts(problem):
     assert plan.success and plan.check_time_s > one.check_time_s
 
 
-def test_the_extra_attempt_is_for_a_bound_only(problem, monkeypatch):
-    # a candidate that misses its cost after the last retry is not given one more attempt
-    calls = []
-    orig = _Recording.solve
-    monkeypatch.setattr(_Recording, "solve", lambda self, pr: calls.append(1) or orig(self, pr))
-    assert not solve(problem, _Recording(fixes=3), retries=2).success
-    assert len(calls) == 3
+class _Fixed:
+    """Returns one given candidate for every problem (its refinements change nothing)."""
+
+    name = "fixed"
+
+    def __init__(self, plan):
+        self.plan = plan
+
+    def supports(self, problem):
+        return None
+
+    def solve(self, problem):
+        _Fixed.calls += 1
+        return self.plan
+
+    def refined(self, plan, check):
+        return None
+
+
+@pytest.mark.parametrize(
+    "J_factor, retries, solves",
+    [
+        (1.0, 0, 1),  # retries=0: the problem given, solved once, no inward move
+        (1.0, 1, 3),  # a bound only: moved inward once in the retries, once more after them
+        (1.0, 2, 4),
+        (2.0, 1, 2),  # a bound and a wrong J: no attempt past the retries
+    ],
+)
+def test_the_extra_attempt_is_for_a_bound_only_and_needs_a_retry(J_factor, retries, solves):
+    pr, free, _ = _bounded_check(1e-3)
+    _Fixed.calls = 0
+    plan = solve(pr, _Fixed(dataclasses.replace(free, J=free.J * J_factor)), retries=retries)
+    assert not plan.success and _Fixed.calls == solves

@@ -112,15 +112,16 @@ def solve(
         Further attempts after a candidate fails the check (0 .. 8): the method's
         ``refined(plan, check)``, or where it gives None and the check found a bound
         exceeded between nodes, the problem's bounds moved inward by twice the excess. A
-        candidate that after these still fails only by a bound between its nodes gets one
-        attempt more, with that bound moved inward.
+        candidate that after these (at least one) still fails only by a bound between its
+        nodes gets one attempt more, with that bound moved inward; ``retries=0`` solves
+        once.
 
     Returns
     -------
     Plan
         ``success`` only if the method converged and the check passed, within at most
-        ``retries`` further attempts; the message ends with the grid a refinement took and
-        says when bounds were moved inward.
+        ``retries`` further attempts (and the one for a bound, see ``retries``); the message
+        ends with the grid a refinement took and says when bounds were moved inward.
         A method that raises (other than for bad input), returns something that is not a
         Plan, or does not support the problem gives a failed Plan saying so.
 
@@ -156,11 +157,15 @@ def solve(
             break
         # past the refinements, a plan that misses only a bound between its nodes gets one
         # attempt more with the bound moved inward: a finer grid shrinks that excess only
-        # by a power of h (a bounded transfer at N = 800 still exceeded by 3e-8)
-        finer = _refined(method, plan, found) if attempt < retries else None
+        # by a power of h (a bounded transfer at N = 800 still exceeded by 3e-8). With
+        # retries=0 there is none: that caller solves the problem it gave, once.
+        last = attempt == retries
+        if last and (retries == 0 or not found.bounds_only):
+            break
+        finer = None if last else _refined(method, plan, found)
         if finer is not None:
             method = finer
-        elif found.excess and target.bounded and (attempt < retries or found.bounds_only):
+        elif found.excess and target.bounded:
             tighter = _tightened(problem, target, found.excess, _inward(method))
             if tighter is None:
                 break
