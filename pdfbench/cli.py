@@ -1413,6 +1413,24 @@ def _check_executor_args(args) -> None:
         raise UsageError("--workers and --scheduler exclude each other")
 
 
+def _no_clash(name: str, out: Path) -> None:
+    """Refuse a study whose records would replace another record set's in ``out``."""
+    from .harness.records import load_manifest
+
+    manifest = load_manifest(out) if (out / "manifest.json").exists() else {}
+    for other, entry in manifest.items():
+        if other != name and name in (entry.get("records") or []):
+            raise UsageError(
+                f"study {name!r} would replace records/{name}.csv of {other!r} in {out}: "
+                "give the study another [study] name"
+            )
+    if (out / f"{name}.md").exists() and name not in manifest:
+        raise UsageError(
+            f"study {name!r} would replace {name}.md in {out}, which is not its report: give "
+            "the study another [study] name"
+        )
+
+
 def _cmd_study(args) -> int:
     # On demand, like the other study commands: the studies pull in pandas and scipy.
     from .harness.files import write_atomic
@@ -1447,6 +1465,7 @@ def _cmd_study(args) -> int:
     out = output_folder(args.out)
     check_writable(out, figures=not args.no_figures)  # before computing, not after it
     check_store(out / STORE_NAME)
+    _no_clash(cfg["name"], out)
     out.mkdir(parents=True, exist_ok=True)
     df = run(
         cfg,

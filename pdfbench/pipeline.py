@@ -96,7 +96,8 @@ def rendered(results: str | os.PathLike, touched: Iterable[str] | None = None) -
     have = set(manifest)
     touched = None if touched is None else set(touched)
     out: dict[Path, str] = {}
-    for rep in [*REPORTS.values(), *_user_studies(manifest).values()]:
+    shipped = len(REPORTS)
+    for i, rep in enumerate([*REPORTS.values(), *_user_studies(manifest).values()]):
         if not set(rep.needs) <= have:
             continue
         if touched is not None and not touched & set(rep.needs):
@@ -111,6 +112,8 @@ def rendered(results: str | os.PathLike, touched: Iterable[str] | None = None) -
                 f"report needs: run `pdfbench reproduce --only {','.join(rep.needs)}`"
             ) from None
         for name, text in pages.items():
+            if i >= shipped and root / name in out:  # a user's study never replaces a shipped page
+                continue
             out[root / name] = text if text.endswith("\n") else text + "\n"
     return out
 

@@ -284,3 +284,40 @@ def test_a_study_whose_beta_plans_all_fail_draws_no_empty_heatmap(tmp_path):
         warnings.simplefilter("error")
         paths = space_figures(RecordSet("x", {"x": df}, cfg, {}), tmp_path)
     assert not any(p.name == "x_gap.png" for p in paths)
+
+
+def test_a_users_study_never_replaces_a_shipped_report_or_record(tmp_path, capsys):
+    # found in review: a study named 'performance' overwrote performance.md at every report
+    import shutil
+
+    from pdfbench import pipeline
+    from pdfbench.cli import main
+
+    root = Path(__file__).resolve().parents[1] / "results"
+    out = tmp_path / "r"
+    shutil.copytree(root, out, ignore=shutil.ignore_patterns("figures", "animations"))
+    for name in ("performance", "table1"):
+        f = tmp_path / f"{name}.toml"
+        f.write_text(
+            f'[study]\nname = "{name}"\nkind = "planning"\nsystem = "cartpole"\n'
+            '[grid]\nshift = 1.0\nplanners = ["beta"]\n'
+        )
+        assert main(["study", str(f), "--out", str(out), "--no-progress"]) == 2
+        err = capsys.readouterr().err
+        assert "give the study another [study] name" in err and "\n" not in err.strip()
+    # a record set a report does not know, named as a shipped page: the page stays shipped
+    f = tmp_path / "mine.toml"
+    f.write_text(
+        '[study]\nname = "performance"\nkind = "planning"\nsystem = "cartpole"\n'
+        '[grid]\nshift = 1.0\nplanners = ["beta"]\n'
+    )
+    other = tmp_path / "o"
+    assert main(["study", str(f), "--out", str(other), "--no-progress", "--no-figures"]) == 0
+    shutil.copy(other / "records" / "performance.csv", out / "records" / "performance.csv")
+    import json
+
+    manifest = json.loads((out / "manifest.json").read_text())
+    manifest["performance"] = json.loads((other / "manifest.json").read_text())["performance"]
+    (out / "manifest.json").write_text(json.dumps(manifest))
+    pages = pipeline.rendered(out)
+    assert pages[out / "performance.md"] == (root / "performance.md").read_text()
