@@ -7,7 +7,7 @@ import pickle
 import numpy as np
 import pytest
 
-from pdfbench import models, plan_beta, plan_ocp
+from pdfbench import models, plan_beta, plan_ocp, plan_transfer
 from pdfbench.control import fat_controller, simulate
 
 pytestmark = pytest.mark.fast
@@ -35,12 +35,30 @@ def test_plan_arrays_are_read_only_and_stay_so_when_pickled(verify):
         _all_read_only(pickle.loads(pickle.dumps(plan)))
 
 
-def test_a_plan_copies_an_array_it_is_given():
+def test_a_plans_trajectory_arrays_are_read_only_too():
+    # found in review: trajectory.x[:] = 123 changed what the plan samples
+    m = models.cartpole()
+    for plan in (plan_ocp(m, 1.0), plan_transfer(m, np.zeros(4), [1.0, 0, 0, 0], 3.0)):
+        _all_read_only(plan.trajectory)
+        _all_read_only(pickle.loads(pickle.dumps(plan)).trajectory)
+
+
+def test_a_result_copies_an_array_it_is_given_writable_or_a_view():
     p = plan_beta(models.cartpole(), 1.0)
     mine = np.array([1.0, 0.0, 0.0, 0.0])
     q = dataclasses.replace(p, xf=mine)
     mine[0] = 5.0  # the caller's own array stays theirs and writable
     assert q.xf[0] == 1.0 and not q.xf.flags.writeable
+    view = mine[:]
+    view.flags.writeable = False  # read-only, but its base is the caller's and writable
+    q = dataclasses.replace(p, xf=view)
+    mine[0] = 7.0
+    assert q.xf[0] == 5.0
+    m = models.cartpole()
+    r = simulate(m, fat_controller(m, (5.0, 5.0, 5.0, 5.0)), np.zeros(4), 0.5)
+    u = np.array(r.u)
+    s = dataclasses.replace(r, u=u)
+    assert u.flags.writeable and not s.u.flags.writeable  # theirs stays writable
 
 
 def test_simulation_arrays_are_read_only_and_stay_so_when_pickled_or_loaded(tmp_path):

@@ -239,14 +239,19 @@ def test_the_gap_trend_verdict_tells_a_flat_gap_from_rounding():
     # found by a new user: a gap constant to 1e-15 was called "not monotone in params.mp"
     from pdfbench.reports.space import _beta_lines
 
-    def text(gaps):
-        return " ".join(_beta_lines(_gap_study(gaps)))
+    def text(gaps, resolution=study.GAP_RESOLUTION):
+        return " ".join(_beta_lines(_gap_study(gaps), resolution))
 
     flat = text({0.5: 3.7e-4, 1.0: 3.7e-4 + 2e-16, 2.0: 3.7e-4 - 1e-16})
     assert "does not change with params.mp" in flat and "not monotone" not in flat
     assert "grows with params.mp" in text({0.5: 1e-4, 1.0: 2e-4, 2.0: 3e-4})
     assert "falls as params.mp grows" in text({0.5: 3e-4, 1.0: 2e-4, 2.0: 1e-4})
     assert "not monotone in params.mp" in text({0.5: 1e-4, 1.0: 3e-4, 2.0: 2e-4})
+    # records of an older study carry no resolution: the verdict is the monotone one
+    assert "not monotone" in text({0.5: 3.7e-4, 1.0: 3.7e-4 + 2e-16, 2.0: 3.7e-4 - 1e-16}, None)
+    cfg = study.config_of({"study": {"kind": "planning", "system": "cartpole"},
+                           "grid": {"shift": 1.0, "planners": ["beta"]}}, "x")  # fmt: skip
+    assert cfg["gap_resolution"] == study.GAP_RESOLUTION
 
 
 def test_report_renders_and_checks_a_users_own_study(tmp_path, capsys):

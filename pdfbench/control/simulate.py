@@ -59,14 +59,16 @@ SIM_FIELDS = {
 SIM_ARRAYS = {"t": 1, "x": 2, "x_ref": 2, "u": 1, "input": 1, "dhat": 3}
 
 
-def _freeze(fields: dict) -> None:
-    """Make the arrays among ``fields`` read-only, copying any another owner could write."""
+def _freeze(fields: dict, copy: bool = True) -> None:
+    """Make the arrays among ``fields`` read-only; with ``copy``, any array someone else
+    could still write (writable, or a view) is copied first, so the caller's stays theirs."""
     for name, a in fields.items():
-        if isinstance(a, np.ndarray) and a.flags.writeable:
-            if a.base is not None or not a.flags.owndata:
-                a = a.copy()
-            a.flags.writeable = False
-            fields[name] = a
+        if not isinstance(a, np.ndarray):
+            continue
+        if copy and (a.flags.writeable or not a.flags.owndata):
+            a = a.copy()
+        a.flags.writeable = False
+        fields[name] = a
 
 
 @dataclass(frozen=True, eq=False)
@@ -135,7 +137,7 @@ class SimResult:
 
     def __setstate__(self, state: dict) -> None:
         self.__dict__.update(state)
-        _freeze(self.__dict__)  # unpickled arrays are new and writable
+        _freeze(self.__dict__, copy=False)  # unpickled arrays are new and writable
 
     def to_frame(self) -> pd.DataFrame:
         """The run as a table.

@@ -157,10 +157,11 @@ class Plan:
             object.__setattr__(self, "xf", rest_target(self.shift))
         for name in _ARRAYS:  # a frozen value: its arrays too (a caller's array is copied)
             a = getattr(self, name)
-            if isinstance(a, np.ndarray) and a.flags.writeable:
+            if isinstance(a, np.ndarray) and (a.flags.writeable or not a.flags.owndata):
                 a = a.copy()
                 a.flags.writeable = False
                 object.__setattr__(self, name, a)
+        read_only(self.trajectory)
 
     def __getstate__(self) -> dict:
         state = dict(self.__dict__)
@@ -176,6 +177,7 @@ class Plan:
             if isinstance(state.get(name), np.ndarray):
                 state[name].flags.writeable = False
         self.__dict__.update(state)
+        read_only(self.trajectory)
 
     @property
     def problem(self) -> Problem:
@@ -475,6 +477,27 @@ class Plan:
             "qb_peak": _num(self.qb_peak),
             "input_peak": _num(self.input_peak),
         }
+
+
+def read_only(obj: object) -> None:
+    """Make the arrays ``obj`` holds as attributes read-only, in place (a trajectory: the
+    plan that holds it is a frozen value).
+
+    Parameters
+    ----------
+    obj : object
+        Any object; one without attributes is left alone.
+
+    Returns
+    -------
+    None
+    """
+    names = getattr(obj, "__dict__", None)
+    names = list(names) if names is not None else list(getattr(type(obj), "__slots__", ()))
+    for name in names:
+        a = getattr(obj, name, None)
+        if isinstance(a, np.ndarray) and a.flags.writeable:
+            a.flags.writeable = False
 
 
 #: The rest state x = 0 (read-only, shared by every rest-to-rest plan).

@@ -203,7 +203,7 @@ def _planning(records: RecordSet) -> str:
     if sample:
         lines += _sample_lines(df, gaps)
     if {_BETA, _OPTIMUM} <= set(df["planner"]):
-        lines += _beta_lines(df)
+        lines += _beta_lines(df, cfg.get("gap_resolution"))  # older records: no flat verdict
     return "\n".join(lines)
 
 
@@ -340,12 +340,7 @@ def _planners_lines(df: pd.DataFrame, gaps: pd.DataFrame) -> list[str]:
     ]
 
 
-#: Gaps (J_beta / J_opt - 1) closer than this are not told apart: the accuracy the
-#: converged optimum and the OCP are held to (1e-9 relative in J, results/performance.md).
-_FLAT = 1e-9
-
-
-def _beta_lines(df: pd.DataFrame) -> list[str]:
+def _beta_lines(df: pd.DataFrame, resolution: float | None = None) -> list[str]:
     """The Beta planner's gap to the optimum over the varied parameter."""
     gaps = gap_frame(df)
     by = _varied(df)[:1] or ["T"]
@@ -365,11 +360,11 @@ def _beta_lines(df: pd.DataFrame) -> list[str]:
             f"The largest gap is not monotone in {by[0]}.",
         ),
     )
-    if trend.size > 1 and spread <= _FLAT:
+    if resolution is not None and trend.size > 1 and spread <= resolution:
         shape = (
             f"The largest gap does not change with {by[0]} over the studied values (its "
-            f"spread, {num(spread, '.2g')}, is below the {num(_FLAT, 'g')} the optima are "
-            "told apart by)."
+            f"spread, {num(spread, '.2g')}, is below the {num(resolution, 'g')} the optima "
+            "are told apart by)."
         )
     return [
         "Relative gap of the Beta planner to the converged optimum, "

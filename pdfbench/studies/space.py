@@ -104,6 +104,10 @@ FILES = {
 
 #: Pseudo-planner of a planning study: the OCP's extrapolated (converged) optimum.
 OPTIMUM = "optimum"
+#: Relative gaps (J / J_opt - 1) closer than this are not told apart: the accuracy the
+#: converged optimum and the OCP are held to (1e-9 relative in J, results/performance.md).
+#: Recorded in a planning study's configuration, for its report.
+GAP_RESOLUTION = 1e-9
 
 _KINDS = ("planning", "control")
 _AXES = {
@@ -313,6 +317,7 @@ def config_of(data: Mapping, name: str) -> dict:
     if kind == "planning":
         qb = study.get("qb_bound")
         cfg["qb_bound"] = None if qb is None else _option(study, "qb_bound", None)
+        cfg["gap_resolution"] = GAP_RESOLUTION
     else:
         K, x0, t_end = CONTROL_DEFAULTS.get(system, ((5.0,) * 4, (0.0,) * 4, 15.0))
         cfg["K"] = _value("x0", study.get("K", list(K)), "[study] K")
