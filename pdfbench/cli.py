@@ -909,16 +909,18 @@ def solver_output(verbose: bool) -> Iterator[None]:
         While the descriptors are redirected; they are restored on exit, exceptions included.
     """
     _flush_all()
-    saved = []
+    saved: list[tuple[int, int]] = []
     try:
-        saved = [(fd, os.dup(fd)) for fd in (1, 2)]
+        for fd in (1, 2):
+            saved.append((fd, os.dup(fd)))
         os.dup2(2, 1)
         if not verbose:
             null = os.open(os.devnull, os.O_WRONLY)
             os.dup2(null, 2)
             os.close(null)
-    except OSError:  # a closed descriptor: nothing to redirect
-        for _, copy_ in saved:
+    except OSError:  # a closed descriptor: nothing redirected, whatever was is put back
+        for fd, copy_ in saved:
+            os.dup2(copy_, fd)
             os.close(copy_)
         saved = []
     # CasADi's Python bindings print through sys.stdout / sys.stderr, not the descriptors
@@ -1183,11 +1185,31 @@ def _describe(plan, model) -> str:
     return "\n".join(lines)
 
 
+def _sweep_of(args, model, shifts, planners, repeat):
+    """The sweep the options ask for."""
+    from .harness.sweep import sweep
+
+    return sweep(
+        model,
+        shifts,
+        T=args.T,
+        planners=planners,
+        repeat=repeat,
+        qb_bound=args.qb_bound,
+        folder=Path(args.out) if args.out else None,
+        resume=args.resume,
+        workers=args.workers,
+        scheduler=args.scheduler,
+        progress=not args.no_progress,
+        timeout=args.timeout,
+        retry_failed=args.retry_failed,
+    )
+
+
 def _cmd_sweep(args) -> int:
     # On demand: the harness imports pandas (~0.2 s), which `pdfbench plan` never needs.
     from .harness.store import STORE_NAME
     from .harness.store import check_writable as check_store
-    from .harness.sweep import sweep
 
     model = _load_system(args.system, parse_params(args.param))
     shifts = parse_shifts(args.shifts)
@@ -1205,21 +1227,8 @@ def _cmd_sweep(args) -> int:
         output_folder(args.out)
         check_store(Path(args.out) / STORE_NAME)
     repeat = None if args.repeat is None else dict.fromkeys(planners, args.repeat)
-    df = sweep(
-        model,
-        shifts,
-        T=args.T,
-        planners=planners,
-        repeat=repeat,
-        qb_bound=args.qb_bound,
-        folder=Path(args.out) if args.out else None,
-        resume=args.resume,
-        workers=args.workers,
-        scheduler=args.scheduler,
-        progress=not args.no_progress,
-        timeout=args.timeout,
-        retry_failed=args.retry_failed,
-    )
+    with solver_output(verbose=True):  # routing only: a planner's stdout goes to stderr
+        df = _sweep_of(args, model, shifts, planners, repeat)
     ok = bool(df["success"].astype(bool).all())
     out = df.attrs.get("csv")  # one file per sweep configuration: others are never touched
     if args.json:
@@ -1467,16 +1476,17 @@ def _cmd_study(args) -> int:
     check_store(out / STORE_NAME)
     _no_clash(cfg["name"], out)
     out.mkdir(parents=True, exist_ok=True)
-    df = run(
-        cfg,
-        store=out / STORE_NAME,
-        workers=args.workers,
-        scheduler=args.scheduler,
-        resume=args.resume,
-        progress=not args.no_progress,
-        timeout=args.timeout,
-        retry_failed=args.retry_failed,
-    )
+    with solver_output(verbose=True):  # routing only: a planner's stdout goes to stderr
+        df = run(
+            cfg,
+            store=out / STORE_NAME,
+            workers=args.workers,
+            scheduler=args.scheduler,
+            resume=args.resume,
+            progress=not args.no_progress,
+            timeout=args.timeout,
+            retry_failed=args.retry_failed,
+        )
     records = save(out, cfg["name"], {cfg["name"]: df}, cfg, extra_sources=[args.file])
     paths = [out / "records" / f"{cfg['name']}.csv"]
     paths += [write_atomic(out / n, t) for n, t in render(records).items()]
@@ -1561,7 +1571,7 @@ def _control_defaults(args, model, example) -> tuple:
     return (args.K, args.x0, args.t_end)
 
 
-def _control_untrackable(args, model, ref) -> int:
+def _control_untrackable(args, model, ref, planner: str) -> int:
     """Report a tracked plan that failed (a planning result, not bad input): exit 1."""
     message = f"cannot track: {ref.message}"
     if args.json:
@@ -1571,6 +1581,7 @@ def _control_untrackable(args, model, ref) -> int:
                 "success": False,
                 "message": message,
                 "tracking_shift": args.track_shift,
+                "tracking_planner": planner,
                 "converged": False,
             }
         )
@@ -1579,7 +1590,7 @@ def _control_untrackable(args, model, ref) -> int:
     return 1
 
 
-def _control_report(args, model, ctrl, res, x0, t_end, ref=None) -> int:
+def _control_report(args, model, ctrl, res, x0, t_end, planner: str | None = None) -> int:
     """Print a closed-loop simulation's result; exit 0 if it converged, else 1."""
     import numpy as np
 
@@ -1591,13 +1602,16 @@ def _control_report(args, model, ctrl, res, x0, t_end, ref=None) -> int:
             x0=list(x0),
             eigs=[[e.real, e.imag] for e in ctrl.eigs],
             tracking_shift=args.track_shift,
-            tracking_planner=None if ref is None else ref.planner,
+            tracking_planner=planner,
         )
         _print_json(out)
     else:
         print(f"{model.name}: {res.controller}")
-        if ref is not None:
-            print(f"  tracking the {ref.planner} plan of shift {ref.shift:g} in T = {ref.T:g} s")
+        if planner is not None:
+            print(
+                f"  tracking the {planner} plan of shift {args.track_shift:g} in "
+                f"T = {10.0 if args.T is None else args.T:g} s"
+            )
         print(f"  A - B G* K eigenvalues: {np.round(ctrl.eigs, 3).tolist()}")
         print(f"  {'success' if res.success else 'FAILED'}: {res.message}")
         shown = (np.round(res.final_state, 6) + 0.0).tolist()  # + 0.0: no "-0.0"
@@ -1620,6 +1634,8 @@ def _cmd_control(args) -> int:
     if args.track_planner is not None and args.track_shift is None:
         raise UsageError("--track-planner plans the tracked motion: it needs --track-shift")
     planner = _load_planner(args.track_planner or "beta", "--track-planner")
+    if args.t_end is not None and not 1e-6 <= args.t_end <= 1e9:  # before any planning
+        raise UsageError(f"--t-end must be in [1e-06, 1e+09] s, got {args.t_end:g}")
     model = _load_system(args.system, parse_params(args.param))
     plant = model
     if args.plant_param:
@@ -1632,7 +1648,7 @@ def _cmd_control(args) -> int:
         with solver_output(args.verbose):
             ref = run_planner(planner, model, args.track_shift, T, verbose=args.verbose)
         if not ref.success:
-            return _control_untrackable(args, model, ref)
+            return _control_untrackable(args, model, ref, planner)
     x0 = args.x0 or ((0.0,) * 4 if ref is not None else defaults[1])
     t_end = args.t_end or (ref.T + 5.0 if ref is not None else defaults[2])
     if not 1e-6 <= t_end <= 1e9:  # the controller's time scale is t_end: name the option
@@ -1660,7 +1676,7 @@ def _cmd_control(args) -> int:
             reference=ref,
             tol=TOL if args.tol is None else args.tol,
         )
-    return _control_report(args, model, ctrl, res, x0, t_end, ref)
+    return _control_report(args, model, ctrl, res, x0, t_end, None if ref is None else planner)
 
 
 #: Factories loaded from ``FILE.py:FACTORY`` specs in this process, by spec.

@@ -13,8 +13,8 @@ from tests.helpers import run_all
 EXE = [sys.executable, "-m", "pdfbench"]  # the code under test, not a pdfbench on PATH
 
 
-def run(*args):
-    return subprocess.run([*EXE, *args], capture_output=True, text=True, timeout=300)
+def run(*args, cwd=None):
+    return subprocess.run([*EXE, *args], capture_output=True, text=True, timeout=300, cwd=cwd)
 
 
 @pytest.mark.parametrize(
@@ -205,6 +205,19 @@ def test_a_solver_log_asked_for_by_option_goes_to_stderr_not_into_json(planner, 
     assert r.returncode == 0, r.stderr
     assert json.loads(r.stdout)["success"]
     assert "ipopt" in r.stderr.lower()  # the banner, or the log
+
+
+def test_a_planner_printing_on_stdout_leaves_a_sweeps_json_alone(tmp_path):
+    (tmp_path / "myp.py").write_text(
+        "from pdfbench import plan_beta\n\n\n"
+        "def loud(model, shift, T, *, qb_bound=None, verbose=False):\n"
+        "    print('LOUD ON STDOUT')\n"
+        "    return plan_beta(model, shift, T, qb_bound=qb_bound)\n"
+    )
+    r = run("sweep", "--system", "cartpole", "--shifts", "1:2:2", "--planners", "myp.py:loud",
+            "--workers", "1", "--json", cwd=tmp_path)  # fmt: skip
+    assert r.returncode == 0, r.stderr
+    assert json.loads(r.stdout)["success"] and "LOUD ON STDOUT" in r.stderr
 
 
 def test_version():
