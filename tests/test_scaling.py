@@ -42,6 +42,31 @@ def test_unknown_executor_kind_is_refused():
         scaling.compute(_small((("mpi", 2),)), False)
 
 
+@pytest.mark.fast
+def test_an_executor_listed_twice_is_refused():
+    with pytest.raises(InputError, match=r"executor \('processes', 2\) is listed twice"):
+        scaling.compute(_small((("processes", 2), ("processes", 2))), False)
+
+
+@pytest.mark.fast
+def test_executors_started_before_one_that_fails_are_stopped(monkeypatch):
+    stopped = []
+
+    class _Ex:
+        def shutdown(self):
+            stopped.append(self)
+
+    def start(kind, n, dask_config=None):
+        if n == 2:
+            raise RuntimeError("no cluster")
+        return _Ex(), None
+
+    monkeypatch.setattr(scaling, "_start", start)
+    with pytest.raises(RuntimeError, match="no cluster"):
+        scaling._timed({}, "processes", (1, 2), 1)
+    assert len(stopped) == 1
+
+
 #: Synthetic wall times [s] of each round per (study, kind, workers), and the cases per
 #: study. The 2-worker pool is listed before its 1-worker baseline: the order must not
 #: matter. The rounds drift (the machine slows down and speeds up): the efficiency pairs

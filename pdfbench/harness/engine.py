@@ -294,7 +294,7 @@ def compute_cases(
         and getattr(ex, "timeout", None) is None
         # in this process a task costs nothing to send, and a case that kills the process
         # would take a whole chunk of finished results with it: one case per commit
-        and not getattr(ex, "in_process", False)
+        and not getattr(ex, "in_process", isinstance(ex, cf.ThreadPoolExecutor))
     )
     pending, waiting, inflight = list(todo)[::-1], [], {}
     done_count = [0]

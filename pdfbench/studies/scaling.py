@@ -130,7 +130,8 @@ def _timed(
     Every executor is started and warmed up first; then each round runs the study once on
     each of them, in the reverse order of the previous round, so that the runs a ratio
     compares are minutes apart at most (this machine's speed drifts by more than the
-    effect measured, over minutes).
+    effect measured, over minutes). The executor not being timed idles meanwhile (a Dask
+    cluster's monitors tick, at the intervals of the configuration).
 
     Returns
     -------
@@ -138,8 +139,10 @@ def _timed(
         workers -> (the last run's cases, the wall time of each round [s], this process's
         CPU time of each round [s]).
     """
-    started = {n: _start(kind, n, dask_config) for n in counts}
+    started: dict = {}
     try:
+        for n in counts:  # inside the try: one that fails to start stops those started
+            started[n] = _start(kind, n, dask_config)
         out = {}
         for n, (ex, _) in started.items():
             space.run(study, executor=ex, progress=False)  # warm-up: imports, compilation
@@ -166,6 +169,8 @@ def _groups(executors) -> dict[str, tuple[int, ...]]:
     for kind, workers in executors:
         if kind not in _KINDS:
             raise InputError(f"unknown executor kind {kind!r} (known: {', '.join(_KINDS)})")
+        if workers in groups.get(kind, ()):
+            raise InputError(f"executor ({kind!r}, {workers}) is listed twice")
         groups[kind] = (*groups.get(kind, ()), workers)
     return groups
 
