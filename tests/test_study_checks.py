@@ -45,7 +45,7 @@ def _cfg(study, grid=None, sample=None):
         (PLAN, {"planners": ["nope"], "shift": 1.0}, None, r"known: .*optimum"),
         # a written parameter value out of range is the file's error, named as such
         (PLAN, {"planners": ["beta"], "shift": 1.0, "params": {"l": [0.1, 0.0]}}, None,
-         r"\[grid\] params.l: parameter 'l' of cartpole must be positive"),
+         r"\[grid\] params.l = 0: parameter 'l' of cartpole must be positive"),
     ],
 )  # fmt: skip
 def test_refused_with_one_line(study, grid, sample, match):

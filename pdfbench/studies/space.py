@@ -345,6 +345,7 @@ def config_of(data: Mapping, name: str) -> dict:
     if both:
         raise InputError(f"axis {sorted(both)[0]!r} is in both [grid] and [sample]")
     _check_param_names(cfg)
+    _check_written_params(cfg)
     axes = {*cfg["grid"], *cfg["sample"]}
     if kind == "planning" and "planners" not in axes:
         raise InputError("a planning study needs planners (e.g. planners = ['beta'])")
@@ -381,12 +382,20 @@ def _check_param_names(cfg: Mapping) -> None:
                     f"[{section}] params.{name}: unknown parameter {name!r} for "
                     f"{cfg['system']} (known: {', '.join(known)})"
                 )
-            if name is not None and section == "grid":  # a written value: the file's error
-                for v in cfg[section][axis]:
-                    try:
-                        _model(cfg["system"], {name: v})
-                    except InputError as e:
-                        raise InputError(f"[grid] params.{name}: {e}") from None
+
+
+def _check_written_params(cfg: Mapping) -> None:
+    """Refuse a combination of written ``params.NAME`` values the system does not accept
+    (the file's error, named as such), before any case runs; drawn values fail their own
+    cases only."""
+    axes = [a for a in cfg["grid"] if a.startswith("params.")]
+    for values in product(*(cfg["grid"][a] for a in axes)):
+        written = {a.split(".", 1)[1]: v for a, v in zip(axes, values, strict=True)}
+        try:
+            _model(cfg["system"], written)
+        except InputError as e:
+            shown = ", ".join(f"params.{k} = {v:g}" for k, v in written.items())
+            raise InputError(f"[grid] {shown}: {e}") from None
 
 
 def _out_of_range(point: Mapping, drawn: frozenset, config: Mapping) -> str | None:
