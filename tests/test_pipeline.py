@@ -248,11 +248,12 @@ def test_the_commit_is_the_running_packages_own_checkout_or_unknown(tmp_path, mo
     git(repo, "-c", "user.name=t", "-c", "user.email=t@t", "commit", "-qm", "x")
     installed = repo / "venv" / "site-packages" / "pdfbench"
     shutil.copytree(ROOT / "pdfbench", installed, ignore=shutil.ignore_patterns("__pycache__"))
+    of_the_clone = provenance.source_fingerprint()
     monkeypatch.setattr(provenance, "PACKAGE_ROOT", installed)
     monkeypatch.chdir(repo)  # run from some clone, installed inside another's folder
     prov = provenance.provenance()
     assert prov["commit"] == "unknown" and prov["dirty"] is None
-    assert prov["source_fingerprint"] == provenance.source_fingerprint()
+    assert prov["source_fingerprint"] == of_the_clone  # the same code, installed: the same
     if (ROOT / ".git").exists():  # a clone of its own (not an unpacked sdist)
         monkeypatch.setattr(provenance, "PACKAGE_ROOT", ROOT / "pdfbench")
         assert provenance.provenance()["commit"] == git(ROOT, "rev-parse", "HEAD")
