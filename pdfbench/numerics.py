@@ -8,12 +8,20 @@ simulator integrate the same way and a fix reaches all of them.
 from __future__ import annotations
 
 import math
-from collections.abc import Callable
+from collections.abc import Callable, Iterable
 from typing import TypeVar
 
 import numpy as np
 
-__all__ = ["rk4_step", "rk4", "richardson", "observed_order", "evaluate_columns"]
+__all__ = [
+    "rk4_step",
+    "rk4",
+    "richardson",
+    "observed_order",
+    "evaluate_columns",
+    "frozen",
+    "freeze",
+]
 
 X = TypeVar("X")
 
@@ -147,3 +155,48 @@ def evaluate_columns(fn, *args: np.ndarray) -> np.ndarray:
     buf.set_res(0, memoryview(out))
     call()
     return out.reshape(fn.size2_out(0), fn.size1_out(0))
+
+
+def frozen(a: np.ndarray, copy: bool = True) -> np.ndarray:
+    """``a`` made read-only, as the arrays of pdfbench's frozen results are.
+
+    Parameters
+    ----------
+    a : ndarray
+        Any array.
+    copy : bool, default True
+        Copy first an array someone else could still write (writable, or a view), so that
+        the caller's array stays theirs; False freezes ``a`` itself (an array just made,
+        e.g. unpickled).
+
+    Returns
+    -------
+    ndarray
+        ``a`` or its copy, read-only.
+    """
+    if copy and (a.flags.writeable or not a.flags.owndata):
+        a = a.copy()
+    a.flags.writeable = False
+    return a
+
+
+def freeze(fields: dict, names: Iterable[str] | None = None, copy: bool = True) -> None:
+    """Replace the arrays among ``fields`` (a value's ``__dict__``) by :func:`frozen` ones.
+
+    Parameters
+    ----------
+    fields : dict
+        Name -> value, changed in place; values that are not arrays are left alone.
+    names : iterable of str, optional
+        Only these names (default: every field).
+    copy : bool, default True
+        As :func:`frozen`.
+
+    Returns
+    -------
+    None
+    """
+    for name in list(fields) if names is None else names:
+        a = fields.get(name)
+        if isinstance(a, np.ndarray):
+            fields[name] = frozen(a, copy)

@@ -91,8 +91,10 @@ def rendered(results: str | os.PathLike, touched: Iterable[str] | None = None) -
     dict[Path, str]
         Destination -> Markdown.
     """
-    root = Path(results)
-    manifest = load_manifest(root)
+    return _rendered(Path(results), load_manifest(Path(results)), touched)
+
+
+def _rendered(root: Path, manifest: dict, touched: Iterable[str] | None) -> dict[Path, str]:
     have = set(manifest)
     touched = None if touched is None else set(touched)
     out: dict[Path, str] = {}
@@ -138,9 +140,9 @@ def render(
         Files written.
     """
     root = Path(results)
-    paths = [write_atomic(p, text) for p, text in rendered(root, touched).items()]
+    manifest = load_manifest(root)
+    paths = [write_atomic(p, text) for p, text in _rendered(root, manifest, touched).items()]
     if figures:
-        manifest = load_manifest(root)
         draw = {**FIGURES, **dict.fromkeys(_user_studies(manifest), space_figures)}
         for name, fn in draw.items():
             if name in manifest and (touched is None or name in set(touched)):

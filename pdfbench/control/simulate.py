@@ -13,7 +13,7 @@ import casadi as ca
 import numpy as np
 
 from ..models import PDFModel, pdf_model
-from ..numerics import rk4
+from ..numerics import freeze, rk4
 from ..planning.io import decode_field, encode_real, read_archive, write_archive
 from ..planning.plan import plot_axes, plot_labels, successful_plan
 from ..validation import (
@@ -57,18 +57,6 @@ SIM_FIELDS = {
     "tol": "vec4",
 }
 SIM_ARRAYS = {"t": 1, "x": 2, "x_ref": 2, "u": 1, "input": 1, "dhat": 3}
-
-
-def _freeze(fields: dict, copy: bool = True) -> None:
-    """Make the arrays among ``fields`` read-only; with ``copy``, any array someone else
-    could still write (writable, or a view) is copied first, so the caller's stays theirs."""
-    for name, a in fields.items():
-        if not isinstance(a, np.ndarray):
-            continue
-        if copy and (a.flags.writeable or not a.flags.owndata):
-            a = a.copy()
-        a.flags.writeable = False
-        fields[name] = a
 
 
 @dataclass(frozen=True, eq=False)
@@ -133,11 +121,11 @@ class SimResult:
     tol: np.ndarray = field(default_factory=lambda: np.full(4, math.nan))
 
     def __post_init__(self) -> None:
-        _freeze(self.__dict__)  # a frozen value: its arrays too
+        freeze(self.__dict__)  # a frozen value: its arrays too
 
     def __setstate__(self, state: dict) -> None:
         self.__dict__.update(state)
-        _freeze(self.__dict__, copy=False)  # unpickled arrays are new and writable
+        freeze(self.__dict__, copy=False)  # unpickled arrays are new and writable
 
     def to_frame(self) -> pd.DataFrame:
         """The run as a table.

@@ -14,6 +14,7 @@ from typing import TYPE_CHECKING, Protocol
 import numpy as np
 
 from ..models import PDFModel
+from ..numerics import freeze, frozen
 
 if TYPE_CHECKING:
     from .problem import Problem
@@ -155,12 +156,7 @@ class Plan:
             object.__setattr__(self, "x0", ZERO_STATE)
         if self.xf is None:
             object.__setattr__(self, "xf", rest_target(self.shift))
-        for name in _ARRAYS:  # a frozen value: its arrays too (a caller's array is copied)
-            a = getattr(self, name)
-            if isinstance(a, np.ndarray) and (a.flags.writeable or not a.flags.owndata):
-                a = a.copy()
-                a.flags.writeable = False
-                object.__setattr__(self, name, a)
+        freeze(self.__dict__, _ARRAYS)  # a frozen value: its arrays too
         read_only(self.trajectory)
 
     def __getstate__(self) -> dict:
@@ -173,9 +169,7 @@ class Plan:
         state = dict(state)
         state["params"] = MappingProxyType(dict(state["params"]))
         state["bounds"] = MappingProxyType(dict(state.get("bounds", {})))
-        for name in _ARRAYS:  # unpickled arrays are new and writable
-            if isinstance(state.get(name), np.ndarray):
-                state[name].flags.writeable = False
+        freeze(state, _ARRAYS, copy=False)  # unpickled arrays are new and writable
         self.__dict__.update(state)
         read_only(self.trajectory)
 
@@ -496,8 +490,8 @@ def read_only(obj: object) -> None:
     names = list(names) if names is not None else list(getattr(type(obj), "__slots__", ()))
     for name in names:
         a = getattr(obj, name, None)
-        if isinstance(a, np.ndarray) and a.flags.writeable:
-            a.flags.writeable = False
+        if isinstance(a, np.ndarray):
+            frozen(a, copy=False)
 
 
 #: The rest state x = 0 (read-only, shared by every rest-to-rest plan).

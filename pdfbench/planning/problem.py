@@ -9,6 +9,7 @@ from types import MappingProxyType
 import numpy as np
 
 from ..models import PDFModel, pdf_model
+from ..numerics import frozen
 from ..validation import InputError, InputTypeError, bounded, lookup, optional_positive, vector
 from .limits import MAX_SHIFT, T_RANGE, bound_pair
 from .plan import ZERO_STATE, Plan, rest_target
@@ -164,17 +165,13 @@ def _states(shift, x0, xf) -> tuple[np.ndarray, np.ndarray]:
         if x0 is not None or xf is not None:
             raise InputError("give shift (rest-to-rest) or x0 and xf (a transfer), not both")
         s = bounded(shift, "shift", -MAX_SHIFT, MAX_SHIFT)
-        return ZERO_STATE, _frozen(rest_target(s))
+        return ZERO_STATE, rest_target(s)
     if xf is None:
         raise InputError("give shift (rest-to-rest) or xf (a transfer, from x0 = 0 by default)")
-    start = ZERO_STATE if x0 is None else _frozen(vector(x0, "x0", 4, max_abs=_MAX_STATE))
-    return start, _frozen(vector(xf, "xf", 4, max_abs=_MAX_STATE))
-
-
-def _frozen(a: np.ndarray) -> np.ndarray:
-    a = np.array(a, dtype=float)
-    a.flags.writeable = False
-    return a
+    start = (
+        ZERO_STATE if x0 is None else frozen(vector(x0, "x0", 4, max_abs=_MAX_STATE), copy=False)
+    )
+    return start, frozen(vector(xf, "xf", 4, max_abs=_MAX_STATE), copy=False)
 
 
 def _position_bounds(model: PDFModel, value) -> dict[str, tuple[float, float]]:

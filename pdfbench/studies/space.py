@@ -497,8 +497,8 @@ def _case_config(cfg: Mapping, point: Mapping, drawn: frozenset = frozenset()) -
     try:
         model = _model(cfg["system"], overrides)
     except InputError as e:
-        # a value written in the file is the study's error; a drawn one, the case's failure
-        _model(cfg["system"], {k: v for k, v in overrides.items() if f"params.{k}" not in drawn})
+        # a value written in the file is the study's error (its combinations were checked
+        # at load, _check_written_params); beside a drawn one, the case's failure
         if not any(f"params.{k}" in drawn for k in overrides):
             raise
         config = _case_config(cfg, {k: v for k, v in point.items() if not k.startswith("params.")})
