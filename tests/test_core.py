@@ -217,6 +217,24 @@ def test_shape_basis_refuses_a_shape_that_does_not_rest():
 
 
 @pytest.mark.fast
+@pytest.mark.parametrize("k", [1, 2])
+def test_a_shape_even_about_the_middle_fails_condition_19_at_once(cp, k):
+    # sin(pi s)^2 is even about s = 1/2: its root reaches the shift with the fiber moving
+    # (by 3.77 m/s here, measured), which no finer quadrature mends; so no refinement runs.
+    odd = lambda s: ca.sin(np.pi * s) ** 2 * (1 - 2 * s)  # noqa: E731
+    hump = [lambda s: ca.sin(np.pi * s) ** 2]
+    if k == 2:  # an odd shape beside it: the effort's minimum still uses the even one
+        hump.insert(0, odd)
+    plan = solve(Problem(cp, 10.0, shift=6 * np.pi), ShapeBasis(hump, "hump"))
+    assert not plan.success and plan.status == "symmetry (19) fails"
+    assert "condition (19)" in plan.message and "refined" not in plan.message
+    v = float(plan.message.split("moving at ")[1].split()[0])
+    assert v > 1e-6 * 6 * np.pi
+    # the odd shape alone rests, and the same test passes it
+    assert solve(Problem(cp, 10.0, shift=6 * np.pi), ShapeBasis(odd, "odd")).success
+
+
+@pytest.mark.fast
 def test_the_verifier_catches_a_wrong_final_state(cp):
     plan = pdfbench.plan_beta(cp, 1.0, 3.0)
     wrong = pdfbench.verify(Problem(cp, 3.0, shift=1.1), plan)

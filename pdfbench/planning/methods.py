@@ -26,7 +26,7 @@ from .ocp import _RestToRestOCP
 from .plan import Plan
 from .problem import Problem, candidate
 from .shooting import plan_shooting
-from .status import NO_ROOT
+from .status import NO_ROOT, SYMMETRY_FAILED
 from .verifier import Check
 
 __all__ = ["ShapeBasis", "MultipleShooting"]
@@ -48,6 +48,12 @@ class ShapeBasis:
     minimise the effort ``1/2 int u^2 dt = c' G c / (2 T^3)`` subject to
     ``q_f(T; c) = shift``, by Newton's method on the KKT system started from the first
     shape's root.
+
+    The fiber must also come to rest, ``q_f'(T) = 0``, which no coefficient is solved for:
+    on the systems of the symmetry condition (19) it holds for shapes odd about the middle,
+    ``shape(1 - tau) = -shape(tau)`` (the Beta shape is). A plan that leaves the fiber
+    moving faster than ``SYMMETRY_TOL * max(1, |shift|)`` fails at once with the status
+    ``"symmetry (19) fails"``, not refined: no finer quadrature mends it.
 
     Parameters
     ----------
@@ -159,6 +165,15 @@ class ShapeBasis:
             if not ok:
                 text = f"Newton on the KKT system did not converge in {more} iterations"
                 return dataclasses.replace(failed_plan(problem, self.name, NO_ROOT, text), **fail)
+        v = float(shared(model, _fiber_velocity, self)(c, T))
+        if abs(v) > SYMMETRY_TOL * max(1.0, abs(shift)):
+            text = (
+                f"the coefficients reach q_f(T) = {shift:g} but leave the fiber moving at "
+                f"{v:.3g} {model.coord_units[0]}/s: {_ODD} for {self.name} on this system"
+            )
+            return dataclasses.replace(
+                failed_plan(problem, self.name, SYMMETRY_FAILED, text), iterations=iters, **fail
+            )
         traj = _ShapeTrajectory(model, self, c, T)
         peak = float(np.max(np.abs(self._B @ c)))
         if peak > qlim * (1.0 + 1e-12):
@@ -236,6 +251,22 @@ def _first_residual(model: PDFModel, basis: ShapeBasis) -> ca.Function:
 def _root(model: PDFModel, basis: ShapeBasis) -> ca.Function:
     """The Beta planner's root search on the amplitude of ``shape_1``."""
     return rootfind.root_function(_first_residual(model, basis), basis.grid + 1)
+
+
+#: Largest final fiber velocity a shape plan may keep, relative to ``max(1, |shift|)``
+#: (the default tolerance of the check): past it, the plan cannot be rest-to-rest.
+SYMMETRY_TOL = 1e-6
+_ODD = (
+    "the symmetry condition (19) does not hold (rest-to-rest needs a base motion odd about "
+    "T/2, shape(1 - tau) = -shape(tau), on a system whose fiber acceleration is odd in it)"
+)
+
+
+def _fiber_velocity(model: PDFModel, basis: ShapeBasis) -> ca.Function:
+    """(c, T) -> q_f'(T), the final fiber velocity of the plan with coefficients c."""
+    c, T = ca.SX.sym("c", basis.k), ca.SX.sym("T")
+    h = _fiber_h(model, basis, c, T, ca.DM(basis._tau).T)
+    return ca.Function("shape_velocity", [c, T, model.pvec], [T * ca.dot(ca.DM(basis._w), h.T)])
 
 
 def _kkt_function(model: PDFModel, basis: ShapeBasis) -> ca.Function:

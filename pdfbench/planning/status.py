@@ -99,8 +99,9 @@ STATUSES = MappingProxyType(
         CONVERGED: "the root finder or the method's solver converged",
         NO_ROOT: "the amplitude equation has no root within the working limit on |q_b|",
         CHECK_FAILED: "the solve converged, but the independent check of the plan failed",
-        SYMMETRY_FAILED: "the Beta root leaves the fiber moving at T: the system violates "
-        "the symmetry condition (19), which rest-to-rest Beta plans need",
+        SYMMETRY_FAILED: "the amplitude's root leaves the fiber moving at T: the base shape "
+        "or the system violates the symmetry condition (19), which rest-to-rest shape plans "
+        "need",
         NOT_A_PLAN: "the planner returned something that is not a Plan",
         UNSUPPORTED: "the method does not support this problem (refused before solving)",
         METHOD_ERROR: "the method raised an exception instead of returning a plan",
