@@ -99,6 +99,31 @@ def test_sweep_matches_solve_row():
         assert r["qb_diff_rad"] == rows[r["planner"]]["qb_diff_rad"] > 0
 
 
+def test_qb_diff_of_a_third_planner_is_its_own_difference_from_the_first():
+    # each row's qb_diff_rad is its plan's max |q_b - q_b of the first planner| (the first's
+    # row: from the second's), by hand from the plans' own trajectories on the sweep's grid
+    m, shift, names = models.cartpole(), 2 * PI, ("beta", "ocp", "poly_test_shape")
+    import casadi as ca
+
+    from pdfbench import ShapeBasis, register_planner, run_planner
+
+    odd = ShapeBasis(lambda s: ca.sin(PI * s) ** 2 * (1 - 2 * s), "poly_test_shape")
+    register_planner("poly_test_shape", odd, replace=True)
+    t = np.linspace(0.0, 10.0, 1001)
+    qb = {n: run_planner(n, m, shift, 10.0).sample(t)[0][:, 2] for n in names}
+    want = {
+        "beta": np.max(np.abs(qb["beta"] - qb["ocp"])),
+        "ocp": np.max(np.abs(qb["ocp"] - qb["beta"])),
+        "poly_test_shape": np.max(np.abs(qb["poly_test_shape"] - qb["beta"])),
+    }
+    rows = {r["planner"]: r for r in solve_row(m, shift, 10.0, names, REP)}
+    df = sweep(m, [shift], planners=names, repeat=REP, progress=False).set_index("planner")
+    for n in names:
+        assert rows[n]["qb_diff_rad"] == pytest.approx(want[n], rel=1e-6, abs=1e-12)
+        assert df.loc[n, "qb_diff_rad"] == rows[n]["qb_diff_rad"]
+    assert want["poly_test_shape"] > 10 * want["beta"]  # a different motion, not beta's diff
+
+
 def test_sweep_keeps_going_past_an_exception(tmp_path, monkeypatch):
     real = sweep_mod.run_planner
 

@@ -131,8 +131,9 @@ def solve_row(
     -------
     list of dict
         One row per planner, keys :data:`COLUMNS`. ``qb_diff_rad`` is the largest
-        difference of q_b(t) between the first two planners on a 1001-point grid (NaN if
-        either has no trajectory).
+        difference of q_b(t) on a 1001-point grid between the row's plan and the first
+        planner's (on the first planner's row, the second's); NaN if either has no
+        trajectory.
     """
     planners = tuple(planners)
     rows, samples = [], []
@@ -140,16 +141,17 @@ def solve_row(
         row, qb = _solve_case(model, name, shift, T, int(repeat.get(name, 1)), qb_bound)
         rows.append(row)
         samples.append(qb)
-    diff = _qb_diff(samples)
-    for r in rows:
-        r["qb_diff_rad"] = diff
+    for i, r in enumerate(rows):  # against the first planner; the first against the second
+        ref = 1 if i == 0 else 0
+        r["qb_diff_rad"] = _qb_diff(samples[i], samples[ref] if ref < len(samples) else None)
     return rows
 
 
-def _qb_diff(samples: Sequence[np.ndarray | None]) -> float:
-    if len(samples) < 2 or samples[0] is None or samples[1] is None:
+def _qb_diff(a: np.ndarray | None, b: np.ndarray | None) -> float:
+    """``max|a - b|`` of two q_b samples, NaN if either plan has none."""
+    if a is None or b is None:
         return math.nan
-    return float(np.max(np.abs(samples[0] - samples[1])))
+    return float(np.max(np.abs(a - b)))
 
 
 def _check(stop: InterruptFlag | None) -> None:
@@ -328,7 +330,7 @@ def sweep_config(
     T : float, default 10.0
         Duration [s].
     planners : sequence of str, default ("beta", "ocp")
-        In order (``qb_diff_rad`` compares the first two).
+        In order (``qb_diff_rad`` compares each with the first, the first with the second).
     repeat : dict, optional
         Timed repetitions per planner; defaults to :data:`DEFAULT_REPEAT` (1 if missing).
     qb_bound : float, optional
@@ -489,7 +491,8 @@ def sweep(
     -------
     pandas.DataFrame
         One row per (planner, shift) of this configuration, columns :data:`COLUMNS`,
-        sorted by planner and shift. ``qb_diff_rad`` compares the first two planners.
+        sorted by planner and shift. ``qb_diff_rad`` compares each planner with the first
+        (the first with the second).
         ``attrs["csv"]`` is the path of the CSV written (absent if none).
         A case whose worker process died (a segfault) is a failed row, status
         ``"crashed"``, message ``"worker died: SIGSEGV while computing planner P at
@@ -686,7 +689,9 @@ def _frame(model, cases, results, planners, T) -> pd.DataFrame:
             }
         )
         samples[(c.shift, c.planner)] = r["qb_samples"]
-    for row in rows:
-        row["qb_diff_rad"] = _qb_diff([samples[(row["shift"], p)] for p in planners[:2]])
+    for row in rows:  # against the first planner; its own row against the second
+        ref = planners[1 if row["planner"] == planners[0] else 0] if len(planners) > 1 else None
+        other = None if ref is None else samples[(row["shift"], ref)]
+        row["qb_diff_rad"] = _qb_diff(samples[(row["shift"], row["planner"])], other)
     df = pd.DataFrame(rows, columns=list(COLUMNS))
     return df.sort_values(["planner", "shift"], kind="stable").reset_index(drop=True)
