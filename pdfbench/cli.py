@@ -1097,6 +1097,8 @@ def _solver_options(items: Sequence[str] | None, planner: str) -> dict[str, int 
 def _cmd_plan(args) -> int:
     import numpy as np
 
+    from .planning.registry import PlannerError  # imported by the planning below anyway
+
     model = _load_system(args.system, parse_params(args.param))
     args.planner = _load_planner(args.planner)
     points = integer(args.points, "--points", 201, 100_001)
@@ -1133,10 +1135,10 @@ def _cmd_plan(args) -> int:
                 out.update(t=t, x=x, u=u, input=plan.physical_input(t))
     except (*_input_errors(), KeyboardInterrupt):
         raise
-    except SystemExit as e:  # a planner's exit is not the program's: a failed case
+    except (SystemExit, PlannerError) as e:  # a planner's exit or fault: a failed case
         from .planning.registry import planner_exit_message
 
-        message = planner_exit_message(e)
+        message = str(e) if isinstance(e, PlannerError) else planner_exit_message(e)
         if args.json:
             _print_json({**head, "success": False, "message": message})
         else:

@@ -1,5 +1,6 @@
 """The planning core: Problem, the Method protocol, solve(), the one verifier, one Plan."""
 
+import dataclasses
 import math
 import pickle
 
@@ -238,5 +239,9 @@ def test_a_shape_even_about_the_middle_fails_condition_19_at_once(cp, k):
 def test_the_verifier_catches_a_wrong_final_state(cp):
     plan = pdfbench.plan_beta(cp, 1.0, 3.0)
     wrong = pdfbench.verify(Problem(cp, 3.0, shift=1.1), plan)
+    assert not wrong.success and "claims xf" in wrong.message  # its record says shift 1.0
+    # a plan relabelled to the problem's shift still ends where its motion does
+    relabelled = dataclasses.replace(plan, shift=1.1, xf=np.array([1.1, 0.0, 0.0, 0.0]))
+    wrong = pdfbench.verify(Problem(cp, 3.0, shift=1.1), relabelled)
     assert not wrong.success and "x0 to xf" in wrong.message
     assert math.isfinite(pdfbench.verify(Problem(cp, 3.0, shift=1.0), plan).residual_norm)

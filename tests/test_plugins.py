@@ -195,7 +195,7 @@ def test_registered_planner_is_verified_independently(cartpole):
     assert good.success and good.residual_norm < 1e-5
     assert "honest" in pdfbench.PLANNERS
     half = run_planner("half", cartpole, 6 * math.pi, 10.0)
-    assert not half.success and "does not join x0 to xf" in half.message
+    assert not half.success and "claims xf = (9.42478, 0, 0, 0)" in half.message
     assert abs(half.residual[0] + 3 * math.pi) < 1e-3  # the residual is the real miss
     cheap = run_planner("cheap", cartpole, 6 * math.pi, 10.0)
     assert not cheap.success and "cost" in cheap.message

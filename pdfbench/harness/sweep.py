@@ -39,7 +39,12 @@ import pandas as pd
 
 from ..models import PDFModel, make
 from ..planning import PLANNERS, run_planner
-from ..planning.registry import planner_code, planner_exit_message, system_code
+from ..planning.registry import (
+    error_message,
+    planner_code,
+    planner_exit_message,
+    system_code,
+)
 from ..validation import InputError, InputTypeError, lookup
 from .engine import InterruptFlag, compute_cases, slots, user_interrupt
 from .executors import CaseTimeout, SerialExecutor, check_timeout
@@ -208,7 +213,7 @@ def _safe_case(model, name, shift, T, n, qb_bound, stop=None):
     try:
         return _solve_case(model, name, shift, T, n, qb_bound, stop)
     except Exception as e:  # noqa: BLE001 - a sweep never stops on one case
-        message = f"error: {type(e).__name__}: {e}"
+        message = error_message(e)
     except SystemExit as e:  # a planner's exit is not the program's
         message = planner_exit_message(e)
     except KeyboardInterrupt:

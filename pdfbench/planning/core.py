@@ -30,15 +30,19 @@ from __future__ import annotations
 import dataclasses
 import inspect
 import math
+import numbers
 import time
+from collections.abc import Mapping
 from typing import Protocol, runtime_checkable
+
+import numpy as np
 
 from ..validation import InputError, InputTypeError, boolean, instance, integer, positive
 from .ipopt import ipopt_options
 from .plan import Plan
 from .problem import Problem
 from .status import METHOD_ERROR, NOT_A_PLAN, UNSUPPORTED
-from .verifier import CHECK_STATUS, check_plan, judged
+from .verifier import CHECK_STATUS, Check, check_plan, judged
 
 __all__ = ["Method", "solve", "RETRIES", "UNSUPPORTED", "failed_plan"]
 
@@ -133,6 +137,10 @@ def solve(
         ``retries`` out of range, or ``tol`` not a finite positive number.
     """
     instance(problem, "problem", Problem, "a pdfbench Problem")
+    if isinstance(method, type):
+        raise InputTypeError(
+            f"method must be an instance, e.g. {method.__name__}(), got the class {method.__name__}"
+        )
     if not isinstance(method, Method):
         raise InputTypeError(
             f"method must have name, supports(problem) and solve(problem), got "
@@ -140,7 +148,10 @@ def solve(
         )
     retries = integer(retries, "retries", 0, 8)
     verify, tol = boolean(verify, "verify"), positive(tol, "tol")
-    why = method.supports(problem)
+    try:
+        why = method.supports(problem)
+    except Exception as e:  # a method's bug is its failed plan, not the caller's crash
+        return failed_plan(problem, str(method.name), METHOD_ERROR, raised(method, "supports", e))
     if why:
         return failed_plan(problem, str(method.name), UNSUPPORTED, f"{method.name}: {why}")
     spent, checked, target, tightened, first_grid = 0.0, 0.0, problem, False, None
@@ -150,7 +161,10 @@ def solve(
         spent += plan.solve_time_s if math.isfinite(plan.solve_time_s) else 0.0
         if not (verify and plan.success):
             break
-        found = check_plan(problem, plan, tol=tol)
+        found = checked_safely(problem, plan, tol)
+        if not isinstance(found, Check):  # the plan's own trajectory raised: its failure
+            plan = found
+            break
         checked += plan.check_time_s + found.seconds
         plan = judged(plan, found)
         if plan.success or plan.status != CHECK_STATUS or attempt > retries:
@@ -197,7 +211,8 @@ def _inward(method: Method) -> float:
 
 
 def _refined(method: Method, plan: Plan, found):
-    """The method's ``refined(plan, check)`` (or ``refined()``), or None without one."""
+    """The method's ``refined(plan, check)`` (or ``refined()``), or None without one (or
+    where it raises or gives something that is not a method: the retries end there)."""
     refine = getattr(method, "refined", None)
     if refine is None:
         return None
@@ -205,27 +220,113 @@ def _refined(method: Method, plan: Plan, found):
         takes = bool(inspect.signature(refine).parameters)
     except (TypeError, ValueError):  # a builtin without a signature: call it plainly
         takes = False
-    return refine(plan, found) if takes else refine()
+    try:
+        finer = refine(plan, found) if takes else refine()
+    except Exception:  # noqa: BLE001 - a broken refinement ends the retries, not the call
+        return None
+    return finer if isinstance(finer, Method) and not isinstance(finer, type) else None
+
+
+def raised(method: object, where: str, e: BaseException) -> str:
+    """One line saying that ``method``'s ``where`` raised ``e`` (whatever its ``str`` does).
+
+    Parameters
+    ----------
+    method : object
+        A method (its ``name``) or a planner's name.
+    where : str
+        What raised: ``"solve"``, ``"supports"``, ...
+    e : BaseException
+        The exception.
+
+    Returns
+    -------
+    str
+    """
+    try:
+        lines = str(e).strip().splitlines()
+    except Exception:  # noqa: BLE001 - an exception whose str raises still has a type
+        lines = []
+    text = f"{type(e).__name__}: {lines[0]}" if lines else type(e).__name__
+    name = getattr(method, "name", method)
+    return f"{name} raised {text}" if where == "solve" else f"{name}.{where} raised {text}"
+
+
+def malformed(plan: Plan) -> str:
+    """Why ``plan``'s fields cannot be a plan's (a wrong type), or "".
+
+    Parameters
+    ----------
+    plan : Plan
+        A method's or planner's candidate.
+
+    Returns
+    -------
+    str
+        One line naming the first bad field, or "".
+    """
+    if not isinstance(plan.success, (bool, np.bool_)):
+        return f"success is {type(plan.success).__name__}, not bool"
+    for name in ("J", "T", "shift", "solve_time_s"):
+        v = getattr(plan, name)
+        if isinstance(v, (bool, np.bool_)) or not isinstance(v, (numbers.Real, np.floating)):
+            return f"{name} is {type(v).__name__}, not a real number"
+    if not isinstance(plan.params, Mapping):
+        return f"params is {type(plan.params).__name__}, not a mapping"
+    return ""
+
+
+def checked_safely(problem: Problem, plan: Plan, tol: float):
+    """:func:`check_plan` of ``plan``, or its failed plan where sampling the plan raises.
+
+    Parameters
+    ----------
+    problem : Problem
+    plan : Plan
+    tol : float
+
+    Returns
+    -------
+    Check or Plan
+        The findings, or ``plan`` failed with status ``CHECK_STATUS`` and the reason.
+    """
+    try:
+        return check_plan(problem, plan, tol=tol)
+    except Exception as e:  # noqa: BLE001 - a trajectory that cannot be sampled fails
+        why = raised("its trajectory", "solve", e).replace(" raised ", " raised when sampled: ")
+        message = f"{plan.planner} plan fails the independent check: {why}"
+        return dataclasses.replace(plan, success=False, status=CHECK_STATUS, message=message)
 
 
 def _attempt(problem: Problem, target: Problem, method: Method) -> Plan:
     t0 = time.perf_counter()
     try:
         plan = method.solve(target)
-    except InputError:
-        raise
+    except InputError as e:
+        # the problem was validated: a built-in's InputError is its options' (the caller's
+        # input); a third-party method's, its own failure
+        if type(method).__module__.startswith("pdfbench."):
+            raise
+        return failed_plan(problem, method.name, METHOD_ERROR, raised(method, "solve", e))
     except Exception as e:  # a method's crash is a failed plan, not the caller's crash
-        msg = str(e).strip().splitlines()
-        text = f"{type(e).__name__}: {msg[0]}" if msg else type(e).__name__
-        return failed_plan(problem, method.name, METHOD_ERROR, f"{method.name} raised {text}")
+        return failed_plan(problem, method.name, METHOD_ERROR, raised(method, "solve", e))
     if not isinstance(plan, Plan):
         return failed_plan(
             problem, method.name, NOT_A_PLAN, f"{method.name} returned {type(plan).__name__}"
         )
+    bad = malformed(plan)
+    if bad:
+        return failed_plan(problem, method.name, NOT_A_PLAN, f"{method.name}'s plan: {bad}")
     if not math.isfinite(plan.solve_time_s):
         plan = dataclasses.replace(plan, solve_time_s=time.perf_counter() - t0)
     return dataclasses.replace(
-        plan, x0=problem.x0, xf=problem.xf, cost=problem.cost, bounds=problem.bounds
+        plan,
+        success=bool(plan.success),
+        shift=problem.shift,
+        x0=problem.x0,
+        xf=problem.xf,
+        cost=problem.cost,
+        bounds=problem.bounds,
     )
 
 

@@ -50,13 +50,13 @@ from ..fingerprint import code_fingerprint
 from ..models import PDFModel, pdf_model
 from ..validation import InputError, InputTypeError, boolean, lookup, positive, real
 from .beta import plan_beta
-from .core import Method, failed_plan, solve
+from .core import Method, checked_safely, failed_plan, malformed, raised, solve
 from .ocp import plan_ocp
 from .plan import Plan, with_bounds
 from .problem import Problem
 from .status import NOT_A_PLAN
 from .transfer import transfer_planner
-from .verifier import verify
+from .verifier import Check, judged, verify
 
 __all__ = [
     "PLANNERS",
@@ -535,6 +535,32 @@ def verify_plan(
     return verify(problem, plan, tol=tol)
 
 
+class PlannerError(RuntimeError):
+    """A planner that is not pdfbench's raised (its message names the planner and the
+    exception; ``__cause__`` is the exception): the planner's fault, not the caller's
+    input and not pdfbench's. A sweep records it as an error row (``--retry-failed``
+    computes it again); ``pdfbench plan`` reports the case as failed."""
+
+
+def error_message(exc: Exception) -> str:
+    """The failure message of a case whose computation raised ``exc`` (a sweep's or a
+    study's error row): ``"error: "``, then the exception's type and text (a
+    :class:`PlannerError` names the planner and its exception itself).
+
+    Parameters
+    ----------
+    exc : Exception
+        What the case raised.
+
+    Returns
+    -------
+    str
+    """
+    return (
+        f"error: {exc}" if isinstance(exc, PlannerError) else f"error: {type(exc).__name__}: {exc}"
+    )
+
+
 def planner_exit_message(exc: SystemExit) -> str:
     """The failure message of a case whose planner called ``sys.exit``.
 
@@ -590,14 +616,28 @@ def run_planner(
     ------
     ValueError
         Unknown planner name, or bad arguments.
+    PlannerError
+        A planner that is not pdfbench's (a function planner) raised, whatever it raised.
     """
     entry = _entry(name)
     # The built-ins validate and check themselves (on their microsecond paths); any other
     # planner's arguments are validated here, before it runs, and its plan checked after.
-    problem = None if entry.self_checked else Problem(model, T, shift=shift, qb_bound=qb_bound)
-    plan = entry.fn(model, shift, T, qb_bound=qb_bound, verbose=verbose)
+    if entry.self_checked:
+        plan = entry.fn(model, shift, T, qb_bound=qb_bound, verbose=verbose)
+        return (
+            plan if isinstance(plan, Plan) else _not_a_plan(name, plan, model, shift, T, qb_bound)
+        )
+    problem = Problem(model, T, shift=shift, qb_bound=qb_bound)
+    try:
+        plan = entry.fn(model, shift, T, qb_bound=qb_bound, verbose=verbose)
+    except Exception as e:  # an InputError too: the arguments were valid, the planner failed
+        raise PlannerError(raised(name, "solve", e)) from e
     if not isinstance(plan, Plan):
         return _not_a_plan(name, plan, model, shift, T, qb_bound)
-    if entry.self_checked:
-        return plan
-    return with_bounds(verify(problem, plan), **problem.bounds)
+    bad = malformed(plan)
+    if bad:
+        plan = failed_plan(problem, name, NOT_A_PLAN, f"{name}'s plan: {bad}")
+    elif plan.success:
+        found = checked_safely(problem, plan, 1e-6)
+        plan = judged(plan, found) if isinstance(found, Check) else found
+    return with_bounds(plan, **problem.bounds)

@@ -250,8 +250,9 @@ def check_plan(problem: Problem, plan: Plan, *, segments: int = 20, tol: float =
         miss = max(defect, float(np.max(np.abs(residual))))
         if np.isfinite(miss) and miss <= lim:
             break
-    why = _why(finite, ends, miss, lim, J, plan.J, cost_error, err, tol, excess)
-    rest = _why(finite, ends, miss, lim, J, plan.J, cost_error, err, tol, {}) if excess else why
+    claim = _false_claim(problem, plan)
+    why = claim or _why(finite, ends, miss, lim, J, plan.J, cost_error, err, tol, excess)
+    rest = claim or _why(finite, ends, miss, lim, J, plan.J, cost_error, err, tol, {})
     return Check(
         ok=not why,
         why=why,
@@ -356,4 +357,30 @@ def _mismatch(problem: Problem, plan: Plan) -> str:
         return f"it was computed for {plan.system} {dict(plan.params)}, not this model"
     if not math.isclose(plan.T, problem.T, rel_tol=1e-12):
         return f"it lasts T = {plan.T:g} s, not the requested {problem.T:g} s"
+    return ""
+
+
+def _vec(v: np.ndarray) -> str:
+    return ", ".join(f"{x:.6g}" for x in v)
+
+
+def _false_claim(problem: Problem, plan: Plan) -> str:
+    """What the plan's record says it solved, where that is not ``problem``, or "": its
+    fields are what tables and a controller's target read, not only its trajectory."""
+    for name in ("x0", "xf"):
+        want = getattr(problem, name)
+        try:
+            claimed = np.asarray(getattr(plan, name), dtype=float)
+        except (TypeError, ValueError):
+            return f"its {name} is not four numbers: {getattr(plan, name)!r:.60}"
+        if claimed.shape != (4,) or not np.allclose(claimed, want, rtol=1e-12, atol=1e-12):
+            return f"it claims {name} = ({_vec(claimed.ravel())}), not the problem's ({_vec(want)})"
+    try:
+        shift = float(plan.shift)
+    except (TypeError, ValueError):
+        return f"its shift is not a number: {plan.shift!r:.60}"
+    if not math.isclose(shift, problem.shift, rel_tol=1e-12, abs_tol=1e-12):
+        return f"it claims shift = {shift:g}, not the problem's {problem.shift:g}"
+    if plan.cost != problem.cost:
+        return f"it claims the {plan.cost!r} cost, not the problem's {problem.cost!r}"
     return ""

@@ -75,7 +75,12 @@ from ..models import make
 from ..parsing import parse_shift, parse_shifts
 from ..planning import PLANNERS, converged_optimum, plan_beta, run_planner
 from ..planning.limits import MAX_SHIFT, T_RANGE
-from ..planning.registry import planner_code, planner_exit_message, system_code
+from ..planning.registry import (
+    error_message,
+    planner_code,
+    planner_exit_message,
+    system_code,
+)
 from ..plugins import SYSTEMS
 from ..validation import InputError, lookup
 from .control import CONTROL_DEFAULTS, end_facts
@@ -660,7 +665,7 @@ def run_case(config: Mapping) -> dict:
             return _planning_case(config)
         return _control_case(config)
     except Exception as e:  # noqa: BLE001 - a study never stops on one case
-        message = f"error: {type(e).__name__}: {e}"
+        message = error_message(e)
     except SystemExit as e:  # a planner's exit is not the program's
         message = planner_exit_message(e)
     except KeyboardInterrupt:
