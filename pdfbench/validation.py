@@ -35,6 +35,8 @@ __all__ = [
     "ndim",
     "instance",
     "output_folder",
+    "replaceable_file",
+    "temporary_beside",
     "creation_refused",
 ]
 
@@ -538,3 +540,55 @@ def creation_refused(folder: Path) -> str | None:
     except OSError as e:
         return e.strerror or type(e).__name__
     return None
+
+
+def replaceable_file(path: Path, name: str = "path") -> Path:
+    """Check that a file written to ``path`` by a rename may replace what is there.
+
+    Parameters
+    ----------
+    path : pathlib.Path
+        The destination.
+    name : str, default "path"
+        Argument name, for the message.
+
+    Returns
+    -------
+    pathlib.Path
+        ``path``.
+
+    Raises
+    ------
+    InputError
+        ``path`` names a folder (``.``, ``/``, an existing folder) or an existing entry
+        that is not a regular file (a device such as ``/dev/null``, a pipe, a socket),
+        which a rename would replace by a file.
+    """
+    if not path.name or path.name in (".", "..") or path.is_dir():
+        raise InputError(f"{name}: {str(path)!r} names a folder, not a file")
+    if path.exists() and not path.is_file():
+        raise InputError(f"{name}: {str(path)!r} is not a regular file; refusing to replace it")
+    return path
+
+
+def temporary_beside(path: Path, suffix: str = ".tmp") -> Path:
+    """A new, empty, uniquely and shortly named file in ``path``'s folder (for an atomic
+    write: a name built from a long file name would pass the system's limit).
+
+    Parameters
+    ----------
+    path : pathlib.Path
+        The destination the temporary file will be renamed to.
+    suffix : str, default ".tmp"
+        The temporary file's suffix (a writer that reads the format from it needs it).
+
+    Returns
+    -------
+    pathlib.Path
+    """
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=".pdfbench-", suffix=suffix)
+    os.close(fd)
+    mask = os.umask(0)  # mkstemp makes the file private; give it the usual mode
+    os.umask(mask)
+    os.chmod(tmp, 0o666 & ~mask)
+    return Path(tmp)

@@ -2,6 +2,7 @@
 
 import dataclasses
 import json
+import os
 import pickle
 import subprocess
 import sys
@@ -181,6 +182,31 @@ def test_save_refuses_an_unwritable_path(tmp_path, plans, run):
     with pytest.raises(InputError):
         run.save(b"r.npz")
     assert not list(tmp_path.glob(".*tmp"))
+
+
+def test_save_never_replaces_what_is_not_a_file(tmp_path, plans, run, monkeypatch):
+    # a rename onto a pipe or a device (/dev/null) would replace it with a regular file
+    fifo = tmp_path / "pipe"
+    os.mkfifo(fifo)
+    monkeypatch.chdir(tmp_path)
+    for obj in (plans["beta"], run):
+        with pytest.raises(InputError, match="not a regular file"):
+            obj.save(fifo)
+        for folder in (".", "/", tmp_path):
+            with pytest.raises(InputError, match="names a folder"):
+                obj.save(folder)
+    assert fifo.is_fifo() and not fifo.is_file()
+    # a name at the system's limit: the temporary file beside it has a short name
+    long = tmp_path / ("p" * 250 + ".npz")
+    plans["beta"].save(long)
+    assert long.is_file() and (long.stat().st_mode & 0o777) == 0o666 & ~_umask()
+    assert not list(tmp_path.glob(".*tmp"))
+
+
+def _umask() -> int:
+    mask = os.umask(0)
+    os.umask(mask)
+    return mask
 
 
 # -- refusals --------------------------------------------------------------------------------

@@ -4,10 +4,11 @@ crash right after a write leaves either the old file or the new one, never a tor
 from __future__ import annotations
 
 import os
-import tempfile
 from pathlib import Path
 
 import pandas as pd
+
+from ..validation import replaceable_file, temporary_beside
 
 __all__ = ["write_atomic", "write_csv", "csv_text"]
 
@@ -45,21 +46,18 @@ def write_atomic(path: str | os.PathLike, text: str) -> Path:
     Path
         ``path``.
     """
-    path = Path(path)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    path = replaceable_file(Path(path))
+    tmp = temporary_beside(path)
     try:
-        with os.fdopen(fd, "w", encoding="utf-8", newline="\n") as fh:
+        with open(tmp, "w", encoding="utf-8", newline="\n") as fh:
             fh.write(text)
             fh.flush()
             # Without it the rename can reach the disk before the data: after a crash
             # `path` would exist, complete in name only (empty or torn).
             os.fsync(fh.fileno())
-        mask = os.umask(0)  # mkstemp makes the file private; give it the usual mode
-        os.umask(mask)
-        os.chmod(tmp, 0o666 & ~mask)
         os.replace(tmp, path)
     except BaseException:
-        Path(tmp).unlink(missing_ok=True)
+        tmp.unlink(missing_ok=True)
         raise
     _fsync_folder(path.parent)
     return path

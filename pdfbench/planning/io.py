@@ -58,7 +58,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from ..validation import InputError, InputTypeError
+from ..validation import InputError, InputTypeError, replaceable_file, temporary_beside
 from .plan import breakpoints
 
 if TYPE_CHECKING:
@@ -133,7 +133,8 @@ def write_archive(path: object, fmt: str, fields: dict, arrays: dict, **meta: ob
     Raises
     ------
     InputError
-        The file cannot be written (its folder is missing or read-only, ...).
+        The file cannot be written (its folder is missing or read-only, ...), or ``path``
+        names a folder or an entry that is not a regular file (``/dev/null``).
     """
     from .. import __version__
 
@@ -141,13 +142,16 @@ def write_archive(path: object, fmt: str, fields: dict, arrays: dict, **meta: ob
     head = {"format": fmt, "format_version": FORMAT_VERSION, "pdfbench_version": __version__}
     text = json.dumps({**head, "fields": fields, **meta}, allow_nan=False)
     data = {k: np.ascontiguousarray(v, dtype=np.float64) for k, v in arrays.items()}
-    tmp = p.with_name(f".{p.name}.{os.getpid()}.tmp")
+    replaceable_file(p)
+    tmp = None
     try:
+        tmp = temporary_beside(p)
         with open(tmp, "wb") as fh:
             np.savez(fh, meta=np.array(text), **data)
         os.replace(tmp, p)
     except OSError as err:
-        tmp.unlink(missing_ok=True)
+        if tmp is not None:
+            tmp.unlink(missing_ok=True)
         raise InputError(f"cannot write {str(p)!r}: {err.strerror or err}") from None
     return p
 

@@ -25,7 +25,15 @@ import numpy as np
 
 from ..models.drawing import Geometry, find_geometry, geometry, register_geometry
 from ..planning.plan import Plan
-from ..validation import InputError, InputTypeError, integer, output_folder, real
+from ..validation import (
+    InputError,
+    InputTypeError,
+    integer,
+    output_folder,
+    real,
+    replaceable_file,
+    temporary_beside,
+)
 
 __all__ = [
     "Scene",
@@ -331,6 +339,7 @@ def animate_plans(
     if out.suffix.lower() not in suffixes:
         raise InputError(f"path must end in {' or '.join(suffixes)}, got {str(out)!r}")
     output_folder(out.parent if str(out.parent) else ".", "path's folder")
+    replaceable_file(out)
     plans = _check_plans(plans)
     T = max(p.T for p in plans)
     fps = integer(fps, "fps", 1, 60)
@@ -346,7 +355,7 @@ def animate_plans(
         times = np.union1d(times[:: max(1, n // 60)], [ts])
     scene = Scene(plans, geometry, times=times, dpi=dpi)
     out.parent.mkdir(parents=True, exist_ok=True)
-    tmp = out.with_name(f".{out.stem}.tmp{out.suffix}")
+    tmp = temporary_beside(out, suffix=f".tmp{out.suffix}")
     try:
         if still is not None:
             scene.update(ts)
