@@ -1520,7 +1520,14 @@ def _cmd_study(args) -> int:
 
 
 def _cmd_report(args) -> int:
+    from .harness.records import MANIFEST
+
     output_folder(args.out)
+    if not (Path(args.out) / MANIFEST).is_file():  # a typo must not pass as "current"
+        raise UsageError(
+            f"--out: {args.out!r} holds no records ({MANIFEST} is missing): run "
+            f"`pdfbench reproduce --out {args.out}` or a study first"
+        )
     pipeline, _, _ = _studies()
     if args.verify:
         return _verify(pipeline, args)

@@ -78,6 +78,20 @@ def test_renderers_hold_no_numeric_literals(path):
     assert not literals, f"numeric literals in {path.name}: {literals}"
 
 
+@pytest.mark.fast
+@pytest.mark.parametrize(
+    "flags", [["--check"], ["--verify"], ["--no-figures"], ["--check", "--json"]]
+)
+def test_report_on_a_folder_without_records_is_bad_input(tmp_path, capsys, flags):
+    # a typo in --out must not pass as "results are current" (or as 0 checked numbers)
+    from pdfbench import cli
+
+    for folder in (tmp_path / "typo", tmp_path):
+        assert cli.main(["report", "--out", str(folder), *flags]) == 2
+        out, err = capsys.readouterr()
+        assert out == "" and "holds no records" in err and len(err.strip().splitlines()) == 1
+
+
 def test_report_check_cli(tmp_path):
     from tests.helpers import run_all
 
