@@ -197,3 +197,31 @@ def test_parameter_sets_of_one_system_share_its_calls_without_mixing_them():
             assert (a.q_max, a.J, a.params) == (b.q_max, b.J, b.params)
             assert np.array_equal(a.residual, b.residual)
     assert len({p.q_max for p in alone}) == len(cases)
+
+
+@pytest.mark.fast
+def test_with_params_through_a_factory_is_checked():
+    # a model rebuilt by its factory must be this system at the values asked for
+    import dataclasses
+
+    from pdfbench.validation import InputError
+
+    base = models.cartpole()
+
+    def dropping(**params):  # ignores the overrides
+        return base
+
+    def another(**params):
+        return models.ballbot()
+
+    def honest(**params):
+        return models.cartpole(**params)
+
+    m = dataclasses.replace(base, factory=dropping)
+    with pytest.raises(InputError, match="unknown parameter 'MP' for 'cartpole'"):
+        m.with_params(MP=2.0)
+    with pytest.raises(InputError, match="gave mp = 1.0, not the 2.0 asked for"):
+        m.with_params(mp=2.0)
+    with pytest.raises(InputError, match="returned 'ballbot', not 'cartpole'"):
+        dataclasses.replace(base, factory=another).with_params(mp=2.0)
+    assert dataclasses.replace(base, factory=honest).with_params(mp=2.0).params["mp"] == 2.0

@@ -433,7 +433,7 @@ class PDFModel:
             baked into its expressions and that has no factory.
         """
         if self.factory is not None:
-            return self.factory(**{**self.params, **params})
+            return self._from_factory(params)
         if not self.system.param_names:
             raise InputError(
                 f"{self.name!r} was built from expressions without a factory, so its "
@@ -441,6 +441,29 @@ class PDFModel:
             )
         specs = {k: ParamSpec(v, self.param_units.get(k, ""), k) for k, v in self.params.items()}
         return self.system.bind(validate_params(self.name, specs, params))
+
+    def _from_factory(self, params: dict) -> PDFModel:
+        """The factory's model at the overrides, checked to be this system at those values
+        (a factory that drops, renames or ignores an override would give a silently
+        different model)."""
+        unknown = sorted(set(params) - set(self.params))
+        if unknown:
+            raise InputError(
+                f"unknown parameter {unknown[0]!r} for {self.name!r} "
+                f"(parameters: {', '.join(self.params)})"
+            )
+        want = {**self.params, **params}
+        new = self.factory(**want)
+        if not isinstance(new, PDFModel) or new.name != self.name:
+            got = new.name if isinstance(new, PDFModel) else type(new).__name__
+            raise InputError(f"the factory of {self.name!r} returned {got!r}, not {self.name!r}")
+        for k, v in want.items():
+            if new.params.get(k) != v:
+                raise InputError(
+                    f"the factory of {self.name!r} gave {k} = {new.params.get(k)!r}, not the "
+                    f"{v!r} asked for"
+                )
+        return new
 
     def linearization(self) -> tuple[np.ndarray, np.ndarray]:
         """Linearisation (7) of eq. (6) at the origin.
