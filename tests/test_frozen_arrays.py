@@ -68,3 +68,16 @@ def test_simulation_arrays_are_read_only_and_stay_so_when_pickled_or_loaded(tmp_
     _all_read_only(r)
     _all_read_only(pickle.loads(pickle.dumps(r)))
     _all_read_only(type(r).load(r.save(tmp_path / "r.npz")))
+
+
+def test_a_batch_and_a_controller_are_frozen_values_too():
+    from pdfbench import plan_beta_batch
+
+    m = models.cartpole()
+    batch, ctrl = plan_beta_batch(m, [1.0, 2.0], 10.0), fat_controller(m)
+    for obj, names in ((batch, ("success", "shift", "q_max", "J", "residual")),
+                       (ctrl, ("K", "G_star", "eigs", "W"))):  # fmt: skip
+        for back in (obj, pickle.loads(pickle.dumps(obj))):
+            for name in names:
+                with pytest.raises(ValueError, match="read-only"):
+                    getattr(back, name)[0] = 0

@@ -26,6 +26,7 @@ import numpy as np
 from scipy.linalg import solve_continuous_are
 
 from ..models import PDFModel, pdf_model
+from ..numerics import freeze
 from ..validation import (
     InputError,
     bounded,
@@ -172,6 +173,13 @@ class FATController:
     boundary_layer: float | None
     t_scale: float
     W: np.ndarray = field(repr=False, default_factory=lambda: np.ones(4))
+
+    def __post_init__(self) -> None:
+        freeze(self.__dict__)  # a frozen value: its arrays too
+
+    def __setstate__(self, state: dict) -> None:
+        self.__dict__.update(state)
+        freeze(self.__dict__, copy=False)  # unpickled arrays are new and writable
 
     @property
     def stable_linearisation(self) -> bool:

@@ -9,6 +9,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from ..models import PDFModel, pdf_model
+from ..numerics import freeze
 from ..validation import InputError, boolean, integer, positive, vector
 from . import native
 from .beta import (
@@ -57,6 +58,13 @@ class BetaBatch:
     T: float
     solve_time_s: float
     check_time_s: float
+
+    def __post_init__(self) -> None:
+        freeze(self.__dict__)  # a frozen value: its arrays too
+
+    def __setstate__(self, state: dict) -> None:
+        self.__dict__.update(state)
+        freeze(self.__dict__, copy=False)  # unpickled arrays are new and writable
 
     def to_frame(self) -> pd.DataFrame:
         """One row per shift.
