@@ -224,9 +224,13 @@ def cache_dir() -> Path:
 def _cache_dir(own: str | None, xdg: str | None, home: str | None) -> Path:
     # Once per environment: each new parameter set asks, and the path operations cost a
     # fifth of a millisecond. HOME is part of the key since expanduser and home() read it.
-    if own:
-        return Path(own).expanduser()
-    base = Path(xdg).expanduser() if xdg else Path.home() / ".cache"
+    try:
+        if own:
+            return Path(own).expanduser()
+        base = Path(xdg).expanduser() if xdg else Path.home() / ".cache"
+    except RuntimeError as e:  # "~nosuchuser/...", or no home folder to expand
+        name = "PDFBENCH_CACHE_DIR" if own else "XDG_CACHE_HOME" if xdg else "HOME"
+        raise UntrustedCacheError(f"the cache folder from {name} cannot be found: {e}") from None
     return base / "pdfbench"
 
 

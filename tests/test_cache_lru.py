@@ -399,3 +399,29 @@ def test_untrusted_folder_is_one_line_exit_2(tmp_path, built, action, json_flag)
     assert lines[0].startswith("pdfbench: error: refused the compiled-code cache: ")
     assert "writable by group or others" in lines[0]
     assert _files(folder) == _of(built, "cartpole")  # nothing removed
+
+
+def test_cache_clear_leaves_what_is_not_a_file_and_removes_the_rest(tmp_path, built):
+    # a folder with a library's name is not pdfbench's: clear goes on past it
+    folder = tmp_path / "cache"
+    _copy(built, folder, "cartpole")
+    (folder / "beta-0123456789abcdef.so").mkdir()
+    r = _cli(folder, "clear", "--json")
+    assert r.returncode == 0 and json.loads(r.stdout)["removed"] == 1, r.stderr
+    assert _files(folder) == ["beta-0123456789abcdef.so"]
+
+
+def test_a_cache_folder_that_cannot_be_named_falls_back_in_one_line(tmp_path):
+    env = {**_env(tmp_path), "PDFBENCH_CACHE_DIR": "~nosuchuser_pdfbench/x"}
+    for args in (["cache", "info"], ["cache", "info", "--json"]):
+        r = subprocess.run([sys.executable, "-m", "pdfbench", *args], env=env,
+                           capture_output=True, text=True, timeout=300)  # fmt: skip
+        assert r.returncode == 2 and r.stdout == "" and "Traceback" not in r.stderr
+        assert "cache folder from PDFBENCH_CACHE_DIR cannot be found" in r.stderr
+    code = (
+        "import pdfbench; from pdfbench import models; "
+        "print(pdfbench.plan_beta(models.cartpole(), 1.0, 3.0).success)"
+    )
+    r = subprocess.run([sys.executable, "-W", "ignore", "-c", code], env=env,
+                       capture_output=True, text=True, timeout=300)  # fmt: skip
+    assert r.returncode == 0 and r.stdout.strip() == "True", r.stderr

@@ -811,7 +811,10 @@ def build(model: PDFModel, residual: ca.Function) -> FastBeta | str:
     cc, why = compiler()  # decided per model, as the environment says now
     if cc is None:
         return why
-    where = (str(cache_dir()), cc)
+    try:
+        where = (str(cache_dir()), cc)
+    except UntrustedCacheError as e:  # a folder that cannot even be named: CasADi runs
+        return _refused(e)
     with _LIBS_LOCK:  # threads of one worker load (or compile) a system's library once
         libs = _LIBS.setdefault(model.system, {})
         lib = libs.get(where)
@@ -841,13 +844,17 @@ def _library(system: System, residual: ca.Function, cc: str) -> Library | str:
         fast.build_time_s = time.perf_counter() - t0
         return fast
     except UntrustedCacheError as e:  # another user could have written it: never executed
-        msg = f"refused the compiled-code cache: {e}"
-        warnings.warn(f"pdfbench: {msg}; plan_beta uses CasADi", RuntimeWarning, stacklevel=4)
-        return msg
+        return _refused(e)
     except Exception as e:  # a broken compiler or cache: reported, and the reference path runs
         msg = f"compilation of the fast path failed: {type(e).__name__}: {e}"
         warnings.warn(f"pdfbench: {msg}; plan_beta uses CasADi", RuntimeWarning, stacklevel=4)
         return msg
+
+
+def _refused(e: Exception) -> str:
+    msg = f"refused the compiled-code cache: {e}"
+    warnings.warn(f"pdfbench: {msg}; plan_beta uses CasADi", RuntimeWarning, stacklevel=5)
+    return msg
 
 
 def _cached(lib: Path, meta: Path, key: str) -> Library | None:
@@ -950,7 +957,7 @@ def _entries(folder: Path) -> list[_Entry]:
     with listing:
         for item in listing:
             m = _ENTRY_NAME.fullmatch(item.name)
-            if m is None:
+            if m is None or not item.is_file(follow_symlinks=False):  # not pdfbench's
                 continue
             try:
                 found.setdefault(m[1], {})[m[2]] = item.stat(follow_symlinks=False)
