@@ -8,6 +8,7 @@ from scipy.integrate import solve_ivp
 from pdfbench import models, plan_beta
 from pdfbench.control import fat_controller, simulate
 from pdfbench.studies.control import FIG_CASES
+from pdfbench.validation import InputError, InputTypeError
 from tests.helpers import run
 
 
@@ -250,3 +251,30 @@ def test_cli_control_untrackable_shift_is_a_result():
     r = run("control", "--system", "ballbot", "--track-shift", "1000", "--json")
     out = json.loads(r.stdout)
     assert r.returncode == 1 and not out["success"] and "not reachable" in out["message"]
+
+
+@pytest.mark.fast
+@pytest.mark.parametrize(
+    ("tol", "error", "text"),
+    [
+        (True, InputTypeError, "real numbers"),
+        ("0.1", InputTypeError, "sequence of numbers"),
+        ([0.1, 0.2], InputError, "got 2 numbers"),
+        (-1.0, InputError, "positive"),
+        (float("nan"), InputError, "finite"),
+    ],
+)
+def test_simulate_tol_is_checked_with_the_error_contract(tol, error, text):
+    m = models.cartpole()
+    with pytest.raises(error, match=text):
+        simulate(m, fat_controller(m), x0=[0.1, 0, 0, 0], t_end=1.0, tol=tol)
+
+
+@pytest.mark.fast
+def test_simulate_takes_four_tolerances_as_an_array():
+    m = models.cartpole()
+    tol = np.array([1e-2, 1e-2, 1e-2, 2e-2])
+    r = simulate(m, fat_controller(m), x0=[0.1, 0, 0, 0], t_end=1.0, tol=tol)
+    assert np.array_equal(r.tol, tol) and not r.tol.flags.writeable
+    with pytest.raises(InputTypeError, match="system's name"):
+        models.make(5)

@@ -13,7 +13,7 @@ import casadi as ca
 import numpy as np
 
 from ..models import PDFModel, pdf_model
-from ..numerics import freeze, rk4
+from ..numerics import freeze, frozen, rk4
 from ..planning.io import decode_field, encode_real, read_archive, write_archive
 from ..planning.plan import plot_axes, plot_labels, successful_plan
 from ..validation import (
@@ -531,16 +531,13 @@ def _integrate(sim, zk: np.ndarray, ts: np.ndarray) -> tuple[np.ndarray, bool, s
 
 def _tolerance(tol) -> np.ndarray:
     """The absolute tolerance per state, shape (4,), from one number or four."""
-    arr = np.atleast_1d(np.asarray(tol, dtype=float)) if _is_real_seq(tol) else None
-    if arr is None or arr.size not in (1, 4) or not np.all(np.isfinite(arr)):
+    arr = vector(tol, "tol", allow_scalar=True, positive=True)  # type errors: InputTypeError
+    if arr.size not in (1, 4):
         raise InputError(
-            f"tol must be a number or 4 numbers (one per state, in its units), got {tol!r}"
+            "tol must be a number or 4 numbers (one per state, in its units), got "
+            f"{arr.size} numbers"
         )
-    if np.any(arr <= 0):
-        raise InputError(f"tol must be positive, got {tol!r}")
-    out = np.broadcast_to(arr, (4,)).astype(float)
-    out.flags.writeable = False
-    return out
+    return frozen(np.broadcast_to(arr, (4,)).astype(float), copy=False)
 
 
 #: State names in messages.
@@ -563,14 +560,6 @@ def _verdict(err: np.ndarray, tol: np.ndarray, t_end: float, x0, target) -> str:
     if np.linalg.norm(err) > 1e3 * max(1.0, float(np.linalg.norm(x0 - target))):
         text += " (the loop diverged)"
     return text
-
-
-def _is_real_seq(v) -> bool:
-    items = v if isinstance(v, (tuple, list)) else [v]
-    return all(
-        isinstance(a, (int, float, np.integer, np.floating)) and not isinstance(a, bool)
-        for a in items
-    )
 
 
 def _rk4_map(z, zdot, dt, substeps):

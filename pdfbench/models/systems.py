@@ -8,7 +8,7 @@ from types import MappingProxyType
 
 import casadi as ca
 
-from ..validation import lookup
+from ..validation import InputTypeError, lookup
 from .core import Labels, ParamSpec, PDFModel, build_model, parametric
 from .lagrangian import from_lagrangian
 
@@ -420,7 +420,11 @@ def make(system: str, **params: float) -> PDFModel:
     ------
     ValueError
         Unknown system or parameter.
+    TypeError
+        ``system`` is not a str (an :class:`~pdfbench.validation.InputTypeError`).
     """
+    if not isinstance(system, str):
+        raise InputTypeError(f"system must be a system's name (str), got {type(system).__name__}")
     return lookup(SYSTEM_LOOKUP[-1], system, "system")(**params)
 
 
