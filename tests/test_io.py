@@ -300,6 +300,15 @@ BAD_PLANS = {
     "edges": (None, {"edges": np.linspace(0, 2, 257)}, "'edges'"),
     "unknown system": (_set(["fields", "system"], "unicycle"), {}, "unknown system 'unicycle'"),
     "unknown parameter": (_set(["fields", "params", "zeta"], 1.0), {}, "zeta"),
+    "missing parameter": (_set(["fields", "params", "mp"], KeyError), {}, "params lack mp"),
+    "unknown cost": (_set(["fields", "cost"], "bogus"), {}, "not valid: unknown cost 'bogus'"),
+    "negative bound": (_set(["fields", "bounds"], {"qb_bound": -1.0}), {}, "qb_bound"),
+    "unknown coordinate": (
+        _set(["fields", "bounds"], {"position_bounds": {"z": [-1.0, 1.0]}}),
+        {},
+        "problem is not valid",
+    ),
+    "shift not xf - x0": (_set(["fields", "shift"], 2.0), {}, "shift is not xf[0] - x0[0]"),
 }
 
 

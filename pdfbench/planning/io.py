@@ -644,7 +644,26 @@ def load_plan(path: object, cls: type[Plan] | None = None) -> Plan:
         raise InputError(f"{str(path)!r} is damaged: field 'T' is not positive")
     traj = meta.get("trajectory")
     trajectory = None if traj is None else _trajectory(path, traj, arrays, fields)
-    return (cls or Plan)(**fields, trajectory=trajectory)
+    plan = (cls or Plan)(**fields, trajectory=trajectory)
+    _check_claims(path, plan, saved)
+    return plan
+
+
+def _check_claims(path: object, plan: Plan, saved: dict) -> None:
+    """Refuse a plan whose fields do not make the problem they claim: a cost, a bound or a
+    shift that no plan of this version writes, or parameters the model would fill in."""
+    shift = float(plan.xf[0] - plan.x0[0])
+    if math.isfinite(shift) and not abs(plan.shift - shift) <= 1e-12 * max(1.0, abs(shift)):
+        raise InputError(f"{str(path)!r} is damaged: its shift is not xf[0] - x0[0] = {shift:g}")
+    if plan.trajectory is None:  # its system may be a plugin's this installation lacks
+        return
+    missing = sorted(set(plan.trajectory.model.params) - set(saved.get("params", {})))
+    if missing:
+        raise InputError(f"{str(path)!r} is damaged: its params lack {', '.join(missing)}")
+    try:
+        plan.problem  # noqa: B018 - validates the cost and the bounds as the planners do
+    except InputError as err:
+        raise InputError(f"{str(path)!r} is damaged: its problem is not valid: {err}") from None
 
 
 def _trajectory(path: object, traj: object, arrays: dict, fields: dict) -> SampledTrajectory:
