@@ -225,3 +225,30 @@ def test_with_params_through_a_factory_is_checked():
     with pytest.raises(InputError, match="returned 'ballbot', not 'cartpole'"):
         dataclasses.replace(base, factory=another).with_params(mp=2.0)
     assert dataclasses.replace(base, factory=honest).with_params(mp=2.0).params["mp"] == 2.0
+
+
+@pytest.mark.fast
+def test_from_lagrangian_refuses_symbols_that_are_not_independent_in_one_line():
+    from pdfbench.validation import InputError
+
+    q, dq = ca.SX.sym("q", 2), ca.SX.sym("dq", 2)
+    sym = {k: ca.SX.sym(k) for k in ("J", "m", "l")}
+    T_kin = 0.5 * sym["J"] * dq[0] ** 2 + 0.5 * sym["m"] * sym["l"] ** 2 * dq[1] ** 2
+    V = -sym["m"] * 9.81 * sym["l"] * ca.cos(q[1])
+    params = {"J": 0.1, "m": 0.5, "l": 0.2}
+
+    def build(symbols):
+        return models.from_lagrangian(
+            "lagr", T_kin, V, q, dq, (-1.0, 1.0), params=params, symbols=symbols
+        )
+
+    cases = [
+        ({**sym, "J": q[0]}, "symbols['J'] is the same symbol as q"),
+        ({**sym, "l": sym["m"]}, "symbols['l'] is the same symbol as symbols['m']"),
+        ({**sym, "m": ca.SX.sym("m")}, "symbols other than q, dq: m (a second symbol named 'm'?)"),
+    ]
+    for symbols, text in cases:
+        with pytest.raises(InputError) as e:
+            build(symbols)
+        assert text in str(e.value) and "\n" not in str(e.value)
+    assert build(sym).params == params

@@ -102,14 +102,17 @@ def from_lagrangian(
         origin; the fiber acceleration depends on q_f or q_f' (not PDF, eq. 2).
     """
     _check_arguments(name, q, dq, B, params, coords, factory, symbols)
+    given = [*ca.symvar(ca.vertcat(q, dq)), *(symbols or {}).values()]
     for nm, e in (("T_kin", T_kin), ("V", V)):
         if not isinstance(e, ca.SX) or e.numel() != 1:
             raise InputError(f"{nm} must be a scalar casadi.SX expression")
-        free = ca.symvar(e)
-        allowed = {str(v) for v in ca.symvar(ca.vertcat(q, dq, *(symbols or {}).values()))}
-        extra = sorted({str(v) for v in free} - allowed)
+        # by identity, not by name: a second SX.sym("m") is another symbol
+        extra = [v for v in ca.symvar(e) if not any(ca.is_equal(v, g) for g in given)]
         if extra:
-            raise InputError(f"{nm} depends on symbols other than q, dq: {', '.join(extra)}")
+            names = ", ".join(sorted({str(v) for v in extra}))
+            twin = {str(v) for v in extra} & {str(g) for g in given}
+            hint = f" (a second symbol named {sorted(twin)[0]!r}?)" if twin else ""
+            raise InputError(f"{nm} depends on symbols other than q, dq: {names}{hint}")
     M, h = lagrangian_dynamics(T_kin, V, q, dq)
     if ca.depends_on(M, dq):
         raise InputError(
@@ -163,9 +166,15 @@ def _check_arguments(name, q, dq, B, params, coords, factory, symbols) -> None:
         _check_param(name, key, value)
     if factory is not None and not callable(factory):
         raise InputTypeError(f"{name}: factory must be callable, got {type(factory).__name__}")
+    seen = [("q", q[0]), ("q", q[1]), ("dq", dq[0]), ("dq", dq[1])]
     for key, sym in dict(symbols or {}).items():
         if not (isinstance(sym, ca.SX) and sym.numel() == 1 and sym.is_symbolic()):
             raise InputError(f"{name}: symbols[{key!r}] must be a scalar casadi.SX symbol")
+        same = next((k for k, other in seen if ca.is_equal(sym, other)), None)
+        if same is not None:  # CasADi would refuse the inputs as not independent
+            what = same if same in ("q", "dq") else f"symbols[{same!r}]"
+            raise InputError(f"{name}: symbols[{key!r}] is the same symbol as {what}")
+        seen.append((key, sym))
 
 
 def _symbols_pair(value: object, what: str) -> None:
