@@ -476,7 +476,10 @@ def _add_plan(sub) -> argparse.ArgumentParser:
         "except for --planner transfer with --x0/--xf",
     )
     sp.add_argument(
-        "--points", type=_int_arg, default=201, help="samples in the JSON (201..100001)"
+        "--points",
+        type=_int_arg,
+        default=201,
+        help="samples of the trajectory in the JSON (201..100001; 0 leaves it out)",
     )
     sp.add_argument(
         "--solver-option",
@@ -1101,7 +1104,9 @@ def _cmd_plan(args) -> int:
 
     model = _load_system(args.system, parse_params(args.param))
     args.planner = _load_planner(args.planner)
-    points = integer(args.points, "--points", 201, 100_001)
+    points = args.points
+    if points != 0 and not 201 <= points <= 100_001:
+        raise UsageError(f"--points must be 0 (no trajectory) or in 201..100001, got {points}")
     transfer = _transfer_args(args, model)
     options = _solver_options(args.solver_option, args.planner)
     extra = {"solver_options": options} if options else {}
@@ -1129,7 +1134,7 @@ def _cmd_plan(args) -> int:
             out = plan.summary()
             if transfer is not None:
                 out.update(x0=head["x0"], xf=head["xf"], cost=transfer["cost"])
-            if args.json and plan.trajectory is not None:
+            if args.json and points and plan.trajectory is not None:
                 t = np.linspace(0.0, plan.T, points)
                 x, u = plan.sample(t)
                 out.update(t=t, x=x, u=u, input=plan.physical_input(t))
@@ -1180,7 +1185,7 @@ def _describe(plan, model) -> str:
     lines += [
         f"  solver: {plan.status}, {plan.iterations} iterations, {plan.discretisation}",
         f"  solve time {plan.solve_time_s * 1e3:.3f} ms, check {plan.check_time_s * 1e3:.3f} ms",
-        f"  final-state error (independent simulation): {plan.residual_norm:.3g}",
+        f"  final-state miss of the independent check, max|x(T) - xf|: {plan.residual_norm:.3g}",
         f"  max |{qb}| = {plan.qb_peak:.4g} rad, "
         f"max |{model.input_name}| = {plan.input_peak:.4g} {model.input_unit}",
     ]

@@ -350,3 +350,14 @@ def test_progress_every_30_s_between_the_tenths(monkeypatch, capsys):
     lines = capsys.readouterr().err.strip().splitlines()
     assert lines[0] == "slow: 1000 steps"
     assert any(ln.startswith("slow: ") and "ETA" in ln for ln in lines[1:-1])
+
+
+@pytest.mark.fast
+def test_plan_json_without_the_trajectory(capsys):
+    assert (
+        cli.main(["plan", "--system", "cartpole", "--shift", "6pi", "--json", "--points", "0"]) == 0
+    )
+    out = json.loads(capsys.readouterr().out)
+    assert out["success"] is True and out["t"] == [] and out["x"] == [] and out["J"] > 0
+    assert cli.main(["plan", "--system", "cartpole", "--shift", "6pi", "--points", "5"]) == 2
+    assert "must be 0 (no trajectory) or in 201..100001" in capsys.readouterr().err
