@@ -79,6 +79,7 @@ def test_gaps_to_the_best_successful_planner():
     assert s.loc["a", "median"] == 0.5 and s.loc["a", "max"] == 1.0
     assert s.loc["a", "argmax"] == 1.0
     assert s.loc["b", "median"] == 0.0 and s.loc["b", "max"] == 0.0
+    assert math.isnan(s.loc["b", "argmax"])  # the best wherever compared: no shift to name
 
 
 def test_report_formats_every_number_from_the_records(tmp_path):

@@ -129,7 +129,8 @@ def planner_summary(df: pd.DataFrame, gaps: pd.DataFrame | None = None) -> pd.Da
         (cases of a drawn parameter set out of range, status ``"invalid"``), ``solved``,
         ``rate`` (solved / valid cases), ``compared`` (solved cases with a positive best J),
         ``best`` (cases where its J is the best), ``median`` and ``max`` of the gap to
-        the best successful planner's J, and ``argmax`` (the shift of the largest).
+        the best successful planner's J, and ``argmax`` (the shift of the largest; NaN
+        where no gap is positive).
     """
     if gaps is None:
         gaps = best_gap_frame(df)
@@ -137,7 +138,8 @@ def planner_summary(df: pd.DataFrame, gaps: pd.DataFrame | None = None) -> pd.Da
     rows = []
     for name, g in gaps.groupby("planner", sort=False):
         d = g.dropna(subset=["gap"])
-        top = d.loc[d["gap"].idxmax(), "shift"] if len(d) else np.nan
+        # no positive gap (the best J everywhere): no shift to name
+        top = d.loc[d["gap"].idxmax(), "shift"] if len(d) and d["gap"].max() > 0 else np.nan
         valid = g["success"] if status is None else g.loc[status[g.index] != "invalid", "success"]
         rows.append(
             {
