@@ -1812,7 +1812,8 @@ def _cmd_cache(args) -> int:
             f"of a {_size(out['limit_bytes'])} limit"
         )
         for e in out["entries"]:
-            print(f"  {e['name']}  {_size(e['bytes'])}  last used {e['last_used']}")
+            system = f"  {e['system']}" if e.get("system") else ""
+            print(f"  {e['name']}{system}  {_size(e['bytes'])}  last used {e['last_used']}")
     return 0
 
 

@@ -307,6 +307,7 @@ def test_cache_info_reports_what_is_on_disk(tmp_path, built):
     on_disk = {p.name: p.stat() for p in folder.iterdir()}
     assert info["bytes"] == sum(st.st_size for st in on_disk.values())
     assert [e["name"] for e in info["entries"]] == [built["ballbot"].name, built["cartpole"].name]
+    assert [e["system"] for e in info["entries"]] == ["ballbot", "cartpole"]  # from sidecars
     for e in info["entries"]:
         lib = folder / e["name"]
         assert e["bytes"] == lib.stat().st_size + lib.with_suffix(".json").stat().st_size
@@ -314,7 +315,7 @@ def test_cache_info_reports_what_is_on_disk(tmp_path, built):
         assert e["last_used"] == datetime.fromtimestamp(mtime, UTC).isoformat(timespec="seconds")
     text = _cli(folder, "info")
     assert text.returncode == 0 and str(folder.resolve()) in text.stdout
-    assert "libraries: 2" in text.stdout and built["cartpole"].name in text.stdout
+    assert "libraries: 2" in text.stdout and f"{built['cartpole'].name}  cartpole" in text.stdout
     assert "1.5 MB limit" in _cli(folder, "info", limit="1.5").stdout
 
 

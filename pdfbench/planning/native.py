@@ -449,7 +449,9 @@ def _fresh_build(src: str, cc: str, folder: Path, name: str) -> Iterator[tuple[P
         yield so, hashlib.sha256(got[0]).hexdigest(), len(got[0])
 
 
-def _install(so: Path, digest: str, size: int, key: str, lib: Path, meta: Path) -> None:
+def _install(
+    so: Path, digest: str, size: int, key: str, lib: Path, meta: Path, system: str = ""
+) -> None:
     """Write the sidecar (0600, exclusive) and rename library and sidecar into place.
 
     Each rename is atomic, so another process sees no file or a whole one; between the
@@ -468,7 +470,9 @@ def _install(so: Path, digest: str, size: int, key: str, lib: Path, meta: Path) 
     lib, meta : pathlib.Path
         Where the library and its sidecar go.
     """
+    # the system's name is for `pdfbench cache info` only; loading never reads it
     record = {"format": CACHE_FORMAT, "key": key, "sha256": digest, "size": size}
+    record["system"] = system
     tmp_meta = so.with_suffix(".json")
     flags = os.O_WRONLY | os.O_CREAT | os.O_EXCL | getattr(os, "O_NOFOLLOW", 0)
     fd = os.open(tmp_meta, flags, 0o600)
@@ -838,7 +842,7 @@ def _library(system: System, residual: ca.Function, cc: str) -> Library | str:
                 fast = _cached(lib, meta, key)
                 if fast is None:
                     src = source(system.symbolic(), residual)
-                    fast = _build_and_install(src, cc, folder, key, lib, meta)
+                    fast = _build_and_install(src, cc, folder, key, lib, meta, system.name)
             if fast.compiled_now:
                 _evict_after_install(folder, key)
         fast.build_time_s = time.perf_counter() - t0
@@ -885,11 +889,13 @@ def _cached(lib: Path, meta: Path, key: str) -> Library | None:
     return fast
 
 
-def _build_and_install(src: str, cc: str, folder: Path, key: str, lib: Path, meta: Path) -> Library:
+def _build_and_install(
+    src: str, cc: str, folder: Path, key: str, lib: Path, meta: Path, system: str = ""
+) -> Library:
     """Compile ``src``, load the result from its build folder and install it as ``lib``."""
     with _fresh_build(src, cc, folder, lib.name) as (so, digest, size):
         fast = Library(lib, True, 0.0, loaded_from=so)  # the file just hashed
-        _install(so, digest, size, key, lib, meta)
+        _install(so, digest, size, key, lib, meta, system)
     return fast
 
 
@@ -1148,7 +1154,8 @@ def cache_info() -> dict:
     dict
         ``folder`` (str), ``libraries`` (how many), ``bytes`` (their total size, sidecars
         included), ``limit_bytes`` (:func:`cache_limit`) and ``entries``: one dict per
-        library with ``name``, ``bytes`` and ``last_used`` (ISO 8601, UTC).
+        library with ``name``, ``system`` (as its sidecar records it; "" if it does not),
+        ``bytes`` and ``last_used`` (ISO 8601, UTC).
 
     Raises
     ------
@@ -1164,10 +1171,25 @@ def cache_info() -> dict:
         "bytes": sum(e.size for e in entries),
         "limit_bytes": cache_limit(),
         "entries": [
-            {"name": e.name, "bytes": e.size, "last_used": _utc(e.used_ns)}
+            {
+                "name": e.name,
+                "system": _system_of(folder / f"beta-{e.key}.json"),
+                "bytes": e.size,
+                "last_used": _utc(e.used_ns),
+            }
             for e in reversed(entries)
         ],
     }
+
+
+def _system_of(meta: Path) -> str:
+    """The system a sidecar names ("" for one written before sidecars named it)."""
+    try:
+        rec = json.loads(meta.read_text(encoding="utf-8"))
+    except (OSError, ValueError):
+        return ""
+    name = rec.get("system", "") if isinstance(rec, dict) else ""
+    return name if isinstance(name, str) else ""
 
 
 def clear_cache() -> dict:
