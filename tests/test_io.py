@@ -448,3 +448,30 @@ def test_sim_plot(run, cp):
         assert [a.get_ylabel() for a in axes][:2] == ["q_f", "dq_f/dt"]
     finally:
         plt.close(axes[0].figure)
+
+
+def test_a_plan_of_another_system_with_a_built_in_name_is_refused(tmp_path):
+    # a custom model called "cartpole" (upright: the other sign of gravity) plans and
+    # saves; loading rebuilds the built-in cart-pole, whose input differs on the motion
+    import casadi as ca
+
+    q, dq = ca.SX.sym("q", 2), ca.SX.sym("dq", 2)
+    sym = {k: ca.SX.sym(k) for k in ("m", "mp", "l", "g")}
+    m, mp, l, g = (sym[k] for k in ("m", "mp", "l", "g"))
+    T_kin = (
+        0.5 * (m + mp) * dq[0] ** 2
+        + mp * l * dq[0] * dq[1] * ca.cos(q[1])
+        + 0.5 * mp * l**2 * dq[1] ** 2
+    )
+    V = mp * g * l * ca.cos(q[1])
+    params = dict(models.cartpole().params)
+    twin = models.from_lagrangian(
+        "cartpole", T_kin, V, q, dq, (1.0, 0.0), params=params, symbols=sym
+    )
+    plan = pdfbench.plan_beta(twin, 0.5, 3.0)
+    assert plan.success, plan.message
+    plan.save(tmp_path / "twin.npz")
+    with pytest.raises(InputError, match="other dynamics than the plan's"):
+        Plan.load(tmp_path / "twin.npz")
+    pdfbench.plan_beta(models.cartpole(), 0.5, 3.0).save(tmp_path / "real.npz")
+    assert Plan.load(tmp_path / "real.npz").success

@@ -645,13 +645,18 @@ def load_plan(path: object, cls: type[Plan] | None = None) -> Plan:
     traj = meta.get("trajectory")
     trajectory = None if traj is None else _trajectory(path, traj, arrays, fields)
     plan = (cls or Plan)(**fields, trajectory=trajectory)
-    _check_claims(path, plan, saved)
+    _check_claims(path, plan, saved, arrays)
     return plan
 
 
-def _check_claims(path: object, plan: Plan, saved: dict) -> None:
+#: Samples of a loaded plan on which the rebuilt model's input must match the saved one.
+_SAME_MODEL_SAMPLES = 16
+
+
+def _check_claims(path: object, plan: Plan, saved: dict, arrays: dict) -> None:
     """Refuse a plan whose fields do not make the problem they claim: a cost, a bound or a
-    shift that no plan of this version writes, or parameters the model would fill in."""
+    shift that no plan of this version writes, parameters the model would fill in, or a
+    model whose physical input differs from the saved one (another system of that name)."""
     shift = float(plan.xf[0] - plan.x0[0])
     if math.isfinite(shift) and not abs(plan.shift - shift) <= 1e-12 * max(1.0, abs(shift)):
         raise InputError(f"{str(path)!r} is damaged: its shift is not xf[0] - x0[0] = {shift:g}")
@@ -664,6 +669,14 @@ def _check_claims(path: object, plan: Plan, saved: dict) -> None:
         plan.problem  # noqa: B018 - validates the cost and the bounds as the planners do
     except InputError as err:
         raise InputError(f"{str(path)!r} is damaged: its problem is not valid: {err}") from None
+    k = _SAME_MODEL_SAMPLES
+    tau = plan.trajectory.model.physical_input.columns(arrays["x"][:k], arrays["u"][:k]).ravel()
+    want = arrays["tau"][:k]
+    if not np.allclose(tau, want, rtol=1e-9, atol=1e-9 * max(1.0, float(np.max(np.abs(want))))):
+        raise InputError(
+            f"{str(path)!r}: the system {plan.system!r} here has other dynamics than the "
+            "plan's (its input differs on the saved motion): another system of that name?"
+        )
 
 
 def _trajectory(path: object, traj: object, arrays: dict, fields: dict) -> SampledTrajectory:
