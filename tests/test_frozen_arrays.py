@@ -41,6 +41,12 @@ def test_a_plans_trajectory_arrays_are_read_only_too():
     for plan in (plan_ocp(m, 1.0), plan_transfer(m, np.zeros(4), [1.0, 0, 0, 0], 3.0)):
         _all_read_only(plan.trajectory)
         _all_read_only(pickle.loads(pickle.dumps(plan)).trajectory)
+    # what the collocation trajectory derives on first use, and samples from, too
+    plan = plan_ocp(m, 1.0)
+    plan.sample(np.array([0.5]))
+    for a in plan.trajectory._coefficients:
+        with pytest.raises(ValueError, match="read-only"):
+            a.flat[0] = 1.0
 
 
 def test_a_result_copies_an_array_it_is_given_writable_or_a_view():

@@ -49,7 +49,7 @@ import numpy as np
 
 from ..cache import compiled, shared
 from ..models import PDFModel, pdf_model
-from ..numerics import evaluate_columns, observed_order, richardson, rk4
+from ..numerics import evaluate_columns, frozen, observed_order, richardson, rk4
 from ..validation import (
     InputError,
     InputTypeError,
@@ -330,7 +330,8 @@ class _CollocationTrajectory:
         tb = collocation_tables(self.uc.shape[1])
         nodes = np.concatenate([self.xs[:-1, None, :], self.xc], axis=1)  # (N, d + 1, 4)
         cx = np.einsum("ij,nja->ian", tb.Cx, nodes)
-        return np.ascontiguousarray(cx), np.ascontiguousarray((self.uc @ tb.Cu.T).T)
+        cu = np.ascontiguousarray((self.uc @ tb.Cu.T).T)
+        return frozen(np.ascontiguousarray(cx), copy=False), frozen(cu, copy=False)  # as xs
 
     def sample(self, t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         N, d = self.uc.shape
