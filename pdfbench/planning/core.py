@@ -126,13 +126,16 @@ def solve(
         ``success`` only if the method converged and the check passed, within at most
         ``retries`` further attempts (and the one for a bound, see ``retries``); the message
         ends with the grid a refinement took and says when bounds were moved inward.
-        A method that raises (other than for bad input), returns something that is not a
-        Plan, or does not support the problem gives a failed Plan saying so.
+        A method whose ``supports``, ``solve`` or trajectory raises (a third-party
+        method's ``InputError`` too: the problem was validated), that returns something that
+        is not a Plan or a Plan with fields of the wrong type, or that does not support the
+        problem gives a failed Plan saying so; a ``refined`` that raises ends the retries.
+        The plan's ``shift``, ``x0``, ``xf``, ``cost`` and bounds are the problem's.
 
     Raises
     ------
     InputTypeError
-        ``problem`` is not a Problem or ``method`` lacks the protocol.
+        ``problem`` is not a Problem, or ``method`` lacks the protocol or is a class.
     InputError
         ``retries`` out of range, or ``tol`` not a finite positive number.
     """
