@@ -68,6 +68,8 @@ __all__ = [
     "planner_code",
     "system_code",
     "run_planner",
+    "PlannerError",
+    "error_message",
     "planner_exit_message",
     "verify_plan",
     "load_entry_points",
