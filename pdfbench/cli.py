@@ -1852,6 +1852,15 @@ def _executor_lost(e: Exception) -> bool:
     return isinstance(e, ExecutorLost)
 
 
+def _planner_fault(e: Exception) -> bool:
+    """A function planner that is not pdfbench's raised (its PlannerError)."""
+    if "pdfbench.planning.registry" not in sys.modules:
+        return False
+    from .planning.registry import PlannerError
+
+    return isinstance(e, PlannerError)
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of the ``pdfbench`` command.
 
@@ -1886,7 +1895,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         if isinstance(e, _input_errors()):  # the user's input: UsageError, parsing, API checks
             print(f"pdfbench: error: {_one_line(e)}", file=sys.stderr)
             return 2
-        if _executor_lost(e):  # the cluster went away; every finished row is stored
+        if _executor_lost(e) or _planner_fault(e):  # the cluster went away (every finished
+            # row is stored), or a user's planner failed: one line, a failure, not bad input
             print(f"pdfbench: error: {_one_line(e)}", file=sys.stderr)
             return 1
         # a bug: one line, unless PDFBENCH_DEBUG asks for the traceback

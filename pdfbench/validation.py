@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import math
 import os
+import secrets
 import tempfile
 from collections.abc import Mapping
 from numbers import Integral, Real
@@ -586,9 +587,14 @@ def temporary_beside(path: Path, suffix: str = ".tmp") -> Path:
     -------
     pathlib.Path
     """
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=".pdfbench-", suffix=suffix)
-    os.close(fd)
-    mask = os.umask(0)  # mkstemp makes the file private; give it the usual mode
-    os.umask(mask)
-    os.chmod(tmp, 0o666 & ~mask)
-    return Path(tmp)
+    # Created here with mode 0666 for the kernel to apply the umask (mkstemp's 0600 would
+    # need umask(0) to undo: a race with every thread, and every process started meanwhile).
+    flags = os.O_WRONLY | os.O_CREAT | os.O_EXCL | getattr(os, "O_NOFOLLOW", 0)
+    for _ in range(100):
+        tmp = path.parent / f".pdfbench-{secrets.token_hex(8)}{suffix}"
+        try:
+            os.close(os.open(tmp, flags, 0o666))
+        except FileExistsError:
+            continue
+        return tmp
+    raise FileExistsError(f"no free temporary name in {str(path.parent)!r}")

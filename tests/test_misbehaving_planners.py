@@ -116,8 +116,18 @@ class _BadStr(Exception):
         ("fields", {"T": "10"}, "not a plan", "T is str"),
         ("fields", {"success": "False"}, "not a plan", "success is str"),
         ("fields", {"params": None}, "not a plan", "params is NoneType"),
-        ("sample", ValueError("no samples"), "check failed", "raised when sampled: ValueError"),
-        ("sample", None, "check failed", "raised when sampled"),
+        ("fields", {"check_time_s": None}, "not a plan", "check_time_s is NoneType"),
+        ("fields", {"q_max": "x"}, "not a plan", "q_max is str"),
+        ("fields", {"iterations": "x"}, "not a plan", "iterations is str"),
+        ("fields", {"message": None}, "not a plan", "message is NoneType"),
+        ("fields", {"cost": 5}, "not a plan", "cost is int"),
+        (
+            "sample",
+            ValueError("no samples"),
+            "check failed",
+            "the check of its trajectory raised ValueError",
+        ),
+        ("sample", None, "check failed", "the check of its trajectory raised TypeError"),
         ("refined", RuntimeError("no finer"), "check failed", "its cost J"),
         ("refined", 5, "check failed", "its cost J"),
     ],
@@ -158,3 +168,42 @@ def test_a_function_planner_that_raises_is_its_fault_not_the_callers(cp, tmp_pat
                      f"{src}:buggy", "--json"])  # fmt: skip
     out = json.loads(capsys.readouterr().out)
     assert code == 1 and out["success"] is False and "raised InputError" in out["message"]
+
+
+@pytest.mark.parametrize(
+    "argv",
+    [
+        ["control", "--system", "cartpole", "--track-shift", "1", "--track-planner"],
+        ["animate", "--system", "cartpole", "--shift", "1", "--out", "a.gif", "--planner"],
+        ["plan", "--system", "cartpole", "--shift", "1", "--planner"],
+    ],
+)
+def test_every_command_reports_a_raising_planner_as_a_failure_in_one_line(
+    tmp_path, capsys, monkeypatch, argv
+):
+    src = tmp_path / "zero.py"
+    src.write_text("def zero(model, shift, T, *, qb_bound=None, verbose=False):\n    1 / 0\n")
+    monkeypatch.chdir(tmp_path)
+    assert cli.main([*argv, f"{src}:zero"]) == 1
+    out, err = capsys.readouterr()
+    text = (out + err).strip()
+    assert "zero raised ZeroDivisionError" in text and "internal error" not in text
+    assert len(err.strip().splitlines()) <= 1 and not (tmp_path / "a.gif").exists()
+
+
+def test_a_function_planners_plan_carries_its_registered_name_and_a_checked_verbose(cp):
+    def wrapped(model, shift, T, *, qb_bound=None, verbose=False):
+        return pdfbench.plan_beta(model, shift, T, verbose=verbose)
+
+    pdfbench.register_planner("wrapped", wrapped, replace=True)
+    plan = run_planner("wrapped", cp, SHIFT, T)
+    assert plan.success and plan.planner == "wrapped"
+    with pytest.raises(InputTypeError, match="verbose"):
+        run_planner("wrapped", cp, SHIFT, T, verbose="yes")
+
+
+def test_a_plan_of_the_largest_shifts_saves_and_loads(cp, tmp_path):
+    plan = pdfbench.plan_beta(cp, 2e9, 1e5)
+    assert plan.success, plan.message
+    plan.save(tmp_path / "big.npz")
+    assert pdfbench.Plan.load(tmp_path / "big.npz").shift == 2e9

@@ -146,10 +146,18 @@ def solve_row(
         row, qb = _solve_case(model, name, shift, T, int(repeat.get(name, 1)), qb_bound)
         rows.append(row)
         samples.append(qb)
-    for i, r in enumerate(rows):  # against the first planner; the first against the second
-        ref = 1 if i == 0 else 0
-        r["qb_diff_rad"] = _qb_diff(samples[i], samples[ref] if ref < len(samples) else None)
+    by_name = dict(zip(planners, samples, strict=True))
+    for name, r in zip(planners, rows, strict=True):
+        r["qb_diff_rad"] = _qb_diff(by_name[name], by_name.get(_compared_with(planners, name)))
     return rows
+
+
+def _compared_with(planners: Sequence[str], name: str) -> str | None:
+    """The planner whose q_b a row of ``name`` is compared with: the first planner, and
+    for the first the second (None with one planner)."""
+    if len(planners) < 2:
+        return None
+    return planners[1] if name == planners[0] else planners[0]
 
 
 def _qb_diff(a: np.ndarray | None, b: np.ndarray | None) -> float:
@@ -694,8 +702,8 @@ def _frame(model, cases, results, planners, T) -> pd.DataFrame:
             }
         )
         samples[(c.shift, c.planner)] = r["qb_samples"]
-    for row in rows:  # against the first planner; its own row against the second
-        ref = planners[1 if row["planner"] == planners[0] else 0] if len(planners) > 1 else None
+    for row in rows:
+        ref = _compared_with(planners, row["planner"])
         other = None if ref is None else samples[(row["shift"], ref)]
         row["qb_diff_rad"] = _qb_diff(samples[(row["shift"], row["planner"])], other)
     df = pd.DataFrame(rows, columns=list(COLUMNS))

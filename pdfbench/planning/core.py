@@ -270,13 +270,24 @@ def malformed(plan: Plan) -> str:
     """
     if not isinstance(plan.success, (bool, np.bool_)):
         return f"success is {type(plan.success).__name__}, not bool"
-    for name in ("J", "T", "shift", "solve_time_s"):
+    q_max = () if plan.q_max is None else ("q_max",)
+    for name in ("J", "T", "shift", "solve_time_s", "check_time_s", *q_max):
+        if not _is_real(getattr(plan, name)):
+            return f"{name} is {type(getattr(plan, name)).__name__}, not a real number"
+    for name in ("iterations", "n_grid"):
         v = getattr(plan, name)
-        if isinstance(v, (bool, np.bool_)) or not isinstance(v, (numbers.Real, np.floating)):
-            return f"{name} is {type(v).__name__}, not a real number"
+        if isinstance(v, (bool, np.bool_)) or not isinstance(v, numbers.Integral):
+            return f"{name} is {type(v).__name__}, not an integer"
+    for name in ("message", "planner", "discretisation", "cost"):
+        if not isinstance(getattr(plan, name), str):
+            return f"{name} is {type(getattr(plan, name)).__name__}, not a str"
     if not isinstance(plan.params, Mapping):
         return f"params is {type(plan.params).__name__}, not a mapping"
     return ""
+
+
+def _is_real(v: object) -> bool:
+    return not isinstance(v, (bool, np.bool_)) and isinstance(v, (numbers.Real, np.floating))
 
 
 def checked_safely(problem: Problem, plan: Plan, tol: float):
@@ -295,8 +306,8 @@ def checked_safely(problem: Problem, plan: Plan, tol: float):
     """
     try:
         return check_plan(problem, plan, tol=tol)
-    except Exception as e:  # noqa: BLE001 - a trajectory that cannot be sampled fails
-        why = raised("its trajectory", "solve", e).replace(" raised ", " raised when sampled: ")
+    except Exception as e:  # noqa: BLE001 - mostly a trajectory that cannot be sampled
+        why = raised("the check of its trajectory", "solve", e)
         message = f"{plan.planner} plan fails the independent check: {why}"
         return dataclasses.replace(plan, success=False, status=CHECK_STATUS, message=message)
 

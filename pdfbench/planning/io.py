@@ -649,10 +649,6 @@ def load_plan(path: object, cls: type[Plan] | None = None) -> Plan:
     return plan
 
 
-#: Samples of a loaded plan on which the rebuilt model's input must match the saved one.
-_SAME_MODEL_SAMPLES = 16
-
-
 def _check_claims(path: object, plan: Plan, saved: dict, arrays: dict) -> None:
     """Refuse a plan whose fields do not make the problem they claim: a cost, a bound or a
     shift that no plan of this version writes, parameters the model would fill in, or a
@@ -669,9 +665,9 @@ def _check_claims(path: object, plan: Plan, saved: dict, arrays: dict) -> None:
         plan.problem  # noqa: B018 - validates the cost and the bounds as the planners do
     except InputError as err:
         raise InputError(f"{str(path)!r} is damaged: its problem is not valid: {err}") from None
-    k = _SAME_MODEL_SAMPLES
-    tau = plan.trajectory.model.physical_input.columns(arrays["x"][:k], arrays["u"][:k]).ravel()
-    want = arrays["tau"][:k]
+    # on every saved sample: near rest (the first ones) two systems can agree
+    tau = plan.trajectory.model.physical_input.columns(arrays["x"], arrays["u"]).ravel()
+    want = arrays["tau"]
     if not np.allclose(tau, want, rtol=1e-9, atol=1e-9 * max(1.0, float(np.max(np.abs(want))))):
         raise InputError(
             f"{str(path)!r}: the system {plan.system!r} here has other dynamics than the "

@@ -25,8 +25,8 @@ COSTS = MappingProxyType(
     }
 )
 
-#: Largest |state| a problem accepts; far beyond any motion a planner can represent.
-_MAX_STATE = 1e9
+#: Largest |state| a problem accepts: the largest shift (a rest-to-rest plan's xf is one).
+_MAX_STATE = MAX_SHIFT
 
 
 class Problem:

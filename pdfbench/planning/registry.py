@@ -630,6 +630,7 @@ def run_planner(
             plan if isinstance(plan, Plan) else _not_a_plan(name, plan, model, shift, T, qb_bound)
         )
     problem = Problem(model, T, shift=shift, qb_bound=qb_bound)
+    verbose = boolean(verbose, "verbose")
     try:
         plan = entry.fn(model, shift, T, qb_bound=qb_bound, verbose=verbose)
     except Exception as e:  # an InputError too: the arguments were valid, the planner failed
@@ -638,8 +639,11 @@ def run_planner(
         return _not_a_plan(name, plan, model, shift, T, qb_bound)
     bad = malformed(plan)
     if bad:
-        plan = failed_plan(problem, name, NOT_A_PLAN, f"{name}'s plan: {bad}")
-    elif plan.success:
+        return with_bounds(
+            failed_plan(problem, name, NOT_A_PLAN, f"{name}'s plan: {bad}"), **problem.bounds
+        )
+    plan = dataclasses.replace(plan, success=bool(plan.success), planner=name)
+    if plan.success:
         found = checked_safely(problem, plan, 1e-6)
         plan = judged(plan, found) if isinstance(found, Check) else found
     return with_bounds(plan, **problem.bounds)

@@ -355,8 +355,9 @@ def animate_plans(
         times = np.union1d(times[:: max(1, n // 60)], [ts])
     scene = Scene(plans, geometry, times=times, dpi=dpi)
     out.parent.mkdir(parents=True, exist_ok=True)
-    tmp = temporary_beside(out, suffix=f".tmp{out.suffix}")
+    tmp = None
     try:
+        tmp = temporary_beside(out, suffix=f".tmp{out.suffix}")
         if still is not None:
             scene.update(ts)
             scene.figure.savefig(tmp, dpi=scene.figure.dpi)
@@ -370,6 +371,6 @@ def animate_plans(
         os.replace(tmp, out)
     finally:
         scene.close()
-        if tmp.exists():
+        if tmp is not None and tmp.exists():
             tmp.unlink()
     return out

@@ -348,7 +348,8 @@ def _beta_lines(df: pd.DataFrame, resolution: float | None = None) -> list[str]:
     by = _varied(df)[:1] or ["T"]
     g = gaps[gaps["ok"]].groupby(by[0])["gap"]
     summary = pd.DataFrame({"median": g.median(), "max": g.max(), "n": g.size()})
-    summary["argmax"] = gaps[gaps["ok"]].loc[g.idxmax(), "shift"].to_numpy()
+    at = gaps[gaps["ok"]].loc[g.idxmax(), "shift"].to_numpy()
+    summary["argmax"] = np.where(summary["max"].to_numpy() > 0, at, np.nan)  # no gap: no shift
     summary = summary.reset_index()
     trend = summary["max"].to_numpy()
     rising, falling = bool(np.all(np.diff(trend) >= 0)), bool(np.all(np.diff(trend) <= 0))
