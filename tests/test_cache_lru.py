@@ -426,3 +426,17 @@ def test_a_cache_folder_that_cannot_be_named_falls_back_in_one_line(tmp_path):
     r = subprocess.run([sys.executable, "-W", "ignore", "-c", code], env=env,
                        capture_output=True, text=True, timeout=300)  # fmt: skip
     assert r.returncode == 0 and r.stdout.strip() == "True", r.stderr
+
+
+def test_cache_info_reads_only_small_plain_sidecars(tmp_path, built):
+    # the listing names a system only from a small regular file holding printable text
+    folder = tmp_path / "cache"
+    _copy(built, folder, "cartpole", "ballbot")
+    side = {n: folder / built[n].with_suffix(".json").name for n in ("cartpole", "ballbot")}
+    side["cartpole"].write_text('{"system": "x\\u001b[31mRED\\nline2"}')
+    side["ballbot"].write_text("[" * 200000 + "]" * 200000)
+    for s in side.values():
+        s.chmod(0o600)
+    r = _cli(folder, "info", "--json")
+    assert r.returncode == 0, r.stderr
+    assert [e["system"] for e in json.loads(r.stdout)["entries"]] == ["", ""]

@@ -70,6 +70,8 @@ class _Broken(_Good):
 
     def supports(self, problem):
         if self.where == "supports":
+            if isinstance(self.what, np.ndarray):
+                return self.what  # neither None nor a reason: its truth is ambiguous
             raise self.what
         return None
 
@@ -121,6 +123,12 @@ class _BadStr(Exception):
         ("fields", {"iterations": "x"}, "not a plan", "iterations is str"),
         ("fields", {"message": None}, "not a plan", "message is NoneType"),
         ("fields", {"cost": 5}, "not a plan", "cost is int"),
+        ("fields", {"qb_peak": "x"}, "not a plan", "qb_peak is str"),
+        ("fields", {"residual": "abc"}, "not a plan", "residual is not four floats"),
+        ("fields", {"status": "check failed"}, "not a plan", "claims success with the status"),
+        ("fields", {"solve_time_s": -100.0}, "not a plan", "solve_time_s is negative"),
+        ("fields", {"success": False, "qb_peak": "x"}, "not a plan", "qb_peak is str"),
+        ("supports", np.array([1, 2]), "unsupported", "broken-supports: [1 2]"),
         (
             "sample",
             ValueError("no samples"),
@@ -207,3 +215,42 @@ def test_a_plan_of_the_largest_shifts_saves_and_loads(cp, tmp_path):
     assert plan.success, plan.message
     plan.save(tmp_path / "big.npz")
     assert pdfbench.Plan.load(tmp_path / "big.npz").shift == 2e9
+
+
+def test_a_plan_whose_trajectory_carries_another_model_fails(cp):
+    # its physical input (what a controller and the record read) would be the other model's
+    class Proxy:
+        def __init__(self, traj, model):
+            self._traj, self.model = traj, model
+
+        def sample(self, t):
+            return self._traj.sample(t)
+
+    class Carrier(_Good):
+        name = "carrier"
+
+        def solve(self, problem):
+            q = pdfbench.plan_beta(problem.model, problem.shift, problem.T)
+            other = problem.model.with_params(mp=2.0)
+            return dataclasses.replace(q, trajectory=Proxy(q.trajectory, other))
+
+    plan = solve(Problem(cp, T, shift=1.0), Carrier())
+    assert not plan.success and "its trajectory carries cartpole" in plan.message
+
+
+def test_a_methods_plan_carries_the_methods_name_and_a_raising_name_is_survived(cp):
+    class Named(_Good):
+        name = "named"
+
+        def solve(self, problem):
+            return pdfbench.plan_beta(problem.model, problem.shift, problem.T)
+
+    assert solve(Problem(cp, T, shift=1.0), Named()).planner == "named"
+
+    class NoName(_Good):
+        @property
+        def name(self):
+            raise RuntimeError("no name")
+
+    plan = solve(Problem(cp, T, shift=1.0), NoName())
+    assert plan.success and plan.planner == "NoName"

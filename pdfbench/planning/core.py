@@ -41,7 +41,7 @@ from ..validation import InputError, InputTypeError, boolean, instance, integer,
 from .ipopt import ipopt_options
 from .plan import Plan
 from .problem import Problem
-from .status import METHOD_ERROR, NOT_A_PLAN, UNSUPPORTED
+from .status import METHOD_ERROR, NO_ROOT, NOT_A_PLAN, SYMMETRY_FAILED, UNSUPPORTED
 from .verifier import CHECK_STATUS, Check, check_plan, judged
 
 __all__ = ["Method", "solve", "RETRIES", "UNSUPPORTED", "failed_plan"]
@@ -144,7 +144,11 @@ def solve(
         raise InputTypeError(
             f"method must be an instance, e.g. {method.__name__}(), got the class {method.__name__}"
         )
-    if not isinstance(method, Method):
+    try:
+        protocol = isinstance(method, Method)
+    except Exception:  # noqa: BLE001 - an attribute (its name) that raises: ask its class
+        protocol = all(hasattr(type(method), a) for a in ("name", "supports", "solve"))
+    if not protocol:
         raise InputTypeError(
             f"method must have name, supports(problem) and solve(problem), got "
             f"{type(method).__name__}"
@@ -152,14 +156,20 @@ def solve(
     retries = integer(retries, "retries", 0, 8)
     verify, tol = boolean(verify, "verify"), positive(tol, "tol")
     try:
+        name = method.name
+        name = name if isinstance(name, str) and name else type(method).__name__
+    except Exception:  # noqa: BLE001 - a name that raises: the class names the method
+        name = type(method).__name__
+    try:
         why = method.supports(problem)
+        why = None if why is None else str(why)
     except Exception as e:  # a method's bug is its failed plan, not the caller's crash
-        return failed_plan(problem, str(method.name), METHOD_ERROR, raised(method, "supports", e))
+        return failed_plan(problem, name, METHOD_ERROR, raised(name, "supports", e))
     if why:
-        return failed_plan(problem, str(method.name), UNSUPPORTED, f"{method.name}: {why}")
+        return failed_plan(problem, name, UNSUPPORTED, f"{name}: {why}")
     spent, checked, target, tightened, first_grid = 0.0, 0.0, problem, False, None
     for attempt in range(retries + 2):
-        plan = _attempt(problem, target, method)
+        plan = _attempt(problem, target, method, name)
         first_grid = plan.n_grid if first_grid is None else first_grid
         spent += plan.solve_time_s if math.isfinite(plan.solve_time_s) else 0.0
         if not (verify and plan.success):
@@ -209,14 +219,20 @@ INWARD = 2.0
 
 
 def _inward(method: Method) -> float:
-    k = getattr(method, "inward", INWARD)
+    try:
+        k = getattr(method, "inward", INWARD)
+    except Exception:  # noqa: BLE001 - a property that raises: the default
+        return INWARD
     return float(k) if isinstance(k, (int, float)) and 1.0 <= k <= 10.0 else INWARD
 
 
 def _refined(method: Method, plan: Plan, found):
     """The method's ``refined(plan, check)`` (or ``refined()``), or None without one (or
     where it raises or gives something that is not a method: the retries end there)."""
-    refine = getattr(method, "refined", None)
+    try:
+        refine = getattr(method, "refined", None)
+    except Exception:  # noqa: BLE001 - a property that raises: no refinement
+        return None
     if refine is None:
         return None
     try:
@@ -274,16 +290,34 @@ def malformed(plan: Plan) -> str:
     for name in ("J", "T", "shift", "solve_time_s", "check_time_s", *q_max):
         if not _is_real(getattr(plan, name)):
             return f"{name} is {type(getattr(plan, name)).__name__}, not a real number"
+    for name in ("solve_time_s", "check_time_s"):
+        if getattr(plan, name) < 0:
+            return f"{name} is negative"
+    for name in ("qb_peak", "input_peak"):
+        if not _is_real(getattr(plan, name)):
+            return f"{name} is {type(getattr(plan, name)).__name__}, not a real number"
+    residual = plan.residual
+    if not (isinstance(residual, np.ndarray) and residual.shape == (4,)
+            and residual.dtype.kind == "f"):  # fmt: skip
+        return "residual is not four floats"
+    if plan.success and plan.status in _FAILURES:
+        return f"it claims success with the status {plan.status!r}"
     for name in ("iterations", "n_grid"):
         v = getattr(plan, name)
         if isinstance(v, (bool, np.bool_)) or not isinstance(v, numbers.Integral):
             return f"{name} is {type(v).__name__}, not an integer"
-    for name in ("message", "planner", "discretisation", "cost"):
+    for name in ("message", "planner", "discretisation", "cost", "status", "system"):
         if not isinstance(getattr(plan, name), str):
             return f"{name} is {type(getattr(plan, name)).__name__}, not a str"
     if not isinstance(plan.params, Mapping):
         return f"params is {type(plan.params).__name__}, not a mapping"
     return ""
+
+
+#: Statuses no successful plan has.
+_FAILURES = frozenset(
+    {CHECK_STATUS, NO_ROOT, SYMMETRY_FAILED, NOT_A_PLAN, UNSUPPORTED, METHOD_ERROR}
+)
 
 
 def _is_real(v: object) -> bool:
@@ -312,7 +346,7 @@ def checked_safely(problem: Problem, plan: Plan, tol: float):
         return dataclasses.replace(plan, success=False, status=CHECK_STATUS, message=message)
 
 
-def _attempt(problem: Problem, target: Problem, method: Method) -> Plan:
+def _attempt(problem: Problem, target: Problem, method: Method, name: str) -> Plan:
     t0 = time.perf_counter()
     try:
         plan = method.solve(target)
@@ -321,21 +355,20 @@ def _attempt(problem: Problem, target: Problem, method: Method) -> Plan:
         # input); a third-party method's, its own failure
         if type(method).__module__.startswith("pdfbench."):
             raise
-        return failed_plan(problem, method.name, METHOD_ERROR, raised(method, "solve", e))
+        return failed_plan(problem, name, METHOD_ERROR, raised(name, "solve", e))
     except Exception as e:  # a method's crash is a failed plan, not the caller's crash
-        return failed_plan(problem, method.name, METHOD_ERROR, raised(method, "solve", e))
+        return failed_plan(problem, name, METHOD_ERROR, raised(name, "solve", e))
     if not isinstance(plan, Plan):
-        return failed_plan(
-            problem, method.name, NOT_A_PLAN, f"{method.name} returned {type(plan).__name__}"
-        )
+        return failed_plan(problem, name, NOT_A_PLAN, f"{name} returned {type(plan).__name__}")
     bad = malformed(plan)
     if bad:
-        return failed_plan(problem, method.name, NOT_A_PLAN, f"{method.name}'s plan: {bad}")
+        return failed_plan(problem, name, NOT_A_PLAN, f"{name}'s plan: {bad}")
     if not math.isfinite(plan.solve_time_s):
         plan = dataclasses.replace(plan, solve_time_s=time.perf_counter() - t0)
     return dataclasses.replace(
         plan,
         success=bool(plan.success),
+        planner=name,
         shift=problem.shift,
         x0=problem.x0,
         xf=problem.xf,

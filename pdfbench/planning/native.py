@@ -1183,13 +1183,16 @@ def cache_info() -> dict:
 
 
 def _system_of(meta: Path) -> str:
-    """The system a sidecar names ("" for one written before sidecars named it)."""
+    """The system a sidecar names ("" for one written before sidecars named it, or for
+    anything that is not a small regular file of pdfbench's JSON)."""
     try:
+        if not stat.S_ISREG(os.lstat(meta).st_mode) or os.lstat(meta).st_size > 4096:
+            return ""
         rec = json.loads(meta.read_text(encoding="utf-8"))
-    except (OSError, ValueError):
+    except (OSError, ValueError, RecursionError):
         return ""
     name = rec.get("system", "") if isinstance(rec, dict) else ""
-    return name if isinstance(name, str) else ""
+    return name if isinstance(name, str) and name.isprintable() and len(name) <= 64 else ""
 
 
 def clear_cache() -> dict:

@@ -355,6 +355,14 @@ def _mismatch(problem: Problem, plan: Plan) -> str:
         return "it claims success but has no trajectory"
     if plan.system != model.name or dict(plan.params) != dict(model.params):
         return f"it was computed for {plan.system} {dict(plan.params)}, not this model"
+    other = getattr(plan.trajectory, "model", model)  # its physical input is this model's
+    if other is not model and (
+        not isinstance(other, PDFModel)
+        or other.name != model.name
+        or dict(other.params) != dict(model.params)
+    ):
+        what = f"{other.name} {dict(other.params)}" if isinstance(other, PDFModel) else "no model"
+        return f"its trajectory carries {what}, not this model"
     if not math.isclose(plan.T, problem.T, rel_tol=1e-12):
         return f"it lasts T = {plan.T:g} s, not the requested {problem.T:g} s"
     return ""
